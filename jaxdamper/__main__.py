@@ -1,0 +1,5 @@
+import sys
+
+from jaxdamper.cli import main
+
+sys.exit(main())

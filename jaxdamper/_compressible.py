@@ -1,0 +1,75 @@
+"""M6: the compressible model without a valve (section 4.3, eq 23–35).
+
+State `[Z, W]`: Z = z/ξ is the chamber pressure difference p₁ − p₂ in units of the pressure
+scale ξ, W the work done by the input in units of f·ν. Physical time t [s].
+ż = (1+ζ)/(βV)·(A·ẏ − Q_o(z)) (eq 27 with eq 33), F = m·ÿ + A·z (eq 35). The orifice
+coefficients D1, D2 may differ in compression (z > 0) and rebound (z < 0) (figure 11).
+"""
+
+from __future__ import annotations
+
+import equinox as eqx
+import jax.numpy as jnp
+
+from ._flow import orifice_flow
+from ._groups import scales
+from ._params import Params
+
+
+class CompressibleArgs(eqx.Module):
+    p: Params
+    drive: eqx.Module
+    xi: object
+    work_scale: object
+    D1c: object
+    D2c: object
+    D1r: object
+    D2r: object
+
+
+def orifice_coefficients(p: Params, z):
+    """(D1, D2) active for the sign of z: compression (z >= 0) or rebound (z < 0)."""
+    D1c, D2c = p.orifice_D(rebound=False)
+    D1r, D2r = p.orifice_D(rebound=True)
+    return jnp.where(z >= 0, D1c, D1r), jnp.where(z >= 0, D2c, D2r)
+
+
+class CompressibleModel(eqx.Module):
+    """M6 (eq 23–35) as an ODE model for `simulate`."""
+
+    name = "compressible"
+    n_state = 2
+    seats = ()
+    columns = ("t", "y", "ydot", "force", "z", "q_orifice")
+
+    def make_args(self, p: Params, drive):
+        s = scales(p)
+        D1c, D2c = p.orifice_D(False)
+        D1r, D2r = p.orifice_D(True)
+        return CompressibleArgs(p=p, drive=drive, xi=s.xi, work_scale=s.f * s.nu,
+                                D1c=D1c, D2c=D2c, D1r=D1r, D2r=D2r)
+
+    def initial_state(self, args):
+        return jnp.zeros(2)
+
+    @staticmethod
+    def _flows(s, args):
+        z = args.xi * s[0]
+        D1 = jnp.where(z >= 0, args.D1c, args.D1r)
+        D2 = jnp.where(z >= 0, args.D2c, args.D2r)
+        return z, orifice_flow(z, D1, D2)
+
+    def rhs(self, t, s, args):
+        p = args.p
+        _, ydot, yddot = args.drive(t)
+        z, qo = self._flows(s, args)
+        dz = (1.0 + p.zeta) / (p.beta * p.V) * (p.A * ydot - qo)
+        force = p.m * yddot + p.A * z
+        return jnp.stack([dz / args.xi, force * ydot / args.work_scale])
+
+    def outputs(self, t, s, args):
+        y, ydot, yddot = args.drive(t)
+        z, qo = self._flows(s, args)
+        force = args.p.m * yddot + args.p.A * z
+        return dict(t=t, y=y, ydot=ydot, force=force, z=z, q_orifice=qo,
+                    work=s[-1] * args.work_scale)

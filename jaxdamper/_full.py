@@ -1,0 +1,174 @@
+"""M7: the full model, compressible oil with valve dynamics (section 4.4, eq 36–40).
+
+Physical form (eq 36/37), state `[Z, X̂, V̂, W]` with one symmetric valve or
+`[Z, X̂_c, V̂_c, X̂_r, V̂_r, W]` with separate compression and rebound valves:
+
+* Z = z/ξ, z = p₁ − p₂ [Pa];  ż = (1+ζ)/(βV)·(A·ẏ − Q_o(z) − Q_v)
+* X̂ = X/x_ref, V̂ = Ẋ/(x_ref·ω_v) with x_ref = A_v·ξ/k (valve travel under pressure ξ) and
+  ω_v = sqrt(k/m_v); open valve: m_v·Ẍ = A_v|z| − δẊ − k(X + X_c), seat as in `_seat.py`
+* Q_v = sign(z)·R(X)·sqrt|z| (eq 14), F = A·z (+ m·ÿ when m > 0, eq 38)
+* W = ∫F·ẏ dt in units of f·ν (the work done by the input, for the energy per cycle).
+
+Scaling the states this way makes one absolute tolerance meaningful for every component.
+With separate valves, valve i is pushed by A_v,i·max(±z, 0) and passes flow either way while
+open; with equal parameters and valves that reseat before z changes sign (the normal case)
+this is the symmetric model.
+
+Dimensionless form (eq 39/40), `DimensionlessFullModel`: τ = t/T, state `[Z, Ĥ, Ĥ′, W]` with
+Ĥ = c2·H and Ĥ′ = sqrt(c2)·H′ (the same scaling as above, expressed in the groups):
+Z′ = Y′ − sign Z·(sqrt(1+|Z|) − 1) − c4·(c5H/(1+c5H))·H·sign Z·sqrt|Z|,
+H″ = |Z| − c1·H′ − c2·H − c3 while open.
+"""
+
+from __future__ import annotations
+
+import equinox as eqx
+import jax.numpy as jnp
+
+from ._flow import orifice_flow, safe_sqrt_abs, valve_R
+from ._groups import DimensionlessParams, scales
+from ._params import Params
+from ._seat import seat_acceleration
+
+
+class FullArgs(eqx.Module):
+    p: Params
+    drive: eqx.Module
+    xi: object
+    work_scale: object
+    D1c: object
+    D2c: object
+    D1r: object
+    D2r: object
+    x_ref: tuple
+    v_ref: tuple
+
+
+class FullModel(eqx.Module):
+    """M7 in physical units (eq 36/37). `separate_valves=True` uses `Params.rebound`."""
+
+    separate_valves: bool = eqx.field(static=True, default=False)
+    name = "full"
+    columns = ("t", "y", "ydot", "force", "z", "x", "xdot", "q_orifice", "q_valve")
+
+    @property
+    def n_state(self):
+        return 6 if self.separate_valves else 4
+
+    @property
+    def seats(self):
+        return ((1, 2), (3, 4)) if self.separate_valves else ((1, 2),)
+
+    def valves(self, p: Params):
+        return (p.valve, p.rebound_valve) if self.separate_valves else (p.valve,)
+
+    def make_args(self, p: Params, drive):
+        s = scales(p)
+        D1c, D2c = p.orifice_D(False)
+        D1r, D2r = p.orifice_D(True)
+        vs = self.valves(p)
+        x_ref = tuple(v.A_v * s.xi / v.k for v in vs)
+        v_ref = tuple(xr * jnp.sqrt(v.k / v.m_v) for xr, v in zip(x_ref, vs))
+        return FullArgs(p=p, drive=drive, xi=s.xi, work_scale=s.f * s.nu, D1c=D1c, D2c=D2c,
+                        D1r=D1r, D2r=D2r, x_ref=x_ref, v_ref=v_ref)
+
+    def initial_state(self, args):
+        return jnp.zeros(self.n_state)
+
+    def _valve_states(self, s, args):
+        n = len(args.x_ref)
+        xs = [args.x_ref[i] * s[1 + 2 * i] for i in range(n)]
+        vs = [args.v_ref[i] * s[2 + 2 * i] for i in range(n)]
+        return xs, vs
+
+    def _flows(self, s, args):
+        p = args.p
+        z = args.xi * s[0]
+        D1 = jnp.where(z >= 0, args.D1c, args.D1r)
+        D2 = jnp.where(z >= 0, args.D2c, args.D2r)
+        qo = orifice_flow(z, D1, D2)
+        xs, vs = self._valve_states(s, args)
+        R = sum(valve_R(v, x, p.rho) for v, x in zip(self.valves(p), xs))
+        qv = jnp.sign(z) * R * safe_sqrt_abs(z)
+        return z, qo, qv, xs, vs
+
+    def rhs(self, t, s, args):
+        p = args.p
+        _, ydot, yddot = args.drive(t)
+        z, qo, qv, xs, vs = self._flows(s, args)
+        dz = (1.0 + p.zeta) / (p.beta * p.V) * (p.A * ydot - qo - qv)
+        out = [dz / args.xi]
+        if self.separate_valves:
+            pushes = (jnp.maximum(z, 0.0), jnp.maximum(-z, 0.0))
+        else:
+            pushes = (jnp.abs(z),)
+        for i, (valve, x, v, push) in enumerate(zip(self.valves(p), xs, vs, pushes)):
+            acc = (valve.A_v * push - valve.delta * v - valve.k * (x + valve.x_pre)) / valve.m_v
+            acc = seat_acceleration(x, v, acc)
+            out += [v / args.x_ref[i], acc / args.v_ref[i]]
+        force = p.A * z + p.m * yddot
+        out.append(force * ydot / args.work_scale)
+        return jnp.stack(out)
+
+    def outputs(self, t, s, args):
+        p = args.p
+        y, ydot, yddot = args.drive(t)
+        z, qo, qv, xs, vs = self._flows(s, args)
+        out = dict(t=t, y=y, ydot=ydot, force=p.A * z + p.m * yddot, z=z, x=xs[0], xdot=vs[0],
+                   q_orifice=qo, q_valve=qv, work=s[-1] * args.work_scale)
+        if self.separate_valves:
+            out.update(x_rebound=xs[1], xdot_rebound=vs[1])
+        return out
+
+
+class ScaledDrive(eqx.Module):
+    """A physical input seen in dimensionless time: Y(τ) = y(Tτ)/ν, Y′ = T·ẏ/ν, Y″ = T²·ÿ/ν."""
+
+    drive: eqx.Module
+    T: object
+    nu: object
+
+    def __call__(self, tau):
+        y, yd, ydd = self.drive(self.T * tau)
+        return y / self.nu, self.T * yd / self.nu, self.T**2 * ydd / self.nu
+
+
+class DimensionlessArgs(eqx.Module):
+    g: DimensionlessParams
+    drive: ScaledDrive
+
+
+class DimensionlessFullModel(eqx.Module):
+    """M7 in the dimensionless form of eq 39/40 (time τ, columns tau,Y,dY,G,Z,H,dH)."""
+
+    name = "full-dimensionless"
+    n_state = 4
+    seats = ((1, 2),)
+    columns = ("tau", "Y", "dY", "G", "Z", "H", "dH")
+
+    def make_args(self, g: DimensionlessParams, drive):
+        return DimensionlessArgs(g=g, drive=ScaledDrive(drive, g.T, g.nu))
+
+    def initial_state(self, args):
+        return jnp.zeros(4)
+
+    @staticmethod
+    def _unpack(s, g):
+        rc2 = jnp.sqrt(g.c2)
+        return s[0], s[1] / g.c2, s[2] / rc2
+
+    def rhs(self, tau, s, args):
+        g = args.g
+        _, dY, _ = args.drive(tau)
+        Z, H, dH = self._unpack(s, g)
+        Hp = jnp.maximum(H, 0.0)
+        sgn = jnp.sign(Z)
+        valve = g.c4 * (g.c5 * Hp / (1.0 + g.c5 * Hp)) * Hp * sgn * safe_sqrt_abs(Z)
+        dZ = dY - sgn * (jnp.sqrt(1.0 + jnp.abs(Z)) - 1.0) - valve
+        ddH = seat_acceleration(H, dH, jnp.abs(Z) - g.c1 * dH - g.c2 * H - g.c3)
+        return jnp.stack([dZ, dH * g.c2, ddH * jnp.sqrt(g.c2), Z * dY])
+
+    def outputs(self, tau, s, args):
+        Y, dY, _ = args.drive(tau)
+        Z, H, dH = self._unpack(s, args.g)
+        return dict(tau=tau, Y=Y, dY=dY, G=Z, Z=Z, H=H, dH=dH, work=s[-1])

@@ -1,0 +1,145 @@
+"""Displacement inputs y(t) with velocity ẏ and acceleration ÿ (SI: m, m/s, m/s²).
+
+Every input is an `eqx.Module` whose call `drive(t) -> (y, ydot, yddot)` is a pure JAX function,
+so inputs travel in the `args` of a right-hand side and can be vmapped or differentiated.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import equinox as eqx
+import jax.numpy as jnp
+import numpy as np
+
+
+class Drive(eqx.Module):
+    """Base class of displacement inputs."""
+
+    def __call__(self, t):  # pragma: no cover - interface
+        raise NotImplementedError
+
+    @property
+    def period(self) -> float:
+        """Fundamental period [s] (the span of the data for sampled inputs)."""
+        raise NotImplementedError
+
+
+class Harmonic(Drive):
+    """y(t) = Σₙ aₙ cos(nωt) + bₙ sin(nωt), n = 1…N.
+
+    **Fields:** `a`, `b` amplitudes [m], shape `[N]`; `omega` fundamental [rad/s].
+    """
+
+    a: Any
+    b: Any
+    omega: Any
+
+    def __call__(self, t):
+        n = jnp.arange(1, jnp.shape(self.a)[0] + 1, dtype=jnp.result_type(float))
+        w = n * self.omega
+        c, s = jnp.cos(w * t), jnp.sin(w * t)
+        y = jnp.sum(self.a * c + self.b * s)
+        ydot = jnp.sum(w * (-self.a * s + self.b * c))
+        yddot = jnp.sum(-(w**2) * (self.a * c + self.b * s))
+        return y, ydot, yddot
+
+    @property
+    def period(self):
+        return 2.0 * np.pi / float(self.omega)
+
+
+def sine(amplitude: float, omega: float) -> Harmonic:
+    """y = amplitude·sin(ωt) [m]."""
+    if not (np.isfinite(amplitude) and amplitude > 0):
+        raise ValueError(f"sine amplitude {amplitude!r} is invalid: must be a finite number > 0 (m)")
+    if not (np.isfinite(omega) and omega > 0):
+        raise ValueError(f"sine omega {omega!r} is invalid: must be a finite number > 0 (rad/s)")
+    return Harmonic(a=jnp.zeros(1), b=jnp.array([float(amplitude)]), omega=float(omega))
+
+
+# Eq 41, millimetres, fundamental 30 rad/s.
+EQ41_COS_MM = (2.5, 0.25, 0.9, 0.4, 0.05)
+EQ41_SIN_MM = (4.0, 5.0, -0.3, 0.2, -0.3)
+EQ41_OMEGA = 30.0
+
+
+def eq41(scale: float = 1.0) -> Harmonic:
+    """The paper's multi-harmonic input (eq 41), converted from mm to m, times `scale`."""
+    return Harmonic(a=jnp.array(EQ41_COS_MM) * 1e-3 * scale,
+                    b=jnp.array(EQ41_SIN_MM) * 1e-3 * scale, omega=EQ41_OMEGA)
+
+
+class Sampled(Drive):
+    """Test-rig data interpolated by a C² cubic spline (irregular spacing allowed).
+
+    Outside the data the end polynomials are extrapolated; simulate within `[t[0], t[-1]]`.
+    **Fields:** `t` knots [s], shape `[n]`; `coef` spline coefficients, shape `[4, n-1]`
+    (highest power first, in local time t − tᵢ).
+    """
+
+    t: Any
+    coef: Any
+
+    @staticmethod
+    def from_samples(t, y) -> "Sampled":
+        from scipy.interpolate import CubicSpline
+
+        t = np.asarray(t, dtype=float)
+        y = np.asarray(y, dtype=float)
+        if t.ndim != 1 or y.shape != t.shape:
+            raise ValueError("input samples must be two 1-D columns t, y of equal length")
+        if t.size < 4:
+            raise ValueError(f"input has {t.size} samples: at least 4 are needed")
+        if not (np.all(np.isfinite(t)) and np.all(np.isfinite(y))):
+            raise ValueError("input samples contain NaN or inf: all t, y must be finite")
+        if np.any(np.diff(t) <= 0):
+            i = int(np.argmax(np.diff(t) <= 0)) + 1
+            raise ValueError(f"input times must increase strictly: t[{i}]={t[i]!r} <= t[{i-1}]={t[i-1]!r}")
+        cs = CubicSpline(t, y, bc_type="not-a-knot")
+        return Sampled(t=jnp.asarray(t), coef=jnp.asarray(cs.c))
+
+    def __call__(self, t):
+        i = jnp.clip(jnp.searchsorted(self.t, t, side="right") - 1, 0, self.t.shape[0] - 2)
+        s = t - self.t[i]
+        c3, c2, c1, c0 = self.coef[0, i], self.coef[1, i], self.coef[2, i], self.coef[3, i]
+        y = ((c3 * s + c2) * s + c1) * s + c0
+        ydot = (3.0 * c3 * s + 2.0 * c2) * s + c1
+        yddot = 6.0 * c3 * s + 2.0 * c2
+        return y, ydot, yddot
+
+    @property
+    def period(self):
+        return float(self.t[-1] - self.t[0])
+
+
+def read_csv(path: str) -> Sampled:
+    """Read a `t,y` CSV (header row, seconds and metres) into a `Sampled` input."""
+    try:
+        data = np.genfromtxt(path, delimiter=",", names=True, dtype=float)
+    except OSError as e:
+        raise ValueError(f"cannot read input CSV {path!r}: {e}") from None
+    except ValueError as e:
+        raise ValueError(f"input CSV {path!r} is malformed: {e}") from None
+    names = data.dtype.names or ()
+    if "t" not in names or "y" not in names:
+        raise ValueError(f"input CSV {path!r} must have a header with columns t,y (found {names})")
+    return Sampled.from_samples(np.atleast_1d(data["t"]), np.atleast_1d(data["y"]))
+
+
+def parse_input(spec: str) -> Drive:
+    """`eq41`, `sine:AMPLITUDE_M:OMEGA_RAD_S` or `csv:PATH` (INTERFACE.md)."""
+    if spec == "eq41":
+        return eq41()
+    if spec.startswith("sine:"):
+        parts = spec.split(":")
+        if len(parts) != 3:
+            raise ValueError(f"input {spec!r} is malformed: use sine:AMPLITUDE_M:OMEGA_RAD_S")
+        try:
+            amp, om = float(parts[1]), float(parts[2])
+        except ValueError:
+            raise ValueError(f"input {spec!r} is malformed: amplitude and omega must be numbers") from None
+        return sine(amp, om)
+    if spec.startswith("csv:"):
+        return read_csv(spec[4:])
+    raise ValueError(f"unknown input {spec!r}: allowed are eq41, sine:AMPLITUDE_M:OMEGA_RAD_S, csv:PATH")

@@ -1,0 +1,292 @@
+"""Physical parameters of the damper (MODELS.md §1), as immutable pytrees.
+
+Every field is SI. Defaults are the reconstructed Table 1 reference set (MODELS.md §4).
+Parameters are validated when they are built from concrete numbers; inside `jit`, `vmap`
+or `grad` the same class carries tracers and is not re-validated.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Any, Mapping, Optional
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+# Allowed ranges: "pos" > 0, "nonneg" >= 0, "angle" in (0, pi/2].
+_VALVE_RULES = {
+    "m_v": "pos",
+    "delta": "nonneg",
+    "k": "pos",
+    "x_pre": "nonneg",
+    "A_v": "pos",
+    "d_v": "pos",
+    "alpha": "angle",
+    "C_v": "pos",
+    "gamma": "pos",
+}
+
+_RULES = {
+    "eta": "pos",
+    "rho": "pos",
+    "beta": "pos",
+    "zeta": "pos",
+    "V": "pos",
+    "A": "pos",
+    "m": "nonneg",
+    "f_c": "nonneg",
+    "d": "pos",
+    "l": "pos",
+    "c_h": "nonneg",
+    "d_b": "pos",
+    "l_b": "pos",
+    "f_crit": "pos",
+    "backlash": "nonneg",
+    "d_reb": "pos",
+    "l_reb": "pos",
+    **_VALVE_RULES,
+}
+
+_ALLOWED_TEXT = {
+    "pos": "a finite number > 0",
+    "nonneg": "a finite number >= 0",
+    "angle": "an angle in (0, pi/2] rad",
+}
+
+
+def _is_concrete(x) -> bool:
+    return not isinstance(x, jax.core.Tracer)
+
+
+def check_value(name: str, value, rule: str) -> None:
+    """Raise `ValueError` naming `name` if a concrete `value` breaks `rule`."""
+    if value is None or not _is_concrete(value):
+        return
+    arr = np.asarray(value, dtype=float)
+    ok = np.isfinite(arr)
+    if rule == "pos":
+        ok &= arr > 0
+    elif rule == "nonneg":
+        ok &= arr >= 0
+    elif rule == "angle":
+        ok &= (arr > 0) & (arr <= math.pi / 2 + 1e-12)
+    if not np.all(ok):
+        bad = arr[~ok] if arr.ndim else arr
+        raise ValueError(f"parameter {name}={float(np.ravel(bad)[0])!r} is invalid: must be {_ALLOWED_TEXT[rule]}")
+
+
+class ValveParams(eqx.Module):
+    """One spring-loaded blow-off valve (section 4.2, eq 14 and 22).
+
+    **Fields** (SI): `m_v` effective mass [kg], `delta` damping [N·s/m], `k` spring stiffness
+    [N/m], `x_pre` precompression X_c [m], `A_v` area the pressure acts on [m²], `d_v` valve
+    diameter [m], `alpha` half angle [rad], `C_v` discharge coefficient [–], `gamma` opening
+    shape constant [1/m].
+    """
+
+    m_v: Any = 0.01
+    delta: Any = 50.0
+    k: Any = 2.0e5
+    x_pre: Any = 1.0e-3
+    A_v: Any = 7.9e-5
+    d_v: Any = 0.0136
+    alpha: Any = math.pi / 4
+    C_v: Any = 0.7
+    gamma: Any = 4.0e7
+
+    def __check_init__(self):
+        for name, rule in _VALVE_RULES.items():
+            check_value(name, getattr(self, name), rule)
+
+    def flow_coefficient(self, x):
+        """R(X) of the Hayashi valve law (eq 14), without the sqrt(2/ρ) factor.
+
+        Guarded so that X <= 0 (valve on its seat) gives exactly 0 with finite gradients.
+        """
+        xp = jnp.maximum(x, 0.0)
+        gx = self.gamma * xp
+        return self.C_v * (gx / (1.0 + gx)) * xp * jnp.pi * self.d_v * jnp.sin(self.alpha)
+
+    @property
+    def opening_force(self):
+        """Spring preload k·X_c [N]: the valve lifts once A_v·|ΔP| exceeds it."""
+        return self.k * self.x_pre
+
+
+VALVE_FIELDS = tuple(f.name for f in dataclasses.fields(ValveParams))
+
+
+class Params(eqx.Module):
+    """Physical parameters of the damper (MODELS.md §1). All SI; defaults = reference set §4.
+
+    **Fields** — oil: `eta` [Pa·s], `rho` [kg/m³], `beta` compressibility [1/Pa];
+    chambers: `zeta` size ratio V₁/V₂ [–], `V` mean volume of chamber 1 [m³];
+    piston: `A` area [m²], `m` mass [kg], `f_c` Coulomb friction [N], `backlash` half play [m];
+    orifice: `d` diameter [m], `l` length [m], `c_h` exit head-loss coefficient [–];
+    optional rebound orifice `d_reb`, `l_reb` [m] (None = same as `d`, `l`; figure 11);
+    bypass of the section 3 models: `d_b`, `l_b` [m], `f_crit` [N] (None = derived from the valve,
+    A·k·X_c/A_v); valve: the `ValveParams` fields, flat (`m_v`, `delta`, `k`, …), and an optional
+    separate rebound valve `rebound` (None = one symmetric valve driven by |z|, as the paper).
+    """
+
+    eta: Any = 0.016
+    rho: Any = 870.0
+    beta: Any = 1.9e-9
+    zeta: Any = 1.0
+    V: Any = 3.9e-4
+    A: Any = 4.0e-3
+    m: Any = 0.0
+    f_c: Any = 0.0
+    d: Any = 5.0e-4
+    l: Any = 0.017
+    c_h: Any = 0.5
+    d_reb: Optional[Any] = None
+    l_reb: Optional[Any] = None
+    d_b: Any = 2.0e-3
+    l_b: Any = 0.017
+    f_crit: Optional[Any] = None
+    backlash: Any = 0.0
+    m_v: Any = 0.01
+    delta: Any = 50.0
+    k: Any = 2.0e5
+    x_pre: Any = 1.0e-3
+    A_v: Any = 7.9e-5
+    d_v: Any = 0.0136
+    alpha: Any = math.pi / 4
+    C_v: Any = 0.7
+    gamma: Any = 4.0e7
+    rebound: Optional[ValveParams] = None
+
+    def __check_init__(self):
+        for name, rule in _RULES.items():
+            check_value(name, getattr(self, name), rule)
+
+    # ---- valves -------------------------------------------------------------------------
+    @property
+    def valve(self) -> ValveParams:
+        """The compression (or, without `rebound`, the symmetric) valve."""
+        return ValveParams(**{n: getattr(self, n) for n in VALVE_FIELDS})
+
+    @property
+    def rebound_valve(self) -> ValveParams:
+        """The valve that opens for z < 0: `rebound` if given, else the symmetric valve."""
+        return self.rebound if self.rebound is not None else self.valve
+
+    # ---- orifice coefficients (eq 16, 17) -----------------------------------------------
+    def orifice_D(self, rebound: bool = False):
+        """(D1, D2) of the main orifice: ΔP = D1 Q + D2 Q|Q| (eq 15–17)."""
+        d = self.d if not rebound or self.d_reb is None else self.d_reb
+        l = self.l if not rebound or self.l_reb is None else self.l_reb
+        return laminar_D1(self.eta, l, d), head_loss_D2(self.c_h, self.rho, d)
+
+    @property
+    def D1(self):
+        return laminar_D1(self.eta, self.l, self.d)
+
+    @property
+    def D2(self):
+        return head_loss_D2(self.c_h, self.rho, self.d)
+
+    @property
+    def d1(self):
+        """Linear orifice force coefficient A²·D1 = 8πηl(A/A_o)² [N·s/m] (eq 7)."""
+        return self.A**2 * self.D1
+
+    @property
+    def d2(self):
+        """Quadratic orifice force coefficient A³·D2 = ½cρ(A/A_o)²A [N·s²/m²] (eq 7)."""
+        return self.A**3 * self.D2
+
+    @property
+    def d3(self):
+        """Coulomb friction coefficient [N] (eq 7)."""
+        return self.f_c
+
+    @property
+    def d1_bypass(self):
+        """Laminar bypass coefficient 8πη l_b (A/A_b)² [N·s/m] (eq 10)."""
+        return self.A**2 * laminar_D1(self.eta, self.l_b, self.d_b)
+
+    @property
+    def d2_bypass(self):
+        """Head-loss bypass coefficient ½cρ(A/A_b)²A [N·s²/m²] (section 3.2)."""
+        return self.A**3 * head_loss_D2(self.c_h, self.rho, self.d_b)
+
+    @property
+    def critical_force(self):
+        """F_crit [N]: `f_crit`, or A·k·X_c/A_v from the valve when `f_crit` is None."""
+        if self.f_crit is not None:
+            return self.f_crit
+        return self.A * self.k * self.x_pre / self.A_v
+
+    def replace(self, **changes) -> "Params":
+        """A copy with fields changed; accepts flat rebound-valve names `reb_k`, `reb_x_pre`, …"""
+        return replace_params(self, changes)
+
+
+PARAM_FIELDS = tuple(f.name for f in dataclasses.fields(Params) if f.name != "rebound")
+REBOUND_FIELDS = tuple("reb_" + n for n in VALVE_FIELDS)
+ALL_NAMES = PARAM_FIELDS + REBOUND_FIELDS
+
+
+def laminar_D1(eta, l, d):
+    """Laminar (Hagen–Poiseuille) coefficient D1 = 128ηl/(πd⁴) [Pa·s/m³] (eq 16)."""
+    return 128.0 * eta * l / (jnp.pi * d**4)
+
+
+def head_loss_D2(c_h, rho, d):
+    """Exit head-loss coefficient D2 = cρ/(2A_o²), A_o = πd²/4 [Pa·s²/m⁶] (eq 17)."""
+    area = jnp.pi * d**2 / 4.0
+    return c_h * rho / (2.0 * area**2)
+
+
+def replace_params(p: Params, changes: Mapping[str, Any]) -> Params:
+    """Return `p` with `changes` applied, validating names and values.
+
+    Names are those of MODELS.md §1; `reb_<valve field>` sets a field of a separate rebound
+    valve (created from the compression valve's values on first use).
+    """
+    direct, reb = {}, {}
+    for name, value in changes.items():
+        if name in PARAM_FIELDS:
+            direct[name] = value
+        elif name in REBOUND_FIELDS:
+            reb[name[4:]] = value
+        else:
+            raise ValueError(
+                f"unknown parameter {name!r}: allowed names are {', '.join(ALL_NAMES)}"
+            )
+    kwargs = {f.name: getattr(p, f.name) for f in dataclasses.fields(Params)}
+    kwargs.update(direct)
+    if reb:
+        base = p.rebound if p.rebound is not None else p.valve
+        vk = {n: getattr(base, n) for n in VALVE_FIELDS}
+        vk.update(reb)
+        kwargs["rebound"] = ValveParams(**vk)
+    return Params(**kwargs)
+
+
+def params_from_mapping(values: Mapping[str, Any], base: Optional[Params] = None) -> Params:
+    """Build `Params` from a flat `name = value` mapping (a TOML table, `--set` pairs)."""
+    clean = {}
+    for name, value in values.items():
+        if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
+            raise ValueError(f"parameter {name}={value!r} is invalid: must be a number")
+        clean[name] = float(value)
+    return replace_params(base if base is not None else Params(), clean)
+
+
+def params_as_dict(p: Params) -> dict:
+    """Flat dict of the concrete parameter values (None fields omitted)."""
+    out = {}
+    for n in PARAM_FIELDS:
+        v = getattr(p, n)
+        if v is not None:
+            out[n] = float(np.asarray(v))
+    if p.rebound is not None:
+        for n in VALVE_FIELDS:
+            out["reb_" + n] = float(np.asarray(getattr(p.rebound, n)))
+    return out

@@ -1,0 +1,93 @@
+"""M5: quasi-static valve flow split with valve dynamics, incompressible oil (section 4.2).
+
+State `[X̂, V̂, W]` (valve travel and speed scaled as in `_full.py`, work in f·ν). At each
+instant the flow A·ẏ splits between orifice and valve with equal pressure drop (eq 11, 13, 15,
+18); the split is the root of eq 19, a·Q_v² + b·Q_v − c = 0, taken in the form
+Q_v = 2c/(b + sqrt(b² + 4ac)) that stays finite as R → 0 and a → 0. Divided through by R this
+is Q_v = 2R·c'/(R·b' + sqrt(R²b'² + 4a·c')) with b = R²b', c = R²c', exact on the seat (R = 0).
+The valve obeys eq 21/22, m_v·Ẍ + δẊ + k(X + X_c) = A_v·ΔP_v, ΔP_v = ΔP − B1·Q_v − B2·Q_v²;
+the force is F = A·ΔP (eq 15 times A).
+"""
+
+from __future__ import annotations
+
+import equinox as eqx
+import jax.numpy as jnp
+
+from ._flow import orifice_pressure, valve_R
+from ._groups import scales
+from ._params import Params, head_loss_D2, laminar_D1
+from ._seat import seat_acceleration
+
+
+def valve_flow_split(q, R, D1, D2, B1, B2):
+    """Q_v [m³/s] for total flow `q` = A·ẏ and valve coefficient `R` (eq 19, mirrored for q < 0).
+
+    Returns the valve flow with the sign of q; 0 when the valve is shut (R = 0) or q = 0.
+    """
+    qa = jnp.abs(q)
+    a = 1.0 - R * R * (D2 - B2)
+    bp = D1 + 2.0 * D2 * qa + B1
+    cp = D1 * qa + D2 * qa * qa
+    disc = jnp.maximum(R * R * bp * bp + 4.0 * a * cp, 0.0)
+    den = R * bp + jnp.sqrt(jnp.where(disc > 0, disc, 1.0))
+    ok = (disc > 0) & (den > 0)
+    qv = jnp.where(ok, 2.0 * R * cp / jnp.where(ok, den, 1.0), 0.0)
+    return jnp.sign(q) * jnp.minimum(qv, qa)
+
+
+class ValveFlowArgs(eqx.Module):
+    p: Params
+    drive: eqx.Module
+    D1: object
+    D2: object
+    B1: object
+    B2: object
+    x_ref: object
+    v_ref: object
+    work_scale: object
+
+
+class ValveFlowModel(eqx.Module):
+    """M5 (eq 13–22) as an ODE model for `simulate`."""
+
+    name = "valve-flow"
+    n_state = 3
+    seats = ((0, 1),)
+    columns = ("t", "y", "ydot", "force", "z", "x", "xdot", "q_orifice", "q_valve")
+
+    def make_args(self, p: Params, drive):
+        s = scales(p)
+        x_ref = p.A_v * s.xi / p.k
+        return ValveFlowArgs(p=p, drive=drive, D1=p.D1, D2=p.D2,
+                             B1=laminar_D1(p.eta, p.l_b, p.d_b), B2=head_loss_D2(p.c_h, p.rho, p.d_b),
+                             x_ref=x_ref, v_ref=x_ref * jnp.sqrt(p.k / p.m_v),
+                             work_scale=s.f * s.nu)
+
+    def initial_state(self, args):
+        return jnp.zeros(3)
+
+    def _split(self, t, s, args):
+        p = args.p
+        _, ydot, _ = args.drive(t)
+        x, v = args.x_ref * s[0], args.v_ref * s[1]
+        q = p.A * ydot
+        R = valve_R(p.valve, x, p.rho)
+        qv = valve_flow_split(q, R, args.D1, args.D2, args.B1, args.B2)
+        qo = q - qv
+        dp = orifice_pressure(qo, args.D1, args.D2)
+        dpv = dp - args.B1 * qv - args.B2 * qv * jnp.abs(qv)
+        return ydot, x, v, qo, qv, dp, dpv
+
+    def rhs(self, t, s, args):
+        p = args.p
+        ydot, x, v, qo, qv, dp, dpv = self._split(t, s, args)
+        acc = (p.A_v * jnp.abs(dpv) - p.delta * v - p.k * (x + p.x_pre)) / p.m_v
+        acc = seat_acceleration(x, v, acc)
+        return jnp.stack([v / args.x_ref, acc / args.v_ref, p.A * dp * ydot / args.work_scale])
+
+    def outputs(self, t, s, args):
+        y, ydot, _ = args.drive(t)
+        _, x, v, qo, qv, dp, _ = self._split(t, s, args)
+        return dict(t=t, y=y, ydot=ydot, force=args.p.A * dp, z=dp, x=x, xdot=v, q_orifice=qo,
+                    q_valve=qv, work=s[-1] * args.work_scale)

@@ -1,0 +1,108 @@
+"""`jaxdamper simulate`: one run of one model (INTERFACE.md)."""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+
+from .._groups import DimensionlessParams, dimensionless
+from .._inputs import parse_input
+from .._solve import DEFAULT_ATOL, DEFAULT_RTOL, MODELS, simulate, simulate_dimensionless
+from ._common import UsageError, add_param_options, params_from_args, parse_set_pairs, print_json
+
+GROUP_SET_NAMES = ("c1", "c2", "c3", "c4", "c5", "T", "nu", "xi", "f", "h")
+
+
+def add_parser(sub):
+    p = sub.add_parser("simulate", help="simulate one damper over an input")
+    p.add_argument("--model", default="full", choices=MODELS)
+    p.add_argument("--input", default="eq41",
+                   help="eq41 | sine:AMPLITUDE_M:OMEGA_RAD_S | csv:PATH (columns t,y; s and m)")
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--t-end", type=float, metavar="SECONDS")
+    g.add_argument("--periods", type=float, metavar="N")
+    p.add_argument("--n-save", type=int, default=2001, metavar="N")
+    p.add_argument("--rtol", type=float, default=DEFAULT_RTOL)
+    p.add_argument("--atol", type=float, default=DEFAULT_ATOL)
+    p.add_argument("--max-steps", type=int, default=200_000)
+    p.add_argument("--solver", choices=("tsit5", "kvaerno5"), default="tsit5")
+    p.add_argument("--plot", metavar="PATH.png")
+    p.add_argument("--out", metavar="PATH.csv")
+    p.add_argument("--dimensionless", action="store_true",
+                   help="run eq 39/40 on --set c1=… c5=… T=… nu=…")
+    p.add_argument("--json", action="store_true", help="print a JSON summary on stdout")
+    add_param_options(p)
+    p.set_defaults(func=run)
+
+
+def _solver(name):
+    import diffrax
+
+    return diffrax.Kvaerno5() if name == "kvaerno5" else diffrax.Tsit5()
+
+
+def _groups_from_args(args) -> DimensionlessParams:
+    pairs = parse_set_pairs(args.set)
+    bad = [k for k in pairs if k not in GROUP_SET_NAMES]
+    if bad:
+        raise UsageError(f"--dimensionless: unknown group {bad[0]!r}: allowed are "
+                         f"{', '.join(GROUP_SET_NAMES)}")
+    base = dimensionless(params_from_args(argparse_ns_without_set(args)))
+    values = {n: getattr(base, n) for n in GROUP_SET_NAMES}
+    values.update(pairs)
+    return DimensionlessParams(**values)
+
+
+def argparse_ns_without_set(args):
+    import argparse
+
+    ns = argparse.Namespace(**vars(args))
+    ns.set = []
+    return ns
+
+
+def run(args) -> int:
+    if args.out and not args.out.endswith(".csv"):
+        raise UsageError(f"--out {args.out!r}: must be a .csv path")
+    if args.plot and not args.plot.endswith(".png"):
+        raise UsageError(f"--plot {args.plot!r}: must be a .png path")
+    for path in (args.out, args.plot):
+        if path:
+            parent = os.path.dirname(os.path.abspath(path))
+            if not os.path.isdir(parent):
+                raise UsageError(f"output directory {parent!r} does not exist")
+    drive = parse_input(args.input)
+    solver = _solver(args.solver)
+    if args.dimensionless:
+        if args.model != "full":
+            raise UsageError("--dimensionless runs the full model only (eq 39/40)")
+        g = _groups_from_args(args)
+        tau_end = None if args.t_end is None else args.t_end / float(g.T)
+        traj = simulate_dimensionless(g, drive, tau_end=tau_end, periods=args.periods,
+                                      n_save=args.n_save, solver=solver, rtol=args.rtol,
+                                      atol=args.atol, max_steps=args.max_steps)
+    else:
+        params = params_from_args(args)
+        traj = simulate(params, drive, model=args.model, t_end=args.t_end, periods=args.periods,
+                        n_save=args.n_save, solver=solver, rtol=args.rtol, atol=args.atol,
+                        max_steps=args.max_steps)
+    if traj.status != 0:
+        raise UsageError(f"the solver failed (diffrax result code {traj.status}) after "
+                         f"{traj.n_steps} steps: raise --max-steps, loosen --rtol/--atol or try "
+                         f"--solver kvaerno5")
+    if args.out:
+        traj.to_csv(args.out)
+    if args.plot:
+        from .._plots import four_panels
+
+        four_panels(traj, args.plot, title=f"jaxdamper simulate --model {traj.model}")
+    force = traj["G"] if args.dimensionless else traj["force"]
+    summary = dict(model=traj.model, n_save=len(force), n_steps=traj.n_steps,
+                   n_rejected=traj.n_rejected, status=traj.status,
+                   force_max=float(np.max(force)), force_min=float(np.min(force)))
+    if args.json:
+        print_json(summary)
+    elif not args.out:
+        print(" ".join(f"{k}={v}" for k, v in summary.items()))
+    return 0
