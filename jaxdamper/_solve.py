@@ -54,8 +54,9 @@ def default_solver(stiff: bool = False) -> diffrax.AbstractSolver:
 
 @eqx.filter_jit
 def solve_ode(model, args, ts, solver, rtol, atol, max_steps: int = DEFAULT_MAX_STEPS,
-              adjoint: Optional[diffrax.AbstractAdjoint] = None):
-    """Integrate `model` with `args` and save at `ts` (shape `[n]`, increasing).
+              adjoint: Optional[diffrax.AbstractAdjoint] = None, t0=None):
+    """Integrate `model` with `args` from `t0` (default `ts[0]`) and save at `ts` (shape `[n]`,
+    increasing, within [t0, ts[-1]]).
 
     **Returns:** `(states [n, n_state], outputs dict of [n] arrays, stats dict)` where stats
     has `n_steps` (accepted), `n_rejected` and `result` (0 = success, else diffrax's code).
@@ -65,7 +66,7 @@ def solve_ode(model, args, ts, solver, rtol, atol, max_steps: int = DEFAULT_MAX_
     controller = diffrax.PIDController(rtol=rtol, atol=atol)
     adjoint = adjoint if adjoint is not None else diffrax.RecursiveCheckpointAdjoint()
     sol = diffrax.diffeqsolve(
-        diffrax.ODETerm(model.rhs), solver, t0=ts[0], t1=ts[-1], dt0=None,
+        diffrax.ODETerm(model.rhs), solver, t0=ts[0] if t0 is None else t0, t1=ts[-1], dt0=None,
         y0=model.initial_state(args), args=args, saveat=diffrax.SaveAt(ts=ts),
         stepsize_controller=controller, max_steps=max_steps, throw=False, adjoint=adjoint,
     )
