@@ -50,6 +50,10 @@ class SeatedSolver(diffrax.AbstractAdaptiveSolver, diffrax.AbstractWrappedSolver
     solver: diffrax.AbstractSolver
     seats: tuple = eqx.field(static=True)
     overshoot_weight: float = eqx.field(static=True, default=1.0)
+    # diffrax's ForwardMode/DirectAdjoint set `scan_kind` on Runge–Kutta solvers (they cannot
+    # jvp through the default checkpointed stage scan); they find this wrapper is one, so it
+    # carries the field and `step` passes it on to the wrapped solver.
+    scan_kind: Any = None
 
     @property
     def term_structure(self):
@@ -86,8 +90,14 @@ class SeatedSolver(diffrax.AbstractAdaptiveSolver, diffrax.AbstractWrappedSolver
     def func(self, terms, t0, y0, args):
         return self.solver.func(terms, t0, y0, args)
 
+    def _inner(self):
+        if self.scan_kind is None or not hasattr(self.solver, "scan_kind"):
+            return self.solver
+        return eqx.tree_at(lambda s: s.scan_kind, self.solver, self.scan_kind,
+                           is_leaf=lambda x: x is None)
+
     def step(self, terms, t0, t1, y0, args, solver_state, made_jump):
-        y1, y_error, dense_info, solver_state, result = self.solver.step(
+        y1, y_error, dense_info, solver_state, result = self._inner().step(
             terms, t0, t1, y0, args, solver_state, made_jump
         )
         landed = jnp.zeros((), dtype=bool)

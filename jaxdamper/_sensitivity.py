@@ -1,0 +1,387 @@
+"""Derivatives of the period metrics with respect to physical parameters, through the solve.
+
+The metrics are those of `_metrics.period_metrics` (energy per cycle W = ∮F dy, MODELS.md §5,
+peak forces, valve travel) of an ODE model (M5–M7, eq 13–37) over an input. Derivatives are
+taken through the diffrax solve ("discretise then differentiate"):
+
+* **forward mode** (default): `jax.jacfwd` with `diffrax.ForwardMode()`; one tangent solve
+  per parameter, the cheap choice for a handful of parameters.
+* **reverse mode**: `jax.grad` with `diffrax.RecursiveCheckpointAdjoint()` (checkpointed
+  backpropagation through the solver's steps); one backward pass per metric.
+
+Both return the absolute gradient ∂M/∂p (SI: metric unit per parameter unit) and the
+normalised (logarithmic) sensitivity ∂lnM/∂lnp = (p/M)·∂M/∂p, which is dimensionless and
+comparable across parameters (None where p = 0 or M = 0).
+
+**Where derivatives are not meaningful.**
+
+* `valve_open_fraction` and `valve_openings` are counts of samples/transitions: piecewise
+  constant in every parameter, their derivative is 0 almost everywhere and undefined at the
+  jumps. They are refused (`ValueError`) as the metric of a derivative.
+* The valve seat makes the solution Lipschitz but not smooth in the parameters: a metric has
+  a kink wherever a parameter change adds or removes a valve opening (blow-off onset, a chatter
+  bounce appearing). Automatic differentiation then returns the one-sided derivative of the
+  branch it is on, and in irregular chatter (many openings whose number changes under small
+  perturbations) the metric is rough on the scale of the perturbation and no derivative
+  describes it. The tool detects this with a **finite-difference consistency check**: it
+  re-solves at p·(1 ± h) for every parameter (h = `fd_step`, default 1e-3, in log space) and
+  reports `fd_error` = |AD − FD| per parameter, normalised by the largest |p·∂M/∂p| of the
+  metric, plus flags: `fd_mismatch` (an error above `fd_tol`, default 2e-2), `openings_change`
+  (valve_openings differs between p and p·(1 ± h): an event boundary lies within the step),
+  `solver_failed` (a nonzero diffrax status). `consistent` is True when there is no flag.
+  For reference, eq 41 gives 4 regular openings per period (two pressure peaks each way) at the
+  reference set; a sine gives 2; chatter gives many more.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Optional, Sequence
+
+import diffrax
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ._inputs import eq41
+from ._metrics import METRICS, UNITS, period_metrics
+from ._params import ALL_NAMES, PARAM_FIELDS, REBOUND_FIELDS, VALVE_FIELDS, Params
+from ._solve import DEFAULT_ATOL, DEFAULT_MAX_STEPS, DEFAULT_RTOL, ODE_MODELS, ode_model
+
+SMOOTH_METRICS = ("energy", "force_max", "force_min", "valve_travel_max")
+PIECEWISE_CONSTANT_METRICS = ("valve_open_fraction", "valve_openings")
+MODES = ("forward", "reverse")
+
+
+# ---- parameters as a traced vector --------------------------------------------------------
+
+def check_names(wrt: Sequence[str]) -> tuple:
+    """Validate a list of parameter names (MODELS.md §1 / `ALL_NAMES`); return it as a tuple."""
+    names = tuple(wrt)
+    if not names:
+        raise ValueError("no parameters given: name at least one of " + ", ".join(ALL_NAMES))
+    for n in names:
+        if n not in ALL_NAMES:
+            raise ValueError(f"unknown parameter {n!r}: allowed names are {', '.join(ALL_NAMES)}")
+    dup = [n for n in names if names.count(n) > 1]
+    if dup:
+        raise ValueError(f"parameter {dup[0]!r} is given twice: name each parameter once")
+    return names
+
+
+def check_metric(metric: str) -> str:
+    """Validate the metric of a derivative: smooth metrics only (see module docstring)."""
+    if metric in PIECEWISE_CONSTANT_METRICS:
+        raise ValueError(f"metric {metric!r} is piecewise constant in the parameters (a count), "
+                         f"its derivative is not meaningful: allowed are "
+                         f"{', '.join(SMOOTH_METRICS)}")
+    if metric not in SMOOTH_METRICS:
+        raise ValueError(f"unknown metric {metric!r}: allowed are {', '.join(SMOOTH_METRICS)}")
+    return metric
+
+
+def effective_value(p: Params, name: str) -> float:
+    """Current value of `name` in `p`, resolving optional fields to what the model uses
+    (`d_reb` → `d`, `l_reb` → `l`, `f_crit` → A·k·X_c/A_v, `reb_*` → the symmetric valve)."""
+    if name in REBOUND_FIELDS:
+        return float(getattr(p.rebound_valve, name[4:]))
+    v = getattr(p, name)
+    if v is None:
+        v = {"d_reb": p.d, "l_reb": p.l, "f_crit": p.critical_force}[name]
+    return float(np.asarray(v))
+
+
+def with_values(p: Params, names: tuple, values) -> Params:
+    """`p` with `names` set to the entries of `values` (shape `[n]`, may be traced)."""
+    return p.replace(**{n: values[i] for i, n in enumerate(names)})
+
+
+def as_arrays(p: Params) -> Params:
+    """Every numeric field of `p` as a float64 array leaf, so jit traces (not bakes) it."""
+    return jax.tree_util.tree_map(lambda v: jnp.asarray(v, dtype=float), p)
+
+
+def model_for(model: str, p: Params, names: Sequence[str] = ()):
+    """The ODE model object; separate valves when `p.rebound` is set or a `reb_*` is named."""
+    if model not in ODE_MODELS:
+        raise ValueError(f"model {model!r} has no ODE to differentiate: allowed are "
+                         f"{', '.join(ODE_MODELS)}")
+    sep = model == "full" and (p.rebound is not None or any(n in REBOUND_FIELDS for n in names))
+    return ode_model(model, separate_valves=sep)
+
+
+def _rebound_base(p: Params, names) -> Params:
+    # A named rebound-valve field needs a `rebound` valve to exist before tracing.
+    if any(n in REBOUND_FIELDS for n in names) and p.rebound is None:
+        return p.replace(**{"reb_" + VALVE_FIELDS[0]: getattr(p, VALVE_FIELDS[0])})
+    return p
+
+
+@dataclasses.dataclass(frozen=True)
+class SolveOptions:
+    """How each point is solved: `periods` of the input from rest (the last one is measured),
+    `n_per_period` samples of it, diffrax `solver` (None = Tsit5), tolerances, `max_steps`."""
+
+    periods: float = 2.0
+    n_per_period: int = 1000
+    solver: Optional[diffrax.AbstractSolver] = None
+    rtol: float = DEFAULT_RTOL
+    atol: float = DEFAULT_ATOL
+    max_steps: int = DEFAULT_MAX_STEPS
+
+
+def _metrics_at(model, base, names, v, drive, opts, adjoint, rtol, atol):
+    p = with_values(base, names, v)
+    return period_metrics(model, p, drive, periods=opts.periods, n_per_period=opts.n_per_period,
+                          solver=opts.solver, rtol=rtol, atol=atol, max_steps=opts.max_steps,
+                          adjoint=adjoint)
+
+
+def _tangent_solver(opts):
+    # ForwardMode needs a Runge–Kutta stage scan it can jvp through.
+    s = opts.solver if opts.solver is not None else diffrax.Tsit5()
+    if getattr(s, "scan_kind", "lax") is None:
+        s = eqx.tree_at(lambda x: x.scan_kind, s, "lax", is_leaf=lambda x: x is None)
+    return dataclasses.replace(opts, solver=s)
+
+
+def _value_and_grad_impl(model, base, names, values, drive, metric, mode, opts, rtol, atol):
+    """(metrics dict, ∂metric/∂values [n]) at one point."""
+    adjoint = diffrax.ForwardMode() if mode == "forward" else diffrax.RecursiveCheckpointAdjoint()
+
+    def f(v):
+        m = _metrics_at(model, base, names, v, drive, opts, adjoint, rtol, atol)
+        return m[metric], m
+
+    transform = jax.jacfwd if mode == "forward" else jax.grad
+    g, m = transform(f, has_aux=True)(values)
+    return m, g
+
+
+# `names`, `metric`, `mode`, `opts` (without tolerances) are static; values, base parameters,
+# input and tolerances are traced: a new point or tolerance does not recompile.
+_value_and_grad = eqx.filter_jit(_value_and_grad_impl)
+
+
+@eqx.filter_jit
+def _batch_value_and_grad(model, base, names, values, drive, metric, mode, opts, rtol, atol):
+    fn = lambda v: _value_and_grad_impl(model, base, names, v, drive, metric, mode, opts, rtol,
+                                        atol)
+    return jax.vmap(fn)(values)
+
+
+@eqx.filter_jit
+def _batch_metrics(model, base, names, values, drive, opts, rtol, atol):
+    """Metrics at a batch of points: `values` shape `[B, n]`, one vmapped solve."""
+    fn = lambda v: _metrics_at(model, base, names, v, drive, opts, None, rtol, atol)
+    return jax.vmap(fn)(values)
+
+
+def static_options(opts: "SolveOptions") -> "SolveOptions":
+    """The part of `opts` that is a compile-time constant (tolerances travel traced)."""
+    return dataclasses.replace(opts, rtol=None, atol=None)
+
+
+def batch_metrics(names, values, params: Optional[Params] = None, drive=None, *,
+                  model: str = "full", options: Optional[SolveOptions] = None,
+                  chunk: int = 64) -> dict:
+    """Period metrics at a batch of parameter points (one vmapped, jitted solve per chunk).
+
+    **Arguments:** `names` of the parameters set at each point; `values` shape `[B, n]` (SI);
+    `params` the base set (default reference); `chunk` points per vmapped call (the last chunk
+    is padded by repeating a point, so every call has the same shape and compiles once).
+
+    **Returns:** dict of numpy arrays of shape `[B]` (the keys of `period_metrics`).
+    """
+    names = check_names(names)
+    opts = options or SolveOptions()
+    base = as_arrays(_rebound_base(params if params is not None else Params(), names))
+    m = model_for(model, base, names)
+    drive = drive if drive is not None else eq41()
+    vals = np.asarray(values, dtype=float)
+    if vals.ndim != 2 or vals.shape[1] != len(names):
+        raise ValueError(f"values must have shape [B, {len(names)}], got {vals.shape}")
+    _check_points(names, vals)
+    out = {}
+    chunk = max(1, min(int(chunk), vals.shape[0]))
+    for start in range(0, vals.shape[0], chunk):
+        part = vals[start:start + chunk]
+        pad = chunk - part.shape[0]
+        if pad:
+            part = np.concatenate([part, np.repeat(part[-1:], pad, axis=0)])
+        res = _batch_metrics(m, base, names, jnp.asarray(part), drive, static_options(opts),
+                             jnp.asarray(opts.rtol), jnp.asarray(opts.atol))
+        for k, v in res.items():
+            out.setdefault(k, []).append(np.asarray(v)[:chunk - pad])
+    return {k: np.concatenate(v) for k, v in out.items()}
+
+
+def _check_points(names, vals):
+    from ._params import _RULES, check_value
+
+    for j, n in enumerate(names):
+        key = n[4:] if n in REBOUND_FIELDS else n
+        check_value(n, vals[:, j], _RULES.get(key, "pos"))
+
+
+# ---- public API ---------------------------------------------------------------------------
+
+@dataclasses.dataclass
+class Sensitivity:
+    """Result of `sensitivity`. **Attributes:** `metric`, `unit`, `value` (SI), `values` of the
+    parameters (SI), `gradient` ∂M/∂p (SI), `normalised` ∂lnM/∂lnp (None where p or M is 0),
+    `mode`, `metrics` (all metrics at the point), and the finite-difference check: `fd_gradient`
+    (∂M/∂p by central differences), `fd_error` (per parameter, see module docstring),
+    `fd_step`, `flags` (list of strings) and `consistent`."""
+
+    metric: str
+    unit: str
+    value: float
+    values: dict
+    gradient: dict
+    normalised: dict
+    mode: str
+    metrics: dict
+    fd_gradient: Optional[dict] = None
+    fd_error: Optional[dict] = None
+    fd_step: Optional[float] = None
+    flags: list = dataclasses.field(default_factory=list)
+
+    @property
+    def consistent(self) -> bool:
+        return not self.flags
+
+    def to_json(self) -> dict:
+        out = dict(metric=self.metric, unit=self.unit, value=self.value, gradient=self.gradient,
+                   normalised=self.normalised, mode=self.mode, values=self.values,
+                   valve_openings=self.metrics.get("valve_openings"),
+                   n_steps=self.metrics.get("n_steps"))
+        if self.fd_gradient is not None:
+            out["fd_check"] = dict(step=self.fd_step, gradient=self.fd_gradient,
+                                   error=self.fd_error)
+        out.update(flags=list(self.flags), consistent=self.consistent)
+        return out
+
+
+def _normalised(grad, values, value):
+    return [None if (v == 0 or value == 0) else float(g * v / value)
+            for g, v in zip(grad, values)]
+
+
+def sensitivity(metric: str = "energy", wrt: Sequence[str] = ("beta", "d", "delta", "k"),
+                params: Optional[Params] = None, drive=None, *, model: str = "full",
+                mode: str = "forward", options: Optional[SolveOptions] = None,
+                fd_check: bool = True, fd_step: float = 1e-3, fd_tol: float = 2e-2
+                ) -> Sensitivity:
+    """Derivative of one period metric with respect to physical parameters (see module doc).
+
+    **Arguments:**
+    - `metric`: one of `SMOOTH_METRICS` (energy [J], force_max, force_min [N],
+      valve_travel_max [m]).
+    - `wrt`: parameter names (`jaxdamper.ALL_NAMES`), SI.
+    - `params`: the point (default the reference set); `drive`: input (default eq 41).
+    - `model`: `full`, `compressible` or `valve-flow`.
+    - `mode`: `forward` (jacfwd + ForwardMode) or `reverse` (grad + RecursiveCheckpointAdjoint).
+    - `options`: `SolveOptions` (periods, samples, solver, tolerances).
+    - `fd_check`, `fd_step`, `fd_tol`: the finite-difference consistency check.
+
+    **Returns:** a `Sensitivity`.
+    """
+    metric = check_metric(metric)
+    names = check_names(wrt)
+    if mode not in MODES:
+        raise ValueError(f"unknown mode {mode!r}: allowed are {', '.join(MODES)}")
+    if not (np.isfinite(fd_step) and 0 < fd_step < 0.5):
+        raise ValueError(f"fd_step={fd_step!r} is invalid: must be a number in (0, 0.5)")
+    opts = options or SolveOptions()
+    p = _rebound_base(params if params is not None else Params(), names)
+    m = model_for(model, p, names)
+    drive = drive if drive is not None else eq41()
+    vals = np.array([effective_value(p, n) for n in names])
+    base = as_arrays(p)
+    copts = _tangent_solver(opts) if mode == "forward" else opts
+    res, g = _value_and_grad(m, base, names, jnp.asarray(vals), drive, metric, mode,
+                             static_options(copts),
+                             jnp.asarray(opts.rtol), jnp.asarray(opts.atol))
+    metrics = {k: float(v) for k, v in res.items()}
+    g = np.asarray(g, dtype=float)
+    value = metrics[metric]
+    out = Sensitivity(metric=metric, unit=UNITS[metric], value=value,
+                      values=dict(zip(names, map(float, vals))),
+                      gradient=dict(zip(names, map(float, g))),
+                      normalised=dict(zip(names, _normalised(g, vals, value))), mode=mode,
+                      metrics=metrics)
+    if metrics["status"] != 0:
+        out.flags.append("solver_failed")
+    if not np.all(np.isfinite(g)):
+        out.flags.append("nonfinite_gradient")
+    if fd_check:
+        _fd_check(out, m, base, names, vals, g, drive, opts, fd_step, fd_tol)
+    return out
+
+
+def _fd_check(out, model, base, names, vals, g, drive, opts, h, tol):
+    n = len(names)
+    idx = [i for i in range(n) if vals[i] != 0]
+    pts = []
+    for i in idx:
+        for sgn in (1.0, -1.0):
+            v = vals.copy()
+            v[i] = vals[i] * np.exp(sgn * h)
+            pts.append(v)
+    if not pts:
+        return
+    res = _batch_metrics(model, base, names, jnp.asarray(np.stack(pts)), drive,
+                         static_options(opts),
+                         jnp.asarray(opts.rtol), jnp.asarray(opts.atol))
+    mv = np.asarray(res[out.metric])
+    fd = {nm: None for nm in names}
+    log_ad = g * vals                                  # p·∂M/∂p = ∂M/∂lnp
+    log_fd = np.zeros(n)
+    for k, i in enumerate(idx):
+        log_fd[i] = (mv[2 * k] - mv[2 * k + 1]) / (2 * h)
+        fd[names[i]] = float(log_fd[i] / vals[i])
+    scale = max(np.max(np.abs(log_ad[idx])), np.max(np.abs(log_fd[idx])), 1e-300)
+    err = {nm: None for nm in names}
+    for i in idx:
+        err[names[i]] = float(abs(log_ad[i] - log_fd[i]) / scale)
+    out.fd_gradient, out.fd_error, out.fd_step = fd, err, h
+    if any(e > tol for e in err.values() if e is not None):
+        out.flags.append("fd_mismatch")
+    if np.any(np.asarray(res["valve_openings"]) != out.metrics["valve_openings"]):
+        out.flags.append("openings_change")
+    if np.any(np.asarray(res["status"]) != 0):
+        out.flags.append("solver_failed_fd")
+
+
+def sensitivity_batch(metric: str, wrt: Sequence[str], values, params: Optional[Params] = None,
+                      drive=None, *, model: str = "full", mode: str = "forward",
+                      options: Optional[SolveOptions] = None) -> tuple:
+    """Gradients at a batch of points in one vmapped, jitted call (no finite-difference check).
+
+    `values` shape `[B, n]` (SI) for the parameters `wrt`, the rest from `params`.
+    **Returns:** `(metrics dict of [B] arrays, gradient [B, n] = ∂metric/∂p)` as numpy arrays.
+    """
+    metric = check_metric(metric)
+    names = check_names(wrt)
+    if mode not in MODES:
+        raise ValueError(f"unknown mode {mode!r}: allowed are {', '.join(MODES)}")
+    opts = options or SolveOptions()
+    p = _rebound_base(params if params is not None else Params(), names)
+    m = model_for(model, p, names)
+    vals = np.asarray(values, dtype=float)
+    if vals.ndim != 2 or vals.shape[1] != len(names):
+        raise ValueError(f"values must have shape [B, {len(names)}], got {vals.shape}")
+    _check_points(names, vals)
+    copts = _tangent_solver(opts) if mode == "forward" else opts
+    res, g = _batch_value_and_grad(m, as_arrays(p), names, jnp.asarray(vals),
+                                   drive if drive is not None else eq41(), metric, mode,
+                                   static_options(copts),
+                                   jnp.asarray(opts.rtol), jnp.asarray(opts.atol))
+    return {k: np.asarray(v) for k, v in res.items()}, np.asarray(g)
+
+
+__all__ = ["METRICS", "SMOOTH_METRICS", "PIECEWISE_CONSTANT_METRICS", "SolveOptions",
+           "Sensitivity", "sensitivity", "sensitivity_batch", "batch_metrics", "check_names",
+           "check_metric", "effective_value", "PARAM_FIELDS"]

@@ -1,0 +1,214 @@
+"""Sweep storage: a zarr store written chunk by chunk, resumable, finalised into a labelled
+xarray dataset.
+
+Layout of `PATH.zarr` (zarr v3):
+
+* root attribute `jaxdamper_sweep`: the config (as `SweepConfig.to_dict`), its digest, the
+  chunk layout and whether the store is finalised;
+* `_chunks/<variable>`: one flat array per variable, points in compute order
+  (`config.order_index`), zarr chunk = sweep chunk, so every sweep chunk owns its own files
+  and chunks can be written by independent processes without locking;
+* `_chunks/done`: uint8 `[n_chunks]`, one zarr chunk per sweep chunk, set to 1 only after the
+  chunk's data is on disk. zarr's local store writes each file atomically (temp file +
+  rename), so a kill at any moment leaves a chunk either done or missing, never half-marked;
+* after `finalize`: the dataset variables at the root, one dimension per grid parameter
+  (coordinates = the grid values, `units` attributes), readable with `xarray.open_zarr(PATH)`.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import warnings
+
+import numpy as np
+
+ATTR = "jaxdamper_sweep"
+FORMAT = 1
+_INT_VARS = ("n_steps", "status")
+
+
+def _zarr():
+    import zarr
+
+    return zarr
+
+
+def _fill(var):
+    return -1 if var in _INT_VARS else np.nan
+
+
+def _dtype(var):
+    return "int64" if var in _INT_VARS else "float64"
+
+
+def create_store(path: str, config, resume: bool) -> None:
+    """Create the store for `config` at `path`, or check an existing one when `resume`.
+
+    A new store is built under a temporary name and renamed into place, so a store that
+    exists is always complete in its layout. Without `resume` an existing path is an error
+    (nothing already computed is overwritten); with `resume` the store must have been made by
+    the same config (same digest).
+    """
+    zarr = _zarr()
+    if os.path.exists(path):
+        if not resume:
+            raise ValueError(f"output {path!r} already exists: pass --resume to continue it, or "
+                             f"choose another --out")
+        meta = read_meta(path)
+        if meta["digest"] != config.digest:
+            raise ValueError(f"output {path!r} was made by a different sweep config (digest "
+                             f"{meta['digest']} != {config.digest}): use another --out")
+        return
+    parent = os.path.dirname(os.path.abspath(path))
+    os.makedirs(parent, exist_ok=True)
+    tmp = os.path.join(parent, f".{os.path.basename(path)}.creating-{os.getpid()}")
+    if os.path.exists(tmp):
+        shutil.rmtree(tmp)
+    try:
+        root = zarr.open_group(tmp, mode="w")
+        g = root.create_group("_chunks")
+        n, cs = config.n_points, config.chunk_size
+        for var in config.variables:
+            g.create_array(var, shape=(n,), chunks=(cs,), dtype=_dtype(var),
+                           fill_value=_fill(var))
+        g.create_array("done", shape=(config.n_chunks,), chunks=(1,), dtype="uint8",
+                       fill_value=0)
+        g.create_array("order", shape=(n,), chunks=(max(cs, min(n, 1 << 16)),), dtype="int64")
+        g["order"][:] = config.order_index
+        root.attrs[ATTR] = dict(format=FORMAT, digest=config.digest, config=config.to_dict(),
+                                n_points=n, n_chunks=config.n_chunks, chunk_size=cs,
+                                finalized=False)
+        os.rename(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            shutil.rmtree(tmp)
+
+
+def read_meta(path: str) -> dict:
+    """The store's `jaxdamper_sweep` attribute (ValueError if `path` is not a sweep store)."""
+    zarr = _zarr()
+    try:
+        root = zarr.open_group(path, mode="r")
+        meta = dict(root.attrs[ATTR])
+    except Exception:
+        raise ValueError(f"{path!r} is not a jaxdamper sweep store") from None
+    return meta
+
+
+def write_chunk(path: str, config, chunk_index: int, values: dict) -> None:
+    """Write one chunk's values (as `run_chunk` returns them), then its done marker."""
+    zarr = _zarr()
+    pts = config.chunk_points(chunk_index)
+    n = len(pts)
+    missing = [v for v in config.variables if v not in values]
+    if missing:
+        raise ValueError(f"chunk {chunk_index} values lack variable {missing[0]!r}")
+    g = zarr.open_group(path, mode="r+")["_chunks"]
+    start = chunk_index * config.chunk_size
+    for var in config.variables:
+        arr = np.asarray(values[var])
+        if arr.shape != (n,):
+            raise ValueError(f"chunk {chunk_index} variable {var!r} has shape {arr.shape}: "
+                             f"expected ({n},)")
+        g[var][start:start + n] = arr.astype(_dtype(var))
+    g["done"][chunk_index] = 1
+
+
+def done_chunks(path: str) -> set:
+    """Indices of the chunks whose values are complete on disk."""
+    zarr = _zarr()
+    if not os.path.exists(path):
+        return set()
+    done = zarr.open_group(path, mode="r")["_chunks"]["done"][:]
+    return set(int(i) for i in np.flatnonzero(done))
+
+
+def finalize(path: str, config) -> int:
+    """Write the labelled dataset (one dimension per grid parameter) at the store's root.
+
+    Reads one variable at a time (memory: a few arrays of the grid's size, 8 bytes a point).
+    **Returns:** the number of failed points (status != 0).
+    """
+    import xarray as xr
+
+    from ._metrics import UNITS
+    from ._sweep import LONG_NAMES, PARAM_UNITS
+
+    zarr = _zarr()
+    done = done_chunks(path)
+    if len(done) != config.n_chunks:
+        raise ValueError(f"{path!r} is incomplete ({len(done)} of {config.n_chunks} chunks "
+                         f"done): run the sweep again with --resume")
+    g = zarr.open_group(path, mode="r")["_chunks"]
+    order = g["order"][:]
+    coords = {}
+    for name, c in zip(config.dims, config.coords):
+        coords[name] = xr.Variable((name,), np.asarray(c),
+                                   attrs=dict(units=PARAM_UNITS.get(name, "1")))
+    meta = read_meta(path)
+    failures = 0
+    first = True
+    for var in config.variables:
+        flat = np.empty(config.n_points, dtype=_dtype(var))
+        flat[order] = g[var][:]
+        data = flat.reshape(config.shape)
+        if var == "status":
+            failures = int(np.count_nonzero(data))
+        ds = xr.Dataset({var: (config.dims, data, _var_attrs(var, UNITS, PARAM_UNITS,
+                                                              LONG_NAMES))}, coords=coords)
+        if first:
+            ds.attrs.update(title=config.title or "jaxdamper sweep", model=config.model,
+                            input=config.input, periods=config.periods,
+                            config_digest=config.digest,
+                            base=json.dumps(dict(config.base)),
+                            solver=config.solver, rtol=config.rtol, atol=config.atol,
+                            status_codes="0 success, 1 max steps, 2-13 other diffrax result "
+                                         "codes, 100 non-finite metric")
+        ds.to_zarr(path, mode="a", consolidated=False, zarr_format=3)
+        first = False
+    root = zarr.open_group(path, mode="r+")
+    meta["finalized"] = True
+    meta["failures"] = failures
+    root.attrs[ATTR] = meta
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # "consolidated metadata is not part of zarr v3 spec"
+        zarr.consolidate_metadata(path)
+    return failures
+
+
+def _var_attrs(var, units, param_units, long_names):
+    if var.startswith("d_") and "_d_" in var[2:]:
+        metric, param = var[2:].split("_d_", 1)
+        return dict(units=f"({units.get(metric, '1')})/({param_units.get(param, '1')})",
+                    long_name=f"d {metric} / d {param} (forward mode, absolute, SI)",
+                    note="not meaningful where the valve chatters irregularly (valve_openings "
+                         "changes with the parameter): there the metric is not smooth")
+    return dict(units=units.get(var, "1"), long_name=long_names.get(var, var))
+
+
+def open_dataset(path: str):
+    """The finalised sweep as an xarray Dataset (lazy)."""
+    import xarray as xr
+
+    meta = read_meta(path)
+    if not meta.get("finalized"):
+        raise ValueError(f"{path!r} is not finalised yet: run the sweep again with --resume")
+    return xr.open_zarr(path)
+
+
+def export_netcdf(path: str, nc_path: str) -> None:
+    """Write the finalised sweep to NetCDF (temp file + rename, so no partial file remains)."""
+    ds = open_dataset(path).load()
+    # NetCDF attributes must be scalars, strings or lists: store mappings as JSON text
+    ds.attrs = {k: (json.dumps(v) if isinstance(v, dict) else v) for k, v in ds.attrs.items()}
+    parent = os.path.dirname(os.path.abspath(nc_path))
+    os.makedirs(parent, exist_ok=True)
+    tmp = os.path.join(parent, f".{os.path.basename(nc_path)}.tmp-{os.getpid()}")
+    try:
+        ds.to_netcdf(tmp)
+        os.replace(tmp, nc_path)
+    finally:
+        if os.path.exists(tmp):
+            os.remove(tmp)

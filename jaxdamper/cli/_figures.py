@@ -1,0 +1,40 @@
+"""`jaxdamper figures`: regenerate the paper's figures 7–17 and 19 and the new-capability
+figures A (β × d map), B (δ × k chatter map), C (sensitivities) as PNGs in one folder."""
+
+from __future__ import annotations
+
+import os
+
+from ._common import UsageError, print_json
+
+
+def add_parser(sub):
+    p = sub.add_parser("figures", help="reproduce the paper's figures (PNG, one per figure)")
+    p.add_argument("--out", required=True, metavar="DIR",
+                   help="output folder (created if missing)")
+    p.add_argument("--only", metavar="KEYS",
+                   help="comma-separated keys, e.g. 12,13,A (default: all: 7-17, 19, A, B, C)")
+    p.add_argument("--json", action="store_true",
+                   help="print {figures: [{key, path, seconds}]} on stdout")
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    from .._figures import make_figures, parse_only
+
+    keys = parse_only(args.only)  # ValueError naming the bad key -> exit 2
+    out = os.path.abspath(args.out)
+    if os.path.exists(out) and not os.path.isdir(out):
+        raise UsageError(f"--out {args.out!r} exists and is not a folder")
+    parent = os.path.dirname(out)
+    if not os.path.isdir(parent):
+        raise UsageError(f"--out {args.out!r}: parent folder {parent!r} does not exist")
+
+    def progress(key, path, seconds):
+        if not args.json:
+            print(f"figure {key}: {path} ({seconds:.1f} s)", flush=True)
+
+    done = make_figures(out, keys, progress=progress)
+    if args.json:
+        print_json(dict(figures=[dict(key=k, path=p, seconds=round(s, 3)) for k, p, s in done]))
+    return 0

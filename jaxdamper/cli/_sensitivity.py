@@ -1,0 +1,161 @@
+"""`jaxdamper sensitivity`: derivatives of a period metric (local) or Sobol indices (global).
+
+Local:  `jaxdamper sensitivity --metric energy --wrt beta,d,delta,k [--set …] [--json]`
+Global: `jaxdamper sensitivity --sobol CONFIG.toml [--json] [--plot PATH.png]`
+"""
+
+from __future__ import annotations
+
+import os
+
+from .._inputs import parse_input
+from .._metrics import METRICS
+from .._solve import DEFAULT_ATOL, DEFAULT_MAX_STEPS, DEFAULT_RTOL, ODE_MODELS
+from ._common import UsageError, add_param_options, params_from_args, print_json
+
+
+def add_parser(sub):
+    p = sub.add_parser("sensitivity",
+                       help="derivatives of a metric w.r.t. parameters, or Sobol indices")
+    p.add_argument("--metric", default="energy",
+                   help=f"one of {', '.join(METRICS)} (the last two are counts: refused)")
+    p.add_argument("--wrt", default="beta,d,delta,k", metavar="NAME,NAME,…",
+                   help="comma-separated parameter names (MODELS.md §1)")
+    p.add_argument("--model", default="full", choices=ODE_MODELS)
+    p.add_argument("--input", default="eq41", help="eq41 | sine:AMPLITUDE_M:OMEGA_RAD_S | csv:PATH")
+    p.add_argument("--periods", type=float, default=2.0,
+                   help="periods simulated from rest; the last is measured (default 2)")
+    p.add_argument("--mode", choices=("forward", "reverse"), default="forward",
+                   help="forward (jacfwd, default) or reverse (checkpointed adjoint)")
+    p.add_argument("--rtol", type=float, default=DEFAULT_RTOL)
+    p.add_argument("--atol", type=float, default=DEFAULT_ATOL)
+    p.add_argument("--max-steps", type=int, default=DEFAULT_MAX_STEPS)
+    p.add_argument("--solver", choices=("tsit5", "kvaerno5"), default="tsit5")
+    p.add_argument("--no-fd-check", action="store_true",
+                   help="skip the finite-difference consistency check")
+    p.add_argument("--fd-step", type=float, default=1e-3, help="relative step of the check")
+    p.add_argument("--sobol", metavar="CONFIG.toml",
+                   help="global sensitivity: Sobol indices over the ranges in the file")
+    p.add_argument("--plot", metavar="PATH.png", help="bar chart of the sensitivities")
+    p.add_argument("--json", action="store_true", help="one JSON object on stdout")
+    add_param_options(p)
+    p.set_defaults(func=run)
+
+
+def _check_plot(path):
+    if path:
+        if not path.endswith(".png"):
+            raise UsageError(f"--plot {path!r}: must be a .png path")
+        parent = os.path.dirname(os.path.abspath(path))
+        if not os.path.isdir(parent):
+            raise UsageError(f"output directory {parent!r} does not exist")
+
+
+def _solver(name):
+    import diffrax
+
+    return diffrax.Kvaerno5() if name == "kvaerno5" else diffrax.Tsit5()
+
+
+def run(args) -> int:
+    _check_plot(args.plot)
+    if args.sobol:
+        return _run_sobol(args)
+    from .._sensitivity import SolveOptions, check_metric, check_names, sensitivity
+
+    metric = check_metric(args.metric)
+    names = check_names([n.strip() for n in args.wrt.split(",") if n.strip()])
+    params = params_from_args(args)
+    drive = parse_input(args.input)
+    opts = SolveOptions(periods=args.periods, solver=_solver(args.solver), rtol=args.rtol,
+                        atol=args.atol, max_steps=args.max_steps)
+    _check_options(args)
+    res = sensitivity(metric, names, params, drive, model=args.model, mode=args.mode,
+                      options=opts, fd_check=not args.no_fd_check, fd_step=args.fd_step)
+    if res.metrics["status"] != 0:
+        raise UsageError(f"the solver failed (diffrax result code {int(res.metrics['status'])}):"
+                         f" raise --max-steps, loosen --rtol/--atol or try --solver kvaerno5")
+    if args.plot:
+        _bar_chart(args.plot, res)
+    if args.json:
+        print_json(res.to_json())
+    else:
+        _print_table(res)
+    return 0
+
+
+def _check_options(args):
+    import math
+
+    for name in ("rtol", "atol"):
+        v = getattr(args, name)
+        if not (math.isfinite(v) and 0 < v < 1):
+            raise UsageError(f"--{name} {v!r} is invalid: must be a number in (0, 1)")
+    if not (math.isfinite(args.periods) and args.periods >= 1):
+        raise UsageError(f"--periods {args.periods!r} is invalid: must be a number >= 1")
+
+
+def _fmt(v, spec=".6g"):
+    return "—" if v is None else format(v, spec)
+
+
+def _print_table(res):
+    print(f"{res.metric} = {res.value:.6g} {res.unit}   ({res.mode} mode, "
+          f"{int(res.metrics['valve_openings'])} valve openings in the last period)")
+    fd = res.fd_gradient is not None
+    head = f"{'parameter':>10} {'value':>12} {'dM/dp':>14} {'dlnM/dlnp':>11}"
+    if fd:
+        head += f" {'FD dM/dp':>14} {'FD error':>9}"
+    print(head)
+    for n in res.gradient:
+        line = (f"{n:>10} {res.values[n]:>12.5g} {res.gradient[n]:>14.6g} "
+                f"{_fmt(res.normalised[n], '.4f'):>11}")
+        if fd:
+            line += f" {_fmt(res.fd_gradient[n]):>14} {_fmt(res.fd_error[n], '.1e'):>9}"
+        print(line)
+    if res.flags:
+        print("WARNING: derivative not reliable here: " + ", ".join(res.flags))
+    elif fd:
+        print("finite-difference check: consistent")
+
+
+def _bar_chart(path, res):
+    from .._plots import _pyplot
+
+    plt = _pyplot()
+    names = list(res.gradient)
+    vals = [res.normalised[n] if res.normalised[n] is not None else 0.0 for n in names]
+    fig, ax = plt.subplots(figsize=(max(4, 1.1 * len(names) + 2), 3.8))
+    ax.bar(names, vals, color=["C3" if v < 0 else "C0" for v in vals], label="AD")
+    if res.fd_gradient is not None:
+        fdn = [(res.fd_gradient[n] * res.values[n] / res.value)
+               if res.fd_gradient[n] is not None and res.value else float("nan") for n in names]
+        ax.plot(names, fdn, "kx", label="finite differences")
+    ax.axhline(0, color="k", lw=0.6)
+    ax.set(ylabel=f"∂ln {res.metric} / ∂ln p",
+           title=f"{res.metric} = {res.value:.4g} {res.unit}" + (" (flags: " + ", ".join(res.flags)
+                                                               + ")" if res.flags else ""))
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def _run_sobol(args):
+    from .._sobol import plot_indices, sobol_from_config
+
+    res = sobol_from_config(args.sobol, base=params_from_args(args))
+    if args.plot:
+        plot_indices(res, args.plot)
+    if args.json:
+        print_json(res)
+    else:
+        print(f"Sobol indices ({res['n_evaluations']} evaluations, N = {res['n_base']}, "
+              f"{res['n_failed']} failed points)")
+        for metric, ind in res["indices"].items():
+            print(f"{metric}:")
+            print(f"{'parameter':>10} {'S1':>8} {'±conf':>7} {'ST':>8} {'±conf':>7}")
+            for i, n in enumerate(res["names"]):
+                print(f"{n:>10} {ind['S1'][i]:>8.3f} {ind['S1_conf'][i]:>7.3f} "
+                      f"{ind['ST'][i]:>8.3f} {ind['ST_conf'][i]:>7.3f}")
+    return 0

@@ -1,0 +1,192 @@
+"""Derivatives through the solve against central finite differences (an independent reference:
+plain re-solves, no differentiation), forward against reverse, vmap against per-point."""
+
+import json
+
+import diffrax
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from jaxdamper import FullModel, Params, eq41, sine
+from jaxdamper._metrics import period_metrics
+from jaxdamper._sensitivity import (
+    SolveOptions,
+    as_arrays,
+    sensitivity,
+    sensitivity_batch,
+)
+from jaxdamper.cli import main
+
+NAMES = ("beta", "d", "delta", "k")
+TIGHT = SolveOptions(rtol=1e-10, atol=1e-12)
+H = 1e-4  # central-difference step in ln p
+
+# (label, drive, overrides): regular blow-off (reference), just past blow-off onset (one
+# opening, travel 8 µm = 1 % of the reference's), no blow-off, and a sine at higher β.
+POINTS = [
+    ("reference", eq41(), {}),
+    ("onset", eq41(0.03), {}),
+    ("closed", eq41(0.02), {}),
+    ("sine", sine(4e-3, 30.0), {"beta": 4e-9, "x_pre": 8e-4}),
+]
+
+
+@eqx.filter_jit
+def _metrics_logp(logp, drive, base):
+    p = base.replace(**{n: jnp.exp(logp[i]) for i, n in enumerate(NAMES)})
+    return period_metrics(FullModel(), p, drive, rtol=1e-10, atol=1e-12)
+
+
+def _central_differences(metric, drive, overrides):
+    base = as_arrays(Params().replace(**overrides))
+    x0 = np.log([float(getattr(base, n)) for n in NAMES])
+    out = []
+    for i in range(len(NAMES)):
+        e = np.zeros(len(NAMES))
+        e[i] = H
+        fp = float(_metrics_logp(jnp.asarray(x0 + e), drive, base)[metric])
+        fm = float(_metrics_logp(jnp.asarray(x0 - e), drive, base)[metric])
+        out.append((fp - fm) / (2 * H))
+    return np.array(out), float(_metrics_logp(jnp.asarray(x0), drive, base)[metric])
+
+
+@pytest.mark.parametrize("label,drive,overrides", POINTS, ids=[p[0] for p in POINTS])
+def test_energy_gradient_matches_central_differences(label, drive, overrides):
+    res = sensitivity("energy", NAMES, Params().replace(**overrides), drive, options=TIGHT,
+                      fd_check=False)
+    fd_log, value = _central_differences("energy", drive, overrides)
+    ad_log = np.array([res.gradient[n] * res.values[n] for n in NAMES])  # ∂M/∂ln p
+    assert res.value == pytest.approx(value, rel=1e-9)
+    err = np.abs(ad_log - fd_log) / np.max(np.abs(fd_log))
+    assert np.all(err <= 1e-3), (label, ad_log, fd_log, err)
+    # the normalised sensitivity is ∂ln M/∂ln p
+    np.testing.assert_allclose([res.normalised[n] for n in NAMES], ad_log / value, rtol=1e-12)
+    if label == "onset":
+        assert res.metrics["valve_openings"] == 1.0 and 0 < res.metrics["valve_travel_max"] < 2e-5
+    if label == "closed":
+        assert res.metrics["valve_openings"] == 0.0
+        # a closed valve: its damping and stiffness cannot matter
+        assert abs(res.gradient["delta"]) == 0.0 and abs(res.gradient["k"]) == 0.0
+
+
+@pytest.mark.parametrize("metric", ["force_max", "valve_travel_max"])
+def test_peak_metric_gradients_match_central_differences(metric):
+    res = sensitivity(metric, NAMES, options=TIGHT, fd_check=False)
+    fd_log, _ = _central_differences(metric, eq41(), {})
+    ad_log = np.array([res.gradient[n] * res.values[n] for n in NAMES])
+    assert np.all(np.abs(ad_log - fd_log) / np.max(np.abs(fd_log)) <= 1e-3)
+
+
+def test_forward_and_reverse_mode_agree():
+    fwd = sensitivity("energy", NAMES, fd_check=False)
+    rev = sensitivity("energy", NAMES, mode="reverse", fd_check=False)
+    g1 = np.array([fwd.gradient[n] for n in NAMES])
+    g2 = np.array([rev.gradient[n] for n in NAMES])
+    np.testing.assert_allclose(g1, g2, rtol=1e-9)
+    assert fwd.value == rev.value
+
+
+def test_brief_example_value():
+    # The lead's reference number: d(energy)/d(ln β) = β·∂W/∂β ≈ -25.3 J at the reference set.
+    res = sensitivity("energy", ["beta"], fd_check=False)
+    assert res.gradient["beta"] * 1.9e-9 == pytest.approx(-25.3, abs=0.05)
+
+
+def test_no_nan_at_zero_crossings():
+    """z = 0 and X = 0 (valve on its seat) at t = 0, zero crossings of z every half period: the
+    gradient with respect to every parameter field is finite, in both modes."""
+    p = as_arrays(Params().replace(m=1.0, f_c=0.0))
+    model, drive = FullModel(), eq41()
+    args = model.make_args(p, drive)
+    s0 = model.initial_state(args)
+    jac_s = jax.jacfwd(model.rhs, argnums=1)(0.0, s0, args)
+    jac_p = jax.jacfwd(lambda q: model.rhs(0.0, s0, model.make_args(q, drive)))(p)
+    assert np.all(np.isfinite(np.asarray(jac_s)))
+    assert all(np.all(np.isfinite(np.asarray(x))) for x in jax.tree_util.tree_leaves(jac_p))
+    g = jax.grad(lambda q: period_metrics(model, q, drive, periods=1.0)["energy"])(p)
+    leaves = jax.tree_util.tree_leaves(g)
+    assert len(leaves) >= 20 and all(np.isfinite(np.asarray(x)) for x in leaves)
+    # forward mode through the seat projection at t = 0
+    res = sensitivity("force_min", ("x_pre", "gamma", "C_v", "d_v", "A_v", "m_v"), p,
+                      fd_check=False)
+    assert all(np.isfinite(v) for v in res.gradient.values())
+
+
+def test_vmap_of_gradient_equals_per_point():
+    grid = np.array([[1.0e-9, 5e-4], [1.9e-9, 4e-4], [4.0e-9, 7e-4]])
+    metrics, grads = sensitivity_batch("energy", ("beta", "d"), grid)
+    for i, (b, d) in enumerate(grid):
+        one = sensitivity("energy", ("beta", "d"), Params(beta=b, d=d), fd_check=False)
+        assert metrics["energy"][i] == pytest.approx(one.value, rel=1e-12)
+        np.testing.assert_allclose(grads[i], [one.gradient["beta"], one.gradient["d"]],
+                                   rtol=1e-9)
+
+
+def test_fd_check_flags_a_metric_that_jumps():
+    """Across blow-off onset the energy has a kink; a check step wide enough to straddle it
+    changes the opening count and the tool flags it."""
+    res = sensitivity("energy", ["k"], drive=eq41(0.03), fd_step=0.3)
+    assert "openings_change" in res.flags and not res.consistent
+    ok = sensitivity("energy", ["k"], drive=eq41(0.03))
+    assert ok.consistent, ok.flags
+
+
+def test_gradient_wrt_rebound_valve_and_unused_parameter():
+    res = sensitivity("energy", ("reb_k", "k", "l_b"), fd_check=True)
+    # l_b (bypass of the section 3 models) is not in M7: exactly zero
+    assert res.gradient["l_b"] == 0.0
+    # the compression and rebound valves share the load of the symmetric valve
+    sym = sensitivity("energy", ("k",), fd_check=False)
+    assert res.gradient["reb_k"] + res.gradient["k"] == pytest.approx(sym.gradient["k"],
+                                                                      rel=2e-3)
+    assert res.consistent, res.flags
+
+
+@pytest.mark.parametrize("kwargs,word", [
+    (dict(metric="valve_openings"), "piecewise constant"),
+    (dict(metric="energie"), "unknown metric"),
+    (dict(wrt=("beta", "dd")), "unknown parameter 'dd'"),
+    (dict(wrt=("beta", "beta")), "given twice"),
+    (dict(wrt=()), "no parameters"),
+    (dict(mode="sideways"), "unknown mode"),
+    (dict(model="algebraic"), "no ODE"),
+])
+def test_bad_input_messages(kwargs, word):
+    with pytest.raises(ValueError, match=word):
+        sensitivity(**kwargs)
+
+
+def test_cli_sensitivity_json_and_table(capsys, tmp_path):
+    assert main(["sensitivity", "--metric", "energy", "--wrt", "beta,d", "--set", "delta=40",
+                 "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert set(out) >= {"metric", "value", "gradient", "normalised"}
+    assert list(out["gradient"]) == ["beta", "d"] and out["values"]["d"] == 5e-4
+    assert out["consistent"] is True
+    ref = sensitivity("energy", ("beta", "d"), Params(delta=40.0), fd_check=False)
+    assert out["gradient"]["beta"] == pytest.approx(ref.gradient["beta"], rel=1e-10)
+    png = tmp_path / "s.png"
+    assert main(["sensitivity", "--wrt", "k", "--plot", str(png)]) == 0
+    table = capsys.readouterr().out
+    assert "dlnM/dlnp" in table and png.stat().st_size > 1000
+
+
+@pytest.mark.parametrize("argv,word", [(["--metric", "foo"], "unknown metric"),
+                                       (["--wrt", "beta,zz"], "zz"),
+                                       (["--metric", "valve_open_fraction"], "piecewise"),
+                                       (["--plot", "x.pdf"], ".png"),
+                                       (["--set", "beta=-1"], "beta")])
+def test_cli_sensitivity_bad_input(argv, word, capsys):
+    assert main(["sensitivity", *argv]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and word in err
+
+
+def test_forward_mode_solver_without_lax_scan_is_adapted():
+    # a user-supplied Runge–Kutta solver with the default stage scan works in forward mode
+    res = sensitivity("energy", ["beta"], options=SolveOptions(solver=diffrax.Dopri5()),
+                      fd_check=False)
+    assert np.isfinite(res.gradient["beta"])

@@ -1,0 +1,251 @@
+"""Sweep engine, storage and `jaxdamper sweep` (issue 3; sensitivity maps of issue 4).
+
+References are independent of the sweep engine: single `simulate` runs of the same points
+(another code path: full save grid from t = 0, no vmap, no chunking), tight-tolerance runs,
+and central finite differences for the forward-mode derivatives.
+"""
+
+import copy
+import json
+
+import numpy as np
+import pytest
+import xarray as xr
+
+import jaxdamper as jd
+from jaxdamper import _storage
+from jaxdamper._sweep import SweepConfig, load_config, run_chunk, run_sweep
+from jaxdamper.cli import main
+
+BASE = dict(
+    model="full", periods=2, input="eq41",
+    metrics=["energy", "force_max", "force_min", "valve_open_fraction", "valve_openings"],
+    base={"delta": 60.0}, rtol=1e-6, atol=1e-8, n_per_period=100, chunk_size=4,
+    grid={"beta": {"logspace": [1e-9, 1e-8, 3]}, "d": {"linspace": [4e-4, 1.2e-3, 3]}},
+)
+
+
+def cfg(**changes):
+    d = copy.deepcopy(BASE)
+    d.update(changes)
+    return SweepConfig.from_dict(d)
+
+
+def single_run(beta, d, rtol, atol, n_per=100, max_steps=200_000):
+    """Metrics of one point from a plain `simulate` run saved from t = 0 (independent path)."""
+    drive = jd.eq41()
+    p = jd.Params(delta=60.0, beta=beta, d=d)
+    tr = jd.simulate(p, drive, periods=2, n_save=2 * n_per + 1, rtol=rtol, atol=atol,
+                     max_steps=max_steps)
+    last = slice(n_per, None)
+    f, x = tr["force"][last], tr["x"][last]
+    opened = x[:-1] > 0
+    return dict(energy=tr["work"][-1] - tr["work"][n_per], force_max=f.max(), force_min=f.min(),
+                valve_open_fraction=opened.mean(),
+                valve_openings=np.sum(opened[1:] & ~opened[:-1]), status=tr.status,
+                n_steps=tr.n_steps)
+
+
+@pytest.fixture(scope="module")
+def full_store(tmp_path_factory):
+    """An uninterrupted run of the 3 x 3 config (3 chunks, the last one padded)."""
+    out = str(tmp_path_factory.mktemp("sw") / "full.zarr")
+    s = run_sweep(cfg(), out, progress=False, jobs=1)
+    return out, s
+
+
+def test_config_shape_and_order():
+    c = cfg()
+    assert c.dims == ("beta", "d") and c.shape == (3, 3) and c.n_points == 9 and c.n_chunks == 3
+    np.testing.assert_allclose(c.coords[0], [1e-9, np.sqrt(1e-17), 1e-8], rtol=1e-12)
+    # the compute order is a permutation, cheapest predicted points first (high beta)
+    assert sorted(c.order_index.tolist()) == list(range(9))
+    cost = c.point_costs()
+    assert np.all(np.diff(cost[c.order_index]) >= 0)
+    assert np.concatenate([c.chunk_points(i) for i in range(3)]).tolist() == c.order_index.tolist()
+    # to_dict round-trips (what the workers receive)
+    assert SweepConfig.from_dict(c.to_dict()).digest == c.digest
+
+
+def test_sweep_equals_single_runs(full_store):
+    out, s = full_store
+    assert s["complete"] and s["failures"] == 0 and s["chunks_computed"] == 3
+    ds = xr.open_zarr(out)
+    assert ds.energy.dims == ("beta", "d") and ds.energy.attrs["units"] == "J"
+    assert ds.beta.attrs["units"] == "1/Pa" and ds.d.attrs["units"] == "m"
+    for bi, di in [(0, 0), (1, 2), (2, 1)]:
+        b, d = float(ds.beta[bi]), float(ds.d[di])
+        ref = single_run(b, d, 1e-6, 1e-8)
+        pt = ds.isel(beta=bi, d=di)
+        # same tolerances, different code path (vmap, padding, save grid): agreement far
+        # inside the solver tolerance 1e-6
+        for m in ("energy", "force_max", "force_min"):
+            np.testing.assert_allclose(float(pt[m]), ref[m], rtol=1e-6, err_msg=m)
+        assert float(pt.valve_open_fraction) == pytest.approx(ref["valve_open_fraction"])
+        assert float(pt.valve_openings) == ref["valve_openings"]
+        assert int(pt.status) == 0
+        assert int(pt.n_steps) == pytest.approx(ref["n_steps"], rel=0.01)
+
+
+def test_sweep_accuracy_against_tight_run(full_store):
+    """The sweep's tolerance, checked against an independent rtol = 1e-9 run."""
+    ds = xr.open_zarr(full_store[0])
+    b, d = float(ds.beta[1]), float(ds.d[1])
+    ref = single_run(b, d, 1e-9, 1e-11)
+    pt = ds.sel(beta=b, d=d)
+    assert float(pt.energy) == pytest.approx(ref["energy"], rel=1e-4)
+    assert float(pt.force_max) == pytest.approx(ref["force_max"], rel=1e-3)
+
+
+def test_resume_gives_identical_values(tmp_path, full_store):
+    c = cfg()
+    out = str(tmp_path / "part.zarr")
+    s1 = run_sweep(c, out, progress=False, stop_after_chunks=1, jobs=1)
+    assert not s1["complete"] and s1["chunks_computed"] == 1
+    assert _storage.done_chunks(out) == {0}
+    with pytest.raises(ValueError, match="not finalised"):
+        _storage.open_dataset(out)
+    # a kill in the middle of writing chunk 1: data partly on disk, no done marker
+    bogus = {v: np.full(len(c.chunk_points(1)), 7) for v in c.variables}
+    g = __import__("zarr").open_group(out, mode="r+")["_chunks"]
+    g["energy"][4:8] = bogus["energy"]
+    assert _storage.done_chunks(out) == {0}
+    s2 = run_sweep(c, out, resume=True, progress=False, jobs=1)
+    assert s2["complete"] and s2["chunks_computed"] == 2 and s2["chunks_skipped"] == 1
+    a, b = xr.open_zarr(full_store[0]).load(), xr.open_zarr(out).load()
+    for v in c.variables:
+        assert np.array_equal(a[v].values, b[v].values, equal_nan=True), v
+    # resuming a finished store computes nothing and keeps the values
+    s3 = run_sweep(c, out, resume=True, progress=False, jobs=1)
+    assert s3["chunks_computed"] == 0 and s3["complete"]
+
+
+def test_worker_processes_give_identical_values(tmp_path, full_store):
+    """Two spawn-started worker processes compute the same values as the in-process run."""
+    out = str(tmp_path / "two.zarr")
+    s = run_sweep(cfg(), out, progress=False, jobs=2)
+    assert s["complete"]
+    a, b = xr.open_zarr(full_store[0]).load(), xr.open_zarr(out).load()
+    for v in cfg().variables:
+        assert np.array_equal(a[v].values, b[v].values, equal_nan=True), v
+
+
+def test_failing_point_is_flagged_and_neighbours_intact():
+    # beta = 1e-10 needs ~15k steps, beta = 1e-8 ~1k: with max_steps 4000 only the first fails
+    c = cfg(grid={"beta": {"values": [1e-10, 1e-8]}, "d": {"values": [5e-4, 1e-3]}},
+            max_steps=4000)
+    vals = {}
+    for i in range(c.n_chunks):
+        r = run_chunk(c, i)
+        for j, flat in enumerate(c.chunk_points(i)):
+            vals[int(flat)] = {k: v[j] for k, v in r.items()}
+    for flat, (b, d) in enumerate([(1e-10, 5e-4), (1e-10, 1e-3), (1e-8, 5e-4), (1e-8, 1e-3)]):
+        v = vals[flat]
+        if b == 1e-10:
+            assert v["status"] == 1  # diffrax: max steps reached
+            assert np.isnan(v["energy"]) and np.isnan(v["force_max"])
+        else:
+            ref = single_run(b, d, 1e-6, 1e-8, max_steps=4000)
+            assert v["status"] == 0 and ref["status"] == 0
+            np.testing.assert_allclose(v["energy"], ref["energy"], rtol=1e-6)
+            np.testing.assert_allclose(v["force_max"], ref["force_max"], rtol=1e-6)
+
+
+def test_sensitivity_map_matches_finite_differences():
+    c = cfg(grid={"d": {"values": [5e-4, 8e-4]}}, metrics=["energy", "force_max"],
+            sensitivities=["beta", "d"], rtol=1e-9, atol=1e-11, base={"delta": 60.0})
+    assert "d_energy_d_beta" in c.variables and "d_force_max_d_d" in c.variables
+    r = run_chunk(c, 0)
+    order = c.chunk_points(0)
+    from jaxdamper._metrics import period_metrics
+
+    def energy(beta, d):
+        p = jd.Params(delta=60.0, beta=beta, d=d)
+        return float(period_metrics(jd.FullModel(), p, jd.eq41(), n_per_period=100,
+                                    rtol=1e-10, atol=1e-12)["energy"])
+
+    for j, flat in enumerate(order):
+        d = float(c.coords[0][flat])
+        b = 1.9e-9
+        hb, hd = 1e-3 * b, 1e-3 * d
+        fd_b = (energy(b + hb, d) - energy(b - hb, d)) / (2 * hb)
+        fd_d = (energy(b, d + hd) - energy(b, d - hd)) / (2 * hd)
+        assert r["d_energy_d_beta"][j] == pytest.approx(fd_b, rel=2e-3)
+        assert r["d_energy_d_d"][j] == pytest.approx(fd_d, rel=2e-3)
+
+
+def _write(tmp_path, text, name="c.toml"):
+    p = tmp_path / name
+    p.write_text(text)
+    return str(p)
+
+
+GOOD = """model = "full"
+metrics = ["energy"]
+[grid]
+beta = { logspace = [1e-9, 1e-8, 2] }
+"""
+
+
+@pytest.mark.parametrize("text, needle", [
+    (GOOD.replace("beta =", "bogus ="), "unknown parameter 'bogus'"),
+    (GOOD.replace("1e-8, 2]", "1e-8, 0]"), "grid.beta.logspace count n=0"),
+    (GOOD.replace("{ logspace = [1e-9, 1e-8, 2] }", "{ values = [] }"), "grid.beta.values is empty"),
+    (GOOD.replace("[1e-9", "[-1e-9"), "grid.beta.logspace bounds"),
+    (GOOD.replace("[1e-9", "[0.0"), "grid.beta.logspace bounds"),
+    (GOOD.replace('["energy"]', '["energy", "power"]'), "unknown metric 'power'"),
+    (GOOD.replace("[grid]\nbeta = { logspace = [1e-9, 1e-8, 2] }\n", "[grid]\n"), "[grid] is missing"),
+    (GOOD.replace('model = "full"', 'model = "full"\nchunks = 3'), "unknown sweep key 'chunks'"),
+    (GOOD.replace('"full"', '"algebraic"'), "model='algebraic' is invalid"),
+    (GOOD.replace("{ logspace", "{ geomspace"), "grid.beta is invalid"),
+    (GOOD.replace("[1e-9, 1e-8, 2]", "[-1e-9, -1e-8, 2]").replace("logspace", "linspace"),
+     "parameter beta=-1e-09 is invalid"),
+    (GOOD + "[base]\nk = -3.0\n", "parameter k=-3.0 is invalid"),
+    (GOOD.replace('metrics = ["energy"]', 'metrics = ["energy"]\nsensitivities = ["x"]'),
+     "unknown parameter 'x' in sensitivities"),
+    (GOOD.replace("[grid]", "rtol = 2.0\n[grid]"), "rtol=2.0 is invalid"),
+    ("model = \n", "not valid TOML"),
+])
+def test_config_errors_exit_2_with_one_line(tmp_path, capsys, text, needle):
+    path = _write(tmp_path, text)
+    rc = main(["sweep", path, "--out", str(tmp_path / "o.zarr")])
+    err = capsys.readouterr().err
+    assert rc == 2
+    assert err.count("\n") == 1 and needle in err, err
+    assert not (tmp_path / "o.zarr").exists()
+
+
+def test_cli_sweep_plot_netcdf_and_existing_out(tmp_path, capsys):
+    text = GOOD.replace('metrics = ["energy"]', 'metrics = ["energy", "valve_openings"]\n'
+                        'chunk_size = 2\nn_per_period = 50')
+    text += 'd = { values = [5e-4, 1e-3] }\n'
+    path = _write(tmp_path, text)
+    out, nc, plots = tmp_path / "o.zarr", tmp_path / "o.nc", tmp_path / "plots"
+    rc = main(["sweep", path, "--out", str(out), "--plot", str(plots), "--netcdf", str(nc),
+               "--jobs", "1", "--json"])
+    res = json.loads(capsys.readouterr().out)
+    assert rc == 0 and res["points"] == 4 and res["failures"] == 0 and res["complete"]
+    assert sorted(p.name for p in plots.iterdir()) == sorted(
+        f"{v}.png" for v in ("energy", "valve_openings", "n_steps", "status"))
+    a, b = xr.open_zarr(str(out)).load(), xr.open_dataset(str(nc)).load()
+    np.testing.assert_array_equal(a.energy.values, b.energy.values)
+    assert b.energy.attrs["units"] == "J"
+    # an existing store is never overwritten without --resume
+    rc = main(["sweep", path, "--out", str(out), "--jobs", "1"])
+    err = capsys.readouterr().err
+    assert rc == 2 and "already exists" in err and err.count("\n") == 1
+    # --resume with a different config is refused
+    path2 = _write(tmp_path, text.replace("5e-4", "6e-4"), "c2.toml")
+    rc = main(["sweep", path2, "--out", str(out), "--resume", "--jobs", "1"])
+    err = capsys.readouterr().err
+    assert rc == 2 and "different sweep config" in err
+
+
+def test_shipped_sweep_files_load():
+    for name, n in (("beta_d", 10_000), ("delta_k", 2000), ("quick", 12)):
+        c = load_config(f"sweeps/{name}.toml")
+        assert c.n_points == n
+    c = load_config("sweeps/beta_d.toml")
+    assert c.dims == ("beta", "d")
+    np.testing.assert_allclose([c.coords[0][0], c.coords[0][-1]], [1e-10, 1e-8])
+    np.testing.assert_allclose([c.coords[1][0], c.coords[1][-1]], [1e-4, 2.5e-3])
