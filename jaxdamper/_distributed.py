@@ -22,7 +22,12 @@ Design choices:
   also points JAX's persistent compilation cache at a shared directory (default
   `$XDG_CACHE_HOME/jaxdamper/jax`, override with `JAXDAMPER_JAX_CACHE`, empty to disable),
   so a restarted worker, a second sweep or another node with the same directory loads the
-  compiled executable instead of compiling again.
+  compiled executable instead of compiling again. JAX never caches an executable with host
+  callbacks, and equinox's runtime checks (`eqx.error_if` inside diffrax) are host callbacks
+  unless `EQX_ON_ERROR=nan`; local workers therefore start with `EQX_ON_ERROR=nan` (unless the
+  variable is set). The values of a sweep are unchanged (the tests compare them bit for bit
+  with the single process); only a runtime check that fires behaves differently: it turns its
+  chunk's metrics to NaN (status 100, the sweep goes on) instead of failing the chunk's task.
 * **Spawned workers.** A local cluster starts `N` worker processes with one thread each, by the
   spawn method (`distributed.worker.multiprocessing-method: spawn`): JAX's runtime threads do
   not survive a fork.
@@ -111,8 +116,10 @@ def start_local_cluster(workers: int, **kwargs):
 
     if int(workers) != workers or workers < 1:
         raise ValueError(f"--workers {workers!r} is invalid: must be an integer >= 1")
+    # EQX_ON_ERROR=nan: see the module docstring (the kernel becomes cacheable on disk).
+    env = {"EQX_ON_ERROR": os.environ.get("EQX_ON_ERROR", "nan")}
     opts = dict(n_workers=int(workers), threads_per_worker=1, processes=True, host="127.0.0.1",
-                dashboard_address=None, silence_logs=logging.ERROR)
+                dashboard_address=None, silence_logs=logging.ERROR, env=env)
     opts.update(kwargs)
     with dask.config.set({"distributed.worker.multiprocessing-method": "spawn"}):
         return distributed.LocalCluster(**opts)
@@ -185,7 +192,9 @@ def run_sweep_distributed(config, out: str, *, resume: bool = False,
         raise ValueError(f"stop_after_chunks={stop_after_chunks!r} is invalid: must be >= 1")
     cache = default_cache_dir() if cache_dir == "default" else cache_dir
     t_start = time.perf_counter()
-    _storage.create_store(out, config, resume=resume)
+    existed = os.path.exists(out)
+    if existed:  # check it before starting a cluster: raises unless `resume` and same config
+        _storage.create_store(out, config, resume=resume)
     done = _storage.done_chunks(out)
     todo = [i for i in range(config.n_chunks) if i not in done]
 
@@ -194,9 +203,12 @@ def run_sweep_distributed(config, out: str, *, resume: bool = False,
     if own_client and todo:
         client, cluster = _connect(scheduler, workers)
     infos, failed = [], {}
-    bar = _progress_bar(config, len(todo), progress)
+    bar = None
     futures = {}
     try:
+        if not existed:  # only once the cluster is there: a failed start leaves no store
+            _storage.create_store(out, config, resume=resume)
+        bar = _progress_bar(config, len(todo), progress)
         # Workers parse the config once per process (cached by its text); the text is a few
         # bytes per grid value, small next to a chunk's values.
         text = json.dumps(config.to_dict(), sort_keys=True)

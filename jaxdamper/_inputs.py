@@ -52,7 +52,8 @@ class Harmonic(Drive):
 def sine(amplitude: float, omega: float) -> Harmonic:
     """y = amplitude·sin(ωt) [m]."""
     if not (np.isfinite(amplitude) and amplitude > 0):
-        raise ValueError(f"sine amplitude {amplitude!r} is invalid: must be a finite number > 0 (m)")
+        raise ValueError(f"sine amplitude {amplitude!r} is invalid: must be a finite number > 0 "
+                         "(m)")
     if not (np.isfinite(omega) and omega > 0):
         raise ValueError(f"sine omega {omega!r} is invalid: must be a finite number > 0 (rad/s)")
     return Harmonic(a=jnp.zeros(1), b=jnp.array([float(amplitude)]), omega=float(omega))
@@ -95,7 +96,8 @@ class Sampled(Drive):
             raise ValueError("input samples contain NaN or inf: all t, y must be finite")
         if np.any(np.diff(t) <= 0):
             i = int(np.argmax(np.diff(t) <= 0)) + 1
-            raise ValueError(f"input times must increase strictly: t[{i}]={t[i]!r} <= t[{i-1}]={t[i-1]!r}")
+            raise ValueError(f"input times must increase strictly: t[{i}]={float(t[i])!r} <= "
+                             f"t[{i - 1}]={float(t[i - 1])!r}")
         cs = CubicSpline(t, y, bc_type="not-a-knot")
         return Sampled(t=jnp.asarray(t), coef=jnp.asarray(cs.c))
 
@@ -124,7 +126,10 @@ def read_csv(path: str) -> Sampled:
     names = data.dtype.names or ()
     if "t" not in names or "y" not in names:
         raise ValueError(f"input CSV {path!r} must have a header with columns t,y (found {names})")
-    return Sampled.from_samples(np.atleast_1d(data["t"]), np.atleast_1d(data["y"]))
+    try:
+        return Sampled.from_samples(np.atleast_1d(data["t"]), np.atleast_1d(data["y"]))
+    except ValueError as e:
+        raise ValueError(f"input CSV {path!r}: {e}") from None
 
 
 def parse_input(spec: str) -> Drive:
@@ -138,8 +143,10 @@ def parse_input(spec: str) -> Drive:
         try:
             amp, om = float(parts[1]), float(parts[2])
         except ValueError:
-            raise ValueError(f"input {spec!r} is malformed: amplitude and omega must be numbers") from None
+            raise ValueError(f"input {spec!r} is malformed: amplitude and omega must be "
+                             "numbers") from None
         return sine(amp, om)
     if spec.startswith("csv:"):
         return read_csv(spec[4:])
-    raise ValueError(f"unknown input {spec!r}: allowed are eq41, sine:AMPLITUDE_M:OMEGA_RAD_S, csv:PATH")
+    raise ValueError(f"unknown input {spec!r}: allowed are eq41, sine:AMPLITUDE_M:OMEGA_RAD_S, "
+                     "csv:PATH")

@@ -75,7 +75,8 @@ def check_value(name: str, value, rule: str) -> None:
         ok &= (arr > 0) & (arr <= math.pi / 2 + 1e-12)
     if not np.all(ok):
         bad = arr[~ok] if arr.ndim else arr
-        raise ValueError(f"parameter {name}={float(np.ravel(bad)[0])!r} is invalid: must be {_ALLOWED_TEXT[rule]}")
+        raise ValueError(f"parameter {name}={float(np.ravel(bad)[0])!r} is invalid: "
+                         f"must be {_ALLOWED_TEXT[rule]}")
 
 
 class ValveParams(eqx.Module):

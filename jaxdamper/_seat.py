@@ -129,7 +129,7 @@ def _invalidate_fsal(solver_state: Any, landed):
     # projection f1 belongs to the unprojected state, so force its re-evaluation.
     if (isinstance(solver_state, tuple) and len(solver_state) == 2
             and (isinstance(solver_state[0], bool)
-                 or getattr(solver_state[0], "dtype", None) == bool)):
+                 or getattr(solver_state[0], "dtype", None) == jnp.dtype(bool))):
         first, f = solver_state
         return (first | landed, f)
     return solver_state

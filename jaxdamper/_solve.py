@@ -52,9 +52,28 @@ def default_solver(stiff: bool = False) -> diffrax.AbstractSolver:
     return diffrax.Kvaerno5() if stiff else diffrax.Tsit5()
 
 
-@eqx.filter_jit
 def solve_ode(model, args, ts, solver, rtol, atol, max_steps: int = DEFAULT_MAX_STEPS,
               adjoint: Optional[diffrax.AbstractAdjoint] = None, t0=None):
+    """Integrate `model` with `args` from `t0` (default `ts[0]`) and save at `ts`.
+
+    Python numbers inside `args` (a `Params` built from floats) are turned into float64
+    arrays first: `eqx.filter_jit` would treat them as static and recompile for every new
+    parameter value. See `_solve_ode` for the returned values.
+    """
+    args = as_traced(args)
+    return _solve_ode(model, args, ts, solver, rtol, atol, max_steps, adjoint, t0)
+
+
+def as_traced(tree):
+    """Replace Python floats/ints in a pytree by float64 arrays (so jit traces, not bakes, them)."""
+    return jax.tree_util.tree_map(
+        lambda x: jnp.asarray(x, dtype=jnp.float64)
+        if isinstance(x, (float, int)) and not isinstance(x, bool) else x, tree)
+
+
+@eqx.filter_jit
+def _solve_ode(model, args, ts, solver, rtol, atol, max_steps: int = DEFAULT_MAX_STEPS,
+               adjoint: Optional[diffrax.AbstractAdjoint] = None, t0=None):
     """Integrate `model` with `args` from `t0` (default `ts[0]`) and save at `ts` (shape `[n]`,
     increasing, within [t0, ts[-1]]).
 

@@ -37,7 +37,7 @@ from typing import Any, Mapping, Optional, Sequence
 
 import numpy as np
 
-from ._metrics import METRICS, UNITS
+from ._metrics import METRICS
 
 STATUS_NONFINITE = 100
 CONFIG_KEYS = ("model", "periods", "input", "metrics", "base", "grid", "sensitivities", "rtol",
@@ -151,14 +151,16 @@ class SweepConfig:
             raise _err("sweep config must be a TOML table")
         unknown = [k for k in d if k not in CONFIG_KEYS]
         if unknown:
-            raise _err(f"unknown sweep key {unknown[0]!r}: allowed keys are {', '.join(CONFIG_KEYS)}")
+            raise _err(f"unknown sweep key {unknown[0]!r}: allowed keys are "
+                       f"{', '.join(CONFIG_KEYS)}")
         cfg = {**DEFAULTS, **d}
         model = cfg.get("model", "full")
         if model not in SWEEP_MODELS:
             raise _err(f"model={model!r} is invalid: allowed are {', '.join(SWEEP_MODELS)}")
         periods = _number("periods", cfg["periods"])
         if periods < 1:
-            raise _err(f"periods={periods!r} is invalid: must be >= 1 (the last period is measured)")
+            raise _err(f"periods={periods!r} is invalid: must be >= 1 (the last period is "
+                       f"measured)")
         if not isinstance(cfg["input"], str):
             raise _err(f"input={cfg['input']!r} is invalid: must be a string like eq41")
         from ._inputs import parse_input

@@ -60,7 +60,8 @@ class ValveFlowModel(eqx.Module):
         s = scales(p)
         x_ref = p.A_v * s.xi / p.k
         return ValveFlowArgs(p=p, drive=drive, D1=p.D1, D2=p.D2,
-                             B1=laminar_D1(p.eta, p.l_b, p.d_b), B2=head_loss_D2(p.c_h, p.rho, p.d_b),
+                             B1=laminar_D1(p.eta, p.l_b, p.d_b),
+                             B2=head_loss_D2(p.c_h, p.rho, p.d_b),
                              x_ref=x_ref, v_ref=x_ref * jnp.sqrt(p.k / p.m_v),
                              work_scale=s.f * s.nu)
 

@@ -275,10 +275,15 @@ def test_cli_rejects_unknown_figure(tmp_path, capsys):
     assert os.listdir(tmp_path) == []
 
 
-def test_cli_rejects_missing_parent(tmp_path, capsys):
-    assert main(["figures", "--out", str(tmp_path / "no" / "dir"), "--only", "8"]) == 2
+def test_cli_creates_nested_folder_and_rejects_a_file(tmp_path, capsys):
+    assert main(["figures", "--out", str(tmp_path / "docs" / "figures"), "--only", "9"]) == 0
+    assert os.listdir(tmp_path / "docs" / "figures") == ["fig09_input.png"]
+    target = tmp_path / "a_file"
+    target.write_text("x")
+    capsys.readouterr()
+    assert main(["figures", "--out", str(target), "--only", "9"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "does not exist" in err[0]
+    assert len(err) == 1 and "is not a folder" in err[0]
 
 
 def test_parse_only():

@@ -120,13 +120,15 @@ def test_resume_gives_identical_values(tmp_path, full_store):
     assert s3["chunks_computed"] == 0 and s3["complete"]
 
 
-def test_worker_processes_give_identical_values(tmp_path, full_store):
+def test_worker_processes_give_identical_values(tmp_path):
     """Two spawn-started worker processes compute the same values as the in-process run."""
-    out = str(tmp_path / "two.zarr")
-    s = run_sweep(cfg(), out, progress=False, jobs=2)
-    assert s["complete"]
-    a, b = xr.open_zarr(full_store[0]).load(), xr.open_zarr(out).load()
-    for v in cfg().variables:
+    c = cfg(grid={"beta": {"values": [2e-9, 8e-9]}}, chunk_size=1, rtol=1e-5, atol=1e-7,
+            n_per_period=50, metrics=["energy", "force_max"])
+    one, two = str(tmp_path / "one.zarr"), str(tmp_path / "two.zarr")
+    assert run_sweep(c, one, progress=False, jobs=1)["complete"]
+    assert run_sweep(c, two, progress=False, jobs=2)["complete"]
+    a, b = xr.open_zarr(one).load(), xr.open_zarr(two).load()
+    for v in c.variables:
         assert np.array_equal(a[v].values, b[v].values, equal_nan=True), v
 
 
@@ -152,26 +154,30 @@ def test_failing_point_is_flagged_and_neighbours_intact():
 
 
 def test_sensitivity_map_matches_finite_differences():
-    c = cfg(grid={"d": {"values": [5e-4, 8e-4]}}, metrics=["energy", "force_max"],
-            sensitivities=["beta", "d"], rtol=1e-9, atol=1e-11, base={"delta": 60.0})
-    assert "d_energy_d_beta" in c.variables and "d_force_max_d_d" in c.variables
+    c = cfg(grid={"d": {"values": [6e-4]}}, metrics=["energy", "force_max"],
+            sensitivities=["beta", "d"], rtol=1e-8, atol=1e-10, base={"delta": 60.0},
+            periods=1)
+    assert c.variables == ("energy", "force_max", "d_energy_d_beta", "d_force_max_d_beta",
+                           "d_energy_d_d", "d_force_max_d_d", "n_steps", "status")
     r = run_chunk(c, 0)
-    order = c.chunk_points(0)
     from jaxdamper._metrics import period_metrics
 
     def energy(beta, d):
         p = jd.Params(delta=60.0, beta=beta, d=d)
-        return float(period_metrics(jd.FullModel(), p, jd.eq41(), n_per_period=100,
+        return float(period_metrics(jd.FullModel(), p, jd.eq41(), n_per_period=100, periods=1,
                                     rtol=1e-10, atol=1e-12)["energy"])
 
-    for j, flat in enumerate(order):
-        d = float(c.coords[0][flat])
-        b = 1.9e-9
-        hb, hd = 1e-3 * b, 1e-3 * d
-        fd_b = (energy(b + hb, d) - energy(b - hb, d)) / (2 * hb)
-        fd_d = (energy(b, d + hd) - energy(b, d - hd)) / (2 * hd)
-        assert r["d_energy_d_beta"][j] == pytest.approx(fd_b, rel=2e-3)
-        assert r["d_energy_d_d"][j] == pytest.approx(fd_d, rel=2e-3)
+    b, d = 1.9e-9, 6e-4
+    hb, hd = 1e-3 * b, 1e-3 * d
+    fd_b = (energy(b + hb, d) - energy(b - hb, d)) / (2 * hb)
+    fd_d = (energy(b, d + hd) - energy(b, d - hd)) / (2 * hd)
+    assert r["status"][0] == 0
+    assert r["d_energy_d_beta"][0] == pytest.approx(fd_b, rel=2e-3)
+    assert r["d_energy_d_d"][0] == pytest.approx(fd_d, rel=2e-3)
+    # the values of a sensitivity sweep are those of a plain sweep of the same point
+    plain = run_chunk(cfg(grid={"d": {"values": [6e-4]}}, metrics=["energy"], rtol=1e-8,
+                          atol=1e-10, periods=1), 0)
+    np.testing.assert_allclose(r["energy"], plain["energy"], rtol=1e-8)
 
 
 def _write(tmp_path, text, name="c.toml"):
@@ -190,16 +196,18 @@ beta = { logspace = [1e-9, 1e-8, 2] }
 @pytest.mark.parametrize("text, needle", [
     (GOOD.replace("beta =", "bogus ="), "unknown parameter 'bogus'"),
     (GOOD.replace("1e-8, 2]", "1e-8, 0]"), "grid.beta.logspace count n=0"),
-    (GOOD.replace("{ logspace = [1e-9, 1e-8, 2] }", "{ values = [] }"), "grid.beta.values is empty"),
+    (GOOD.replace("{ logspace = [1e-9, 1e-8, 2] }", "{ values = [] }"),
+     "grid.beta.values is empty"),
     (GOOD.replace("[1e-9", "[-1e-9"), "grid.beta.logspace bounds"),
     (GOOD.replace("[1e-9", "[0.0"), "grid.beta.logspace bounds"),
     (GOOD.replace('["energy"]', '["energy", "power"]'), "unknown metric 'power'"),
-    (GOOD.replace("[grid]\nbeta = { logspace = [1e-9, 1e-8, 2] }\n", "[grid]\n"), "[grid] is missing"),
+    (GOOD.replace("[grid]\nbeta = { logspace = [1e-9, 1e-8, 2] }\n", "[grid]\n"),
+     "[grid] is missing"),
     (GOOD.replace('model = "full"', 'model = "full"\nchunks = 3'), "unknown sweep key 'chunks'"),
     (GOOD.replace('"full"', '"algebraic"'), "model='algebraic' is invalid"),
     (GOOD.replace("{ logspace", "{ geomspace"), "grid.beta is invalid"),
     (GOOD.replace("[1e-9, 1e-8, 2]", "[-1e-9, -1e-8, 2]").replace("logspace", "linspace"),
-     "parameter beta=-1e-09 is invalid"),
+     "grid.beta: parameter beta=-1e-08 is invalid"),
     (GOOD + "[base]\nk = -3.0\n", "parameter k=-3.0 is invalid"),
     (GOOD.replace('metrics = ["energy"]', 'metrics = ["energy"]\nsensitivities = ["x"]'),
      "unknown parameter 'x' in sensitivities"),

@@ -11,7 +11,7 @@ from ._common import UsageError, print_json
 def add_parser(sub):
     p = sub.add_parser("figures", help="reproduce the paper's figures (PNG, one per figure)")
     p.add_argument("--out", required=True, metavar="DIR",
-                   help="output folder (created if missing)")
+                   help="output folder (created, with its parents, if missing)")
     p.add_argument("--only", metavar="KEYS",
                    help="comma-separated keys, e.g. 12,13,A (default: all: 7-17, 19, A, B, C)")
     p.add_argument("--json", action="store_true",
@@ -26,9 +26,6 @@ def run(args) -> int:
     out = os.path.abspath(args.out)
     if os.path.exists(out) and not os.path.isdir(out):
         raise UsageError(f"--out {args.out!r} exists and is not a folder")
-    parent = os.path.dirname(out)
-    if not os.path.isdir(parent):
-        raise UsageError(f"--out {args.out!r}: parent folder {parent!r} does not exist")
 
     def progress(key, path, seconds):
         if not args.json:

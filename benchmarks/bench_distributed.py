@@ -1,0 +1,342 @@
+"""Distributed-sweep benchmark: writes benchmarks/results/distributed.md.
+
+Side by side in one run, on the sweep of `sweeps/beta_d.toml` (or a subset of its d values,
+`--d-every K`, so that it fits the time; the scaled-up figure is then an extrapolation and the
+file says so):
+
+1. End to end, interleaved repeats: one process (`run_sweep(jobs=1)`), the local process pool
+   (`run_sweep(jobs=2)`), and a 2-worker local Dask cluster (`run_sweep_distributed(workers=2)`,
+   cluster start, worker start-up and compilation included).
+2. Per-chunk costs: compilation in a fresh worker (persistent cache cold, warm, and warm but
+   with equinox's callback checks left on), a chunk's steady compute time, task dispatch (a
+   no-op round trip) and a chunk's result round trip through the scheduler, and the client's
+   store write per chunk.
+3. On paper: wall time and throughput of a 10⁶-point sweep on N machines from those costs.
+
+Run: `python benchmarks/bench_distributed.py [--d-every 5] [--repeats 2]`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import os
+import platform
+import shutil
+import statistics
+import sys
+import tempfile
+import time
+
+import numpy as np
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+ROOT = os.path.join(HERE, "..")
+RESULTS = os.path.join(HERE, "results", "distributed.md")
+
+
+def _noop():
+    return None
+
+
+def _chunk_like(n, variables):
+    return {v: np.zeros(n) for v in variables}
+
+
+def subset_config(config, d_every: int):
+    """The config with every `d_every`-th value of its `d` axis (the whole grid for 1)."""
+    if d_every == 1:
+        return config
+    coords = tuple(c[::d_every] if n == "d" else c for n, c in zip(config.dims, config.coords))
+    return dataclasses.replace(config, coords=coords)
+
+
+def median(xs):
+    return statistics.median(xs) if xs else float("nan")
+
+
+def first_chunk_costs(config, cache_dir, eqx_on_error, label):
+    """Start a 2-worker cluster; time its start, chunk 0 on each fresh worker, then again."""
+    from distributed import Client
+
+    from jaxdamper._distributed import run_chunk_task, start_local_cluster
+
+    old = os.environ.get("EQX_ON_ERROR")
+    os.environ["EQX_ON_ERROR"] = eqx_on_error
+    try:
+        t0 = time.perf_counter()
+        cluster = start_local_cluster(2)
+        client = Client(cluster)
+        client.wait_for_workers(2)
+        t_start = time.perf_counter() - t0
+    finally:
+        if old is None:
+            os.environ.pop("EQX_ON_ERROR")
+        else:
+            os.environ["EQX_ON_ERROR"] = old
+    text = json.dumps(config.to_dict(), sort_keys=True)
+    addrs = sorted(client.scheduler_info()["workers"])
+    try:
+        # chunk 0 is the cheapest chunk (cost order); each worker runs it first, then 3 times more
+        first = client.gather([client.submit(run_chunk_task, text, 0, cache_dir, workers=[a],
+                                             pure=False) for a in addrs])
+        again = []
+        for _ in range(3):
+            again += client.gather([client.submit(run_chunk_task, text, 0, cache_dir,
+                                                  workers=[a], pure=False) for a in addrs])
+    finally:
+        client.close()
+        cluster.close()
+    f = [r[2]["seconds"] for r in first]
+    s = [r[2]["seconds"] for r in again]
+    return dict(label=label, start_s=t_start, first_s=median(f), steady_s=median(s))
+
+
+def dispatch_costs(config, n=200):
+    """Round trips on a warm 2-worker cluster: a no-op task and a chunk-sized result."""
+    from distributed import Client
+
+    from jaxdamper._distributed import start_local_cluster
+
+    cluster = start_local_cluster(2)
+    client = Client(cluster)
+    client.wait_for_workers(2)
+    try:
+        client.submit(_noop, pure=False).result()
+        t_noop, t_vals = [], []
+        for _ in range(n):
+            t0 = time.perf_counter()
+            client.submit(_noop, pure=False).result()
+            t_noop.append(time.perf_counter() - t0)
+        for _ in range(n // 4):
+            t0 = time.perf_counter()
+            client.submit(_chunk_like, config.chunk_size, config.variables, pure=False).result()
+            t_vals.append(time.perf_counter() - t0)
+        # throughput of many small tasks in flight (what the scheduler adds per task)
+        m = 1000
+        t0 = time.perf_counter()
+        client.gather(client.map(lambda i: i, range(m), pure=False))
+        per_task = (time.perf_counter() - t0) / m
+    finally:
+        client.close()
+        cluster.close()
+    return dict(noop_s=median(t_noop), values_s=median(t_vals), pipelined_s=per_task)
+
+
+def store_write_cost(config, tmp, n=40):
+    from jaxdamper import _storage
+
+    path = os.path.join(tmp, "write.zarr")
+    _storage.create_store(path, config, resume=False)
+    ts = []
+    for i in range(min(n, config.n_chunks)):
+        vals = {v: np.zeros(len(config.chunk_points(i)), dtype=np.int64 if v in
+                            ("n_steps", "status") else float) for v in config.variables}
+        t0 = time.perf_counter()
+        _storage.write_chunk(path, config, i, vals)
+        ts.append(time.perf_counter() - t0)
+    shutil.rmtree(path)
+    return median(ts)
+
+
+_RUNNER = """
+import json, sys
+from jaxdamper._sweep import SweepConfig, run_sweep
+from jaxdamper._distributed import run_sweep_distributed
+if __name__ == "__main__":
+    cfg_path, out, mode, cache = sys.argv[1:5]
+    config = SweepConfig.from_dict(json.load(open(cfg_path)))
+    if mode == "dask":
+        s = run_sweep_distributed(config, out, workers=2, progress=False, cache_dir=cache)
+    else:
+        s = run_sweep(config, out, progress=False, jobs=int(mode))
+    print(json.dumps(s))
+"""
+
+
+def end_to_end(config, tmp, repeats, cache_dir):
+    """Each run is a fresh process (as from the command line), so every mode pays its imports
+    and compilation; the modes are interleaved, repeat by repeat."""
+    import subprocess
+
+    import xarray as xr
+
+    from jaxdamper._storage import open_dataset
+
+    cfg_path = os.path.join(tmp, "config.json")
+    with open(cfg_path, "w") as fh:
+        json.dump(config.to_dict(), fh)
+    script = os.path.join(tmp, "runner.py")
+    with open(script, "w") as fh:
+        fh.write(_RUNNER)
+    modes = {"one process (jobs=1)": "1", "process pool (jobs=2)": "2", "dask, 2 workers": "dask"}
+    rows = {k: [] for k in modes}
+    summaries = {}
+    ref = None
+    for r in range(repeats):
+        for name, mode in modes.items():
+            out = os.path.join(tmp, f"e2e-{r}.zarr")
+            t0 = time.perf_counter()
+            proc = subprocess.run([sys.executable, script, cfg_path, out, mode, cache_dir],
+                                  capture_output=True, text=True, check=True)
+            rows[name].append(time.perf_counter() - t0)
+            summaries[name] = json.loads(proc.stdout.strip().splitlines()[-1])
+            ds = open_dataset(out).load()
+            if ref is None:
+                ref = ds
+            else:
+                xr.testing.assert_identical(ds, ref)  # every mode, every repeat: same dataset
+            shutil.rmtree(out)
+            print(f"  {name}: {rows[name][-1]:.1f} s", flush=True)
+    return rows, summaries
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--d-every", type=int, default=5, help="keep every K-th d value (1: all)")
+    ap.add_argument("--repeats", type=int, default=2)
+    ap.add_argument("--out", default=RESULTS)
+    args = ap.parse_args(argv)
+
+    from jaxdamper._sweep import load_config
+
+    full = load_config(os.path.join(ROOT, "sweeps", "beta_d.toml"))
+    config = subset_config(full, args.d_every)
+    tmp = tempfile.mkdtemp(prefix="bench-dist-")
+    cache = os.path.join(tmp, "jax-cache")
+    load0 = os.getloadavg()
+    try:
+        print(f"grid {config.shape} = {config.n_points} points, {config.n_chunks} chunks",
+              flush=True)
+        print("compile costs", flush=True)
+        comp = [first_chunk_costs(config, cache, "nan", "cache cold (first sweep)"),
+                first_chunk_costs(config, cache, "nan", "cache warm"),
+                first_chunk_costs(config, cache, "raise",
+                                  "cache warm, EQX_ON_ERROR=raise (callbacks: not cacheable)")]
+        for c in comp:
+            print(" ", c, flush=True)
+        print("dispatch", flush=True)
+        disp = dispatch_costs(config)
+        print(" ", disp, flush=True)
+        t_write = store_write_cost(config, tmp)
+        print("  store write", t_write, flush=True)
+        print("end to end", flush=True)
+        rows, summaries = end_to_end(config, tmp, args.repeats, cache)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    load1 = os.getloadavg()
+    write_results(args, full, config, comp, disp, t_write, rows, summaries, load0, load1)
+
+
+def write_results(args, full, config, comp, disp, t_write, rows, summaries, load0, load1):
+    med = {k: median(v) for k, v in rows.items()}
+    base = med["one process (jobs=1)"]
+    dask_s = summaries["dask, 2 workers"]
+    busy = sum(r["busy_s"] for r in dask_s["workers"].values())
+    # steady compute per chunk: the workers' busy time less one compile per worker
+    compile_s = comp[0]["first_s"] - comp[0]["steady_s"]
+    t_chunk = max(busy - compile_s * dask_s["n_workers"], 1e-9) / config.n_chunks
+    t_client = disp["values_s"] + t_write  # the client's serial work per chunk (upper bound)
+    scale = full.n_points / config.n_points
+    L = []
+    L.append("# Distributed sweeps: Dask local cluster vs one process\n")
+    L.append(f"Command: `python benchmarks/bench_distributed.py --d-every {args.d_every} "
+             f"--repeats {args.repeats}`. Machine: {platform.machine()}, {os.cpu_count()} cores, "
+             f"CPU only, shared with other jobs while measured (load average "
+             f"{load0[0]:.1f} at the start, {load1[0]:.1f} at the end), so absolute times are "
+             f"upper bounds and ratios are the comparable figures. Timings are medians of the "
+             f"repeats, all modes interleaved in one run; every run's dataset was checked "
+             f"identical to the first.\n")
+    sub = "the whole grid" if args.d_every == 1 else (
+        f"every {args.d_every}th d value of it, a measured subset; figures for the whole grid "
+        f"are extrapolated ×{scale:.0f} from it")
+    L.append(f"## End to end: `sweeps/beta_d.toml` ({full.n_points} points), {sub}\n")
+    L.append(f"Grid measured: {config.shape[0]} × {config.shape[1]} = {config.n_points} points, "
+             f"{config.n_chunks} chunks of {config.chunk_size}; compile and (for Dask) cluster "
+             f"start included.\n")
+    L.append("| mode | median s | runs | vs one process | points/s | 10⁴ points (extrap.) s |")
+    L.append("|---|---|---|---|---|---|")
+    for k, v in rows.items():
+        L.append(f"| {k} | {med[k]:.1f} | {', '.join(f'{x:.1f}' for x in v)} | "
+                 f"{base / med[k]:.2f}× | {config.n_points / med[k]:.0f} | "
+                 f"{med[k] * scale:.0f} |")
+    L.append("")
+    L.append("Per-worker throughput of the last Dask run (points per second of busy time):\n")
+    L.append("| worker | chunks | points | busy s | points/s | first chunk s |")
+    L.append("|---|---|---|---|---|---|")
+    for addr, r in sorted(dask_s["workers"].items()):
+        L.append(f"| {addr} | {r['chunks']} | {r['points']} | {r['busy_s']:.1f} | "
+                 f"{r['points_per_s']:.0f} | {r['first_chunk_s'] or float('nan'):.1f} |")
+    L.append("")
+    L.append("## Per-chunk costs\n")
+    L.append("| cost | seconds |")
+    L.append("|---|---|")
+    for c in comp:
+        L.append(f"| 2-worker cluster start ({c['label']}) | {c['start_s']:.2f} |")
+    for c in comp:
+        L.append(f"| first chunk in a fresh worker, {c['label']} | {c['first_s']:.2f} |")
+    L.append(f"| same chunk again (compiled; chunk 0, the cheapest) | {comp[0]['steady_s']:.3f} |")
+    L.append(f"| mean steady chunk of this grid (workers' busy time less compiles) | "
+             f"{t_chunk:.3f} |")
+    L.append(f"| task dispatch: no-op round trip, one at a time | {disp['noop_s'] * 1e3:.2f} ms |")
+    L.append(f"| task dispatch: many tasks in flight, per task | "
+             f"{disp['pipelined_s'] * 1e3:.2f} ms |")
+    L.append(f"| chunk result round trip ({len(config.variables)} variables × "
+             f"{config.chunk_size} points) | {disp['values_s'] * 1e3:.2f} ms |")
+    L.append(f"| store write by the client, per chunk | {t_write * 1e3:.2f} ms |")
+    L.append("")
+    warm, cold, raise_ = comp[1]["first_s"], comp[0]["first_s"], comp[2]["first_s"]
+    L.append(f"**Persistent compilation cache.** A fresh worker's first chunk takes "
+             f"{cold:.1f} s with a cold cache and {warm:.1f} s with a warm one "
+             f"({cold - warm:+.1f} s: XLA's compile is loaded from disk; tracing and lowering "
+             f"remain). With equinox's runtime checks as host callbacks (`EQX_ON_ERROR=raise`, "
+             f"its default) JAX refuses to cache the sweep kernel, and the first chunk takes "
+             f"{raise_:.1f} s even with a warm cache: that is why workers run with "
+             f"`EQX_ON_ERROR=nan`. It helps every restarted or added worker and every later "
+             f"sweep of the same shape; within one sweep each worker compiles once anyway "
+             f"(`_sweep` caches the compiled kernel per process).\n")
+    L.append("## On paper: a 10⁶-point sweep on N machines\n")
+    n_chunks = -(-10**6 // config.chunk_size)
+    per_machine_workers = 2
+    t_start = comp[1]["start_s"]
+    L.append(f"From the costs above: {n_chunks} chunks of {config.chunk_size} points; "
+             f"{per_machine_workers} single-threaded workers per machine (this machine's "
+             f"cores); steady chunk t_c = {t_chunk:.2f} s (this grid's mean, measured under the "
+             f"load above); the client's serial work per chunk t_s = result round trip + store "
+             f"write = {t_client * 1e3:.1f} ms; one compile per worker ({cold:.1f} s cold, "
+             f"{warm:.1f} s warm cache) and the cluster start ({t_start:.1f} s) paid once. "
+             f"Wall ≈ start + compile + {n_chunks}·max(t_c / W, t_s) for W workers; the client "
+             f"caps the rate at chunk_size / t_s = {config.chunk_size / t_client:.0f} points/s "
+             f"(W ≈ {t_chunk / t_client:.0f} workers), beyond which bigger chunks or several "
+             f"writers would be needed.\n")
+    L.append("| machines N | workers W | points/s | wall for 10⁶ points | limited by |")
+    L.append("|---|---|---|---|---|")
+    for n in (1, 2, 4, 8, 16, 32, 64, 128):
+        w = n * per_machine_workers
+        per = max(t_chunk / w, t_client)
+        wall = t_start + cold + n_chunks * per
+        lim = "workers" if t_chunk / w >= t_client else "client (store writes)"
+        L.append(f"| {n} | {w} | {config.chunk_size / per:.0f} | {_fmt_time(wall)} | {lim} |")
+    L.append("")
+    L.append("Not included: network transfer between machines (a chunk's result is "
+             f"{len(config.variables) * config.chunk_size * 8 / 1024:.0f} kB), a slower shared "
+             "filesystem for the store, and the tail (the last, stiffest chunks of a "
+             "cost-ordered sweep run while other workers idle: about one t_c of the stiffest "
+             "chunk).\n")
+    os.makedirs(os.path.dirname(args.out), exist_ok=True)
+    with open(args.out, "w") as fh:
+        fh.write("\n".join(L))
+    print("\n".join(L))
+
+
+def _fmt_time(s):
+    if s < 120:
+        return f"{s:.0f} s"
+    if s < 7200:
+        return f"{s / 60:.1f} min"
+    return f"{s / 3600:.1f} h"
+
+
+if __name__ == "__main__":
+    sys.exit(main())

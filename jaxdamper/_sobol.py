@@ -1,0 +1,219 @@
+"""Global sensitivity: first-order and total Sobol indices of the period metrics.
+
+Variance-based indices (Sobol 2001; Saltelli 2010 estimators as implemented by SALib): for a
+metric Y = f(X₁…X_D) with independent inputs sampled over user ranges,
+S1ᵢ = Var(E[Y|Xᵢ])/Var(Y) (the share of the variance Xᵢ explains alone) and
+STᵢ = E[Var(Y|X₋ᵢ)]/Var(Y) (its share including all interactions). SALib draws the Saltelli
+design (N·(D+2) points from a scrambled Sobol' sequence, N a power of 2) and evaluates the
+estimators with bootstrap confidence intervals; jaxdamper evaluates the N·(D+2) damper runs
+as vmapped, jitted batches of `period_metrics` (`_sensitivity.batch_metrics`).
+
+Ranges are uniform in the parameter, or uniform in its logarithm (`log = true`, for ranges
+over decades such as β). The estimator is checked on the Ishigami function against its
+analytic indices (`ishigami_indices`, tests/test_sobol.py).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Callable, Mapping, Optional, Sequence
+
+import numpy as np
+
+from ._inputs import parse_input
+from ._metrics import METRICS
+from ._params import Params
+from ._sensitivity import SolveOptions, batch_metrics, check_names
+
+
+def _salib():
+    try:
+        from SALib.analyze import sobol as analyze
+        from SALib.sample import sobol as sample
+    except ImportError:  # pragma: no cover - SALib is in the `sobol` extra
+        raise ValueError("Sobol indices need SALib: pip install 'jaxdamper[sobol]'") from None
+    return sample, analyze
+
+
+def parse_ranges(ranges: Mapping) -> tuple:
+    """`{name: [low, high]}` or `{name: {low, high, log}}` → (names, lows, highs, log flags)."""
+    if not ranges:
+        raise ValueError("no ranges given: add at least one `name = [low, high]`")
+    names, lo, hi, logs = [], [], [], []
+    for name, spec in ranges.items():
+        if isinstance(spec, Mapping):
+            unknown = set(spec) - {"low", "high", "log"}
+            if unknown:
+                raise ValueError(f"range {name!r}: unknown key {sorted(unknown)[0]!r}: allowed "
+                                 f"are low, high, log")
+            if "low" not in spec or "high" not in spec:
+                raise ValueError(f"range {name!r} needs low and high")
+            a, b, lg = spec["low"], spec["high"], spec.get("log", False)
+        elif isinstance(spec, (list, tuple)) and len(spec) == 2:
+            a, b, lg = spec[0], spec[1], False
+        else:
+            raise ValueError(f"range {name!r} is malformed: use [low, high] or "
+                             f"{{low = …, high = …, log = true}}")
+        for v in (a, b):
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+                raise ValueError(f"range {name!r}: bounds must be finite numbers, got {v!r}")
+        if not a < b:
+            raise ValueError(f"range {name!r}: low={a!r} must be smaller than high={b!r}")
+        if not isinstance(lg, bool):
+            raise ValueError(f"range {name!r}: log must be true or false")
+        if lg and a <= 0:
+            raise ValueError(f"range {name!r}: a log range needs low > 0, got {a!r}")
+        names.append(name)
+        lo.append(float(a))
+        hi.append(float(b))
+        logs.append(lg)
+    return tuple(names), np.array(lo), np.array(hi), np.array(logs)
+
+
+def sobol_indices(func: Callable[[np.ndarray], Mapping[str, np.ndarray]], names: Sequence[str],
+                  lows, highs, *, log=None, n_base: int = 256, seed: int = 0,
+                  n_bootstrap: int = 200) -> dict:
+    """First-order and total Sobol indices of every output of `func`.
+
+    **Arguments:** `func` maps points `X` `[M, D]` (in the parameters' own units) to a dict of
+    `[M]` outputs; `names`, `lows`, `highs` the D ranges; `log` D booleans (uniform in ln);
+    `n_base` N, a power of 2 (the design has N·(D+2) points); `seed` of the scrambled sequence.
+
+    **Returns:** dict with `names`, `n_base`, `n_evaluations` and `indices`:
+    `{output: {S1, S1_conf, ST, ST_conf}}` (lists of D floats; conf = 95 % bootstrap half-width).
+    """
+    sample, analyze = _salib()
+    d = len(names)
+    n = int(n_base)
+    if n < 2 or n & (n - 1):
+        raise ValueError(f"n_base={n_base!r} is invalid: must be a power of 2 (>= 2)")
+    log = np.zeros(d, bool) if log is None else np.asarray(log, bool)
+    lo, hi = np.asarray(lows, float), np.asarray(highs, float)
+    bounds = [[math.log(a), math.log(b)] if lg else [a, b] for a, b, lg in zip(lo, hi, log)]
+    problem = dict(num_vars=d, names=list(names), bounds=bounds)
+    u = sample.sample(problem, n, calc_second_order=False, seed=seed)
+    x = np.where(log, np.exp(u), u)
+    outputs = func(x)
+    indices = {}
+    for key, y in outputs.items():
+        y = np.asarray(y, dtype=float)
+        if y.shape != (x.shape[0],) or not np.all(np.isfinite(y)):
+            raise ValueError(f"output {key!r} has non-finite values or the wrong shape")
+        r = analyze.analyze(problem, y, calc_second_order=False, num_resamples=n_bootstrap,
+                            seed=seed, print_to_console=False)
+        indices[key] = {k: [float(v) for v in r[k]] for k in ("S1", "S1_conf", "ST", "ST_conf")}
+    return dict(names=list(names), n_base=n, n_evaluations=int(x.shape[0]), indices=indices)
+
+
+def damper_sobol(ranges: Mapping, metrics: Sequence[str] = ("energy", "force_max"),
+                 params: Optional[Params] = None, drive=None, *, model: str = "full",
+                 options: Optional[SolveOptions] = None, n_base: int = 64, seed: int = 0,
+                 chunk: int = 64) -> dict:
+    """Sobol indices of damper metrics over parameter ranges (MODELS.md §1 names, SI).
+
+    **Arguments:** `ranges` as in `parse_ranges`; `metrics` among `period_metrics`' keys
+    (default energy per cycle [J] and peak force [N]); `params` the base point for the other
+    parameters; `drive` the input (default eq 41); `options` how each point is solved.
+
+    **Returns:** `sobol_indices`' dict plus `n_failed` (points whose solver did not finish:
+    then no indices are computed and a `ValueError` says so).
+    """
+    names, lo, hi, logs = parse_ranges(ranges)
+    check_names(names)
+    for m in metrics:
+        if m not in METRICS:
+            raise ValueError(f"unknown metric {m!r}: allowed are {', '.join(METRICS)}")
+    def func(x):
+        res = batch_metrics(names, x, params, drive, model=model, options=options, chunk=chunk)
+        bad = np.asarray(res["status"]) != 0
+        if np.any(bad):
+            i = int(np.argmax(bad))
+            point = ", ".join(f"{n}={v:.4g}" for n, v in zip(names, x[i]))
+            raise ValueError(f"{int(bad.sum())} of {x.shape[0]} Sobol points did not solve "
+                             f"(first: {point}): narrow the ranges, raise max_steps or use "
+                             f"solver = \"kvaerno5\"")
+        return {m: res[m] for m in metrics}
+
+    out = sobol_indices(func, names, lo, hi, log=logs, n_base=n_base, seed=seed)
+    out.update(metrics=list(metrics), ranges={n: [float(a), float(b), bool(g)]
+                                              for n, a, b, g in zip(names, lo, hi, logs)},
+               n_failed=0)
+    return out
+
+
+_CONFIG_KEYS = {"n_base", "metrics", "model", "input", "periods", "seed", "rtol", "atol",
+                "max_steps", "solver", "chunk", "ranges"}
+
+
+def sobol_from_config(path: str, base: Optional[Params] = None) -> dict:
+    """Run `damper_sobol` from a TOML file: a `[sobol]` table (keys n_base, metrics, model,
+    input, periods, seed, rtol, atol, max_steps, solver, chunk) with a `[sobol.ranges]` table
+    and an optional flat `[params]` table for the base point (see README)."""
+    import diffrax
+
+    from ._params import params_from_mapping
+    from .cli._common import read_toml
+
+    cfg = read_toml(path)
+    unknown = set(cfg) - {"sobol", "params"}
+    if unknown:
+        raise ValueError(f"{path}: unknown table {sorted(unknown)[0]!r}: allowed are sobol, "
+                         f"params")
+    s = cfg.get("sobol")
+    if not isinstance(s, dict):
+        raise ValueError(f"{path}: missing [sobol] table")
+    bad = set(s) - _CONFIG_KEYS
+    if bad:
+        raise ValueError(f"{path}: unknown key {sorted(bad)[0]!r} in [sobol]: allowed are "
+                         f"{', '.join(sorted(_CONFIG_KEYS))}")
+    params = params_from_mapping(cfg.get("params", {}), base=base)
+    solver = s.get("solver", "tsit5")
+    if solver not in ("tsit5", "kvaerno5"):
+        raise ValueError(f"{path}: solver {solver!r}: allowed are tsit5, kvaerno5")
+    opts = SolveOptions(periods=float(s.get("periods", 2.0)),
+                        solver=diffrax.Kvaerno5() if solver == "kvaerno5" else diffrax.Tsit5(),
+                        rtol=float(s.get("rtol", 1e-6)), atol=float(s.get("atol", 1e-8)),
+                        max_steps=int(s.get("max_steps", 200_000)))
+    return damper_sobol(s.get("ranges", {}), s.get("metrics", ["energy", "force_max"]), params,
+                        parse_input(s.get("input", "eq41")), model=s.get("model", "full"),
+                        options=opts, n_base=int(s.get("n_base", 64)), seed=int(s.get("seed", 0)),
+                        chunk=int(s.get("chunk", 64)))
+
+
+def ishigami(x, a: float = 7.0, b: float = 0.1):
+    """Ishigami function f = sin x₁ + a sin² x₂ + b x₃⁴ sin x₁ on [−π, π]³ (`x` `[M, 3]`)."""
+    x = np.asarray(x, float)
+    return np.sin(x[:, 0]) + a * np.sin(x[:, 1]) ** 2 + b * x[:, 2] ** 4 * np.sin(x[:, 0])
+
+
+def ishigami_indices(a: float = 7.0, b: float = 0.1) -> dict:
+    """Analytic first-order and total Sobol indices of the Ishigami function."""
+    pi4 = math.pi**4
+    v1 = 0.5 * (1 + b * pi4 / 5) ** 2
+    v2 = a**2 / 8
+    v13 = 8 * b**2 * pi4**2 / 225
+    v = v1 + v2 + v13
+    return dict(S1=[v1 / v, v2 / v, 0.0], ST=[(v1 + v13) / v, v2 / v, v13 / v])
+
+
+def plot_indices(res: dict, path: str) -> None:
+    """Bar chart of S1 and ST (with 95 % intervals), one panel per metric."""
+    from ._plots import _pyplot
+
+    plt = _pyplot()
+    metrics = list(res["indices"])
+    names = res["names"]
+    fig, axes = plt.subplots(1, len(metrics), figsize=(4.5 * len(metrics), 3.8), squeeze=False)
+    x = np.arange(len(names))
+    for ax, m in zip(axes[0], metrics):
+        ind = res["indices"][m]
+        ax.bar(x - 0.2, ind["S1"], 0.4, yerr=ind["S1_conf"], label="first order S1", capsize=3)
+        ax.bar(x + 0.2, ind["ST"], 0.4, yerr=ind["ST_conf"], label="total ST", capsize=3)
+        ax.set_xticks(x, names)
+        ax.set(title=m, ylim=(min(0, ax.get_ylim()[0]), max(1.05, ax.get_ylim()[1])))
+        ax.axhline(0, color="k", lw=0.6)
+    axes[0][0].legend()
+    fig.suptitle(f"Sobol indices, N = {res['n_base']} ({res['n_evaluations']} runs)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)

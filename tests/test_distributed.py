@@ -1,0 +1,214 @@
+"""Distributed sweeps (issue 5): a sweep on a local dask cluster gives exactly the dataset of the
+single-process sweep computed here, also when a worker process is killed part-way and when the
+client is killed and the sweep resumed."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+
+import numpy as np
+import pytest
+import xarray as xr
+
+distributed = pytest.importorskip("distributed")
+
+from jaxdamper import _storage  # noqa: E402
+from jaxdamper._distributed import run_sweep_distributed, start_local_cluster  # noqa: E402
+from jaxdamper._sweep import SweepConfig, run_sweep  # noqa: E402
+from jaxdamper.cli import main  # noqa: E402
+
+# 16 points in 8 chunks, costs spread over two decades of beta (cheap points and slow ones).
+TINY = dict(model="full", periods=2, input="eq41", n_per_period=50, chunk_size=2,
+            metrics=["energy", "force_max", "force_min", "valve_open_fraction",
+                     "valve_openings"],
+            base=dict(delta=60.0),
+            grid=dict(beta={"logspace": [1e-10, 1e-8, 8]}, d={"linspace": [5e-4, 1e-3, 2]}))
+
+TINY_TOML = textwrap.dedent("""\
+    model = "full"
+    periods = 2
+    input = "eq41"
+    n_per_period = 50
+    chunk_size = 2
+    metrics = ["energy", "force_max", "force_min", "valve_open_fraction", "valve_openings"]
+    [base]
+    delta = 60.0
+    [grid]
+    beta = { logspace = [1e-10, 1e-8, 8] }
+    d = { linspace = [5e-4, 1e-3, 2] }
+    """)
+
+
+@pytest.fixture(scope="module")
+def config():
+    return SweepConfig.from_dict(TINY)
+
+
+@pytest.fixture(scope="module")
+def reference(config, tmp_path_factory):
+    """The single-process dataset, computed in this process."""
+    path = str(tmp_path_factory.mktemp("single") / "single.zarr")
+    summary = run_sweep(config, path, progress=False, jobs=1)
+    assert summary["complete"]
+    return _storage.open_dataset(path).load()
+
+
+@pytest.fixture(scope="module")
+def cache_dir(tmp_path_factory):
+    return str(tmp_path_factory.mktemp("jax-cache"))
+
+
+@pytest.fixture(scope="module")
+def cluster():
+    cl = start_local_cluster(2)
+    yield cl
+    cl.close()
+
+
+@pytest.fixture
+def client(cluster):
+    with distributed.Client(cluster) as c:
+        c.wait_for_workers(2, timeout=60)
+        yield c
+
+
+def _spy_writes(monkeypatch):
+    """Record every chunk index the client writes to a store."""
+    written = []
+    real = _storage.write_chunk
+
+    def spy(path, config, index, values):
+        written.append(index)
+        return real(path, config, index, values)
+
+    monkeypatch.setattr(_storage, "write_chunk", spy)
+    return written
+
+
+def test_two_workers_give_the_single_process_dataset(config, reference, client, cache_dir,
+                                                     tmp_path, monkeypatch):
+    written = _spy_writes(monkeypatch)
+    out = str(tmp_path / "dist.zarr")
+    s = run_sweep_distributed(config, out, client=client, progress=False, cache_dir=cache_dir)
+    assert s["complete"] and s["chunks_computed"] == config.n_chunks
+    assert sorted(written) == list(range(config.n_chunks))  # each chunk written exactly once
+    xr.testing.assert_identical(_storage.open_dataset(out).load(), reference)
+    # both worker processes did chunks, and the per-worker table accounts for every point
+    assert s["n_workers"] == 2
+    assert sum(r["points"] for r in s["workers"].values()) == config.n_points
+    assert all(r["points_per_s"] > 0 for r in s["workers"].values())
+    assert s["failures"] == int(np.count_nonzero(reference["status"].values))
+
+
+def test_killing_a_worker_midway_loses_nothing(config, reference, client, cache_dir, tmp_path,
+                                               monkeypatch):
+    written = _spy_writes(monkeypatch)
+    pids = client.run(os.getpid)  # worker address -> pid of its worker process
+    killed = []
+
+    def kill_a_busy_worker(index, info):
+        if not killed:  # the first chunk is in the store: kill a worker with chunks in progress
+            processing = client.processing()
+            busy = [addr for addr, keys in processing.items() if keys]
+            addr = next(a for a in busy if pids[a] != info["pid"]) if len(busy) > 1 else busy[0]
+            os.kill(pids[addr], signal.SIGKILL)
+            killed.append((pids[addr], processing[addr]))
+
+    out = str(tmp_path / "dist.zarr")
+    s = run_sweep_distributed(config, out, client=client, progress=False, cache_dir=cache_dir,
+                              on_chunk_written=kill_a_busy_worker)
+    victim, in_progress = killed[0]
+    assert in_progress  # it was killed with chunks assigned to it ...
+    assert victim not in client.run(os.getpid).values()  # ... and is gone
+    assert s["complete"] and not s["failed_chunks"]
+    assert sorted(written) == list(range(config.n_chunks))
+    xr.testing.assert_identical(_storage.open_dataset(out).load(), reference)
+
+
+def test_stop_then_resume_on_the_cluster(config, reference, client, cache_dir, tmp_path):
+    out = str(tmp_path / "dist.zarr")
+    s1 = run_sweep_distributed(config, out, client=client, progress=False, cache_dir=cache_dir,
+                               stop_after_chunks=3)
+    assert not s1["complete"] and s1["chunks_computed"] == 3
+    assert len(_storage.done_chunks(out)) == 3
+    with pytest.raises(ValueError, match="already exists"):  # never overwritten silently
+        run_sweep_distributed(config, out, client=client, progress=False)
+    s2 = run_sweep_distributed(config, out, client=client, progress=False, cache_dir=cache_dir,
+                               resume=True)
+    assert s2["complete"] and s2["chunks_skipped"] == 3
+    assert s2["chunks_computed"] == config.n_chunks - 3
+    xr.testing.assert_identical(_storage.open_dataset(out).load(), reference)
+
+
+_KILLED_CLIENT = """
+import os, signal, sys
+from jaxdamper._distributed import run_sweep_distributed
+from jaxdamper._sweep import load_config
+
+def die_after_two(index, info, n=[0]):
+    n[0] += 1
+    if n[0] == 2:  # two chunks are in the store: the client dies without any cleanup
+        os.kill(os.getpid(), signal.SIGKILL)
+
+if __name__ == "__main__":
+    run_sweep_distributed(load_config(sys.argv[1]), sys.argv[2], workers=2, progress=False,
+                          cache_dir=sys.argv[3], on_chunk_written=die_after_two)
+"""
+
+
+def test_resume_after_the_client_is_killed(config, reference, cluster, cache_dir, tmp_path,
+                                           capsys):
+    cfg_path = tmp_path / "tiny.toml"
+    cfg_path.write_text(TINY_TOML)
+    script = tmp_path / "client.py"
+    script.write_text(_KILLED_CLIENT)
+    out = str(tmp_path / "dist.zarr")
+    # its own session, so that the client's orphaned worker processes can be ended afterwards
+    proc = subprocess.Popen([sys.executable, str(script), str(cfg_path), out, cache_dir],
+                            start_new_session=True, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.PIPE)
+    try:
+        _, err = proc.communicate(timeout=240)
+    finally:
+        try:
+            os.killpg(proc.pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
+    assert proc.returncode == -signal.SIGKILL, err.decode()[-2000:]
+    assert len(_storage.done_chunks(out)) == 2
+    with pytest.raises(ValueError, match="not finalised"):
+        _storage.open_dataset(out)
+
+    # resume from the command line, on the module's cluster
+    rc = main(["sweep", str(cfg_path), "--out", out, "--resume", "--scheduler",
+               cluster.scheduler_address, "--no-progress", "--json"])
+    assert rc == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["complete"] and summary["chunks_skipped"] == 2
+    assert summary["chunks_computed"] == config.n_chunks - 2
+    xr.testing.assert_identical(_storage.open_dataset(out).load(), reference)
+
+
+def test_without_dask_workers_says_how_to_install(config, tmp_path, monkeypatch, capsys):
+    monkeypatch.setitem(sys.modules, "distributed", None)  # import distributed -> ImportError
+    with pytest.raises(ValueError, match=r"pip install 'jaxdamper\[distributed\]'"):
+        run_sweep_distributed(config, str(tmp_path / "x.zarr"), workers=2)
+    assert not os.path.exists(tmp_path / "x.zarr")
+    cfg_path = tmp_path / "tiny.toml"
+    cfg_path.write_text(TINY_TOML)
+    monkeypatch.setitem(sys.modules, "dask.distributed", None)
+    rc = main(["sweep", str(cfg_path), "--out", str(tmp_path / "y.zarr"), "--workers", "2"])
+    err = capsys.readouterr().err
+    assert rc == 2 and "jaxdamper[distributed]" in err and len(err.strip().splitlines()) == 1
+    assert not os.path.exists(tmp_path / "y.zarr")
+
+
+def test_bad_worker_count_and_scheduler_address(config, tmp_path):
+    with pytest.raises(ValueError, match="--workers 0 is invalid"):
+        start_local_cluster(0)
+    with pytest.raises(ValueError):
+        run_sweep_distributed(config, str(tmp_path / "x.zarr"), scheduler="nonsense://nowhere")
+    assert not os.path.exists(tmp_path / "x.zarr")  # a failed connection leaves no store
