@@ -28,6 +28,7 @@ sys.path.insert(0, os.path.join(HERE, "..", "tests"))
 
 import diffrax  # noqa: E402
 import jax  # noqa: E402
+import optimistix as optx  # noqa: E402
 from test_references import (  # noqa: E402
     PERIOD,
     POINTS,
@@ -63,7 +64,9 @@ def benchmark(lines):
     truth, _ = m7_reference(REF, eq41_np, ts[-1], ts, rtol=1e-12)
     f_true = REF["A"] * truth[:, 0]
     rows = []
-    for name, solver in (("Tsit5", diffrax.Tsit5()), ("Kvaerno5", diffrax.Kvaerno5())):
+    newton = diffrax.Kvaerno5(root_finder=optx.Newton(rtol=1e-8, atol=1e-10))
+    for name, solver in (("Tsit5", diffrax.Tsit5()), ("Kvaerno5", diffrax.Kvaerno5()),
+                         ("Kvaerno5 + Newton root finder", newton)):
         def run(solver=solver):
             return jd.simulate(jd.Params(), jd.eq41(), n_save=N_SAVE, solver=solver)
         t0 = time.perf_counter()
@@ -83,10 +86,13 @@ def benchmark(lines):
                 chosen = (rtol, err)
                 break
         rtol, err = chosen
+        st = {}
+        m7_reference(REF, eq41_np, ts[-1], ts, rtol=rtol, method=method, stats=st)
         med = median_time(lambda: m7_reference(REF, eq41_np, ts[-1], ts, rtol=rtol,
                                                method=method), repeats=5)
         rows.append(dict(name=f"SciPy {method}, event-located (rtol {rtol:g})", first=None,
-                         run=med, compile=None, steps="–", err=err))
+                         run=med, compile=None, steps=f"{st['steps']} ({st['nfev']} RHS calls)",
+                         err=err))
     base = rows[0]["run"]
     lines += [
         "## One full-model run: two periods of eq 41, reference set, 2001 saved samples",
@@ -103,7 +109,16 @@ def benchmark(lines):
         comp = "–" if r["compile"] is None else f"{r['compile']:.2f}"
         lines.append(f"| {r['name']} | {comp} | {r['run']:.4f} | {r['steps']} | "
                      f"{r['err']:.2e} | {r['run'] / base:.1f} |")
-    lines.append("")
+    m6 = {}
+    for name, solver in (("default", diffrax.Kvaerno5()), ("Newton", newton)):
+        tr = jd.simulate(jd.Params(), jd.eq41(), model="compressible", n_save=N_SAVE,
+                         solver=solver)
+        m6[name] = f"{tr.n_steps} accepted / {tr.n_rejected} rejected"
+    lines += ["", "Kvaerno5's rejections are not caused by the seat: M6 (no valve) on the same "
+              f"problem shows them too ({m6['default']}). They come from its default chord root "
+              f"finder (`VeryChord`, frozen Jacobian): with `optimistix.Newton` M6 takes "
+              f"{m6['Newton']}, and M7 fewer steps but with a larger error at the same rtol "
+              "(row 3).", ""]
 
 
 def accuracy(lines):
@@ -156,6 +171,7 @@ def accuracy(lines):
 
 
 def main():
+    load0 = os.getloadavg()[0]
     lines = [
         "# Core: full-model run vs SciPy, and accuracy against event-located references",
         "",
@@ -165,6 +181,10 @@ def main():
         "",
     ]
     benchmark(lines)
+    lines.insert(4, f"Load average (1 min) at start {load0:.1f}, after the timing table "
+                    f"{os.getloadavg()[0]:.1f}: other jobs shared the cores, so compile times "
+                    f"are noisy; all rows were timed one after another in this one process.")
+    lines.insert(5, "")
     accuracy(lines)
     path = os.path.join(HERE, "results", "core.md")
     with open(path, "w") as fh:

@@ -155,12 +155,13 @@ if __name__ == "__main__":
 """
 
 
+MODES = {"one process (jobs=1)": "1", "process pool (jobs=2)": "2", "dask, 2 workers": "dask"}
+
+
 def end_to_end(config, tmp, repeats, cache_dir):
     """Each run is a fresh process (as from the command line), so every mode pays its imports
     and compilation; the modes are interleaved, repeat by repeat."""
     import subprocess
-
-    import xarray as xr
 
     from jaxdamper._storage import open_dataset
 
@@ -170,10 +171,11 @@ def end_to_end(config, tmp, repeats, cache_dir):
     script = os.path.join(tmp, "runner.py")
     with open(script, "w") as fh:
         fh.write(_RUNNER)
-    modes = {"one process (jobs=1)": "1", "process pool (jobs=2)": "2", "dask, 2 workers": "dask"}
+    modes = MODES
     rows = {k: [] for k in modes}
     summaries = {}
     ref = None
+    mismatches = []
     for r in range(repeats):
         for name, mode in modes.items():
             out = os.path.join(tmp, f"e2e-{r}.zarr")
@@ -185,17 +187,19 @@ def end_to_end(config, tmp, repeats, cache_dir):
             ds = open_dataset(out).load()
             if ref is None:
                 ref = ds
-            else:
-                xr.testing.assert_identical(ds, ref)  # every mode, every repeat: same dataset
+            elif not ds.identical(ref):  # every mode, every repeat: the same dataset
+                mismatches.append(f"{name}, repeat {r + 1}")
             shutil.rmtree(out)
             print(f"  {name}: {rows[name][-1]:.1f} s", flush=True)
-    return rows, summaries
+    return rows, summaries, mismatches
 
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--d-every", type=int, default=5, help="keep every K-th d value (1: all)")
     ap.add_argument("--repeats", type=int, default=2)
+    ap.add_argument("--whole-once", action="store_true",
+                    help="also run each mode once on the whole 10^4-point grid")
     ap.add_argument("--out", default=RESULTS)
     args = ap.parse_args(argv)
 
@@ -222,22 +226,30 @@ def main(argv=None):
         t_write = store_write_cost(config, tmp)
         print("  store write", t_write, flush=True)
         print("end to end", flush=True)
-        rows, summaries = end_to_end(config, tmp, args.repeats, cache)
+        rows, summaries, mismatches = end_to_end(config, tmp, args.repeats, cache)
+        whole = None
+        if args.whole_once and config is not full:
+            print("whole grid, once", flush=True)
+            whole = end_to_end(full, tmp, 1, cache)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
     load1 = os.getloadavg()
-    write_results(args, full, config, comp, disp, t_write, rows, summaries, load0, load1)
+    write_results(args, full, config, comp, disp, t_write, rows, summaries, mismatches, whole,
+                  load0, load1)
 
 
-def write_results(args, full, config, comp, disp, t_write, rows, summaries, load0, load1):
+def write_results(args, full, config, comp, disp, t_write, rows, summaries, mismatches, whole,
+                  load0, load1):
     med = {k: median(v) for k, v in rows.items()}
     base = med["one process (jobs=1)"]
     dask_s = summaries["dask, 2 workers"]
-    busy = sum(r["busy_s"] for r in dask_s["workers"].values())
-    # steady compute per chunk: the workers' busy time less one compile per worker
-    compile_s = comp[0]["first_s"] - comp[0]["steady_s"]
-    t_chunk = max(busy - compile_s * dask_s["n_workers"], 1e-9) / config.n_chunks
-    t_client = disp["values_s"] + t_write  # the client's serial work per chunk (upper bound)
+    # steady compute per chunk: the mean of the chunks that were not a worker's first
+    w = dask_s["workers"].values()
+    busy = sum(r["busy_s"] for r in w) - sum(r["first_chunk_s"] or 0.0 for r in w)
+    n_steady = dask_s["chunks_computed"] - sum(r["first_chunk_s"] is not None for r in w)
+    t_chunk = busy / n_steady if n_steady > 0 else comp[0]["steady_s"]
+    # the client's serial work per chunk, measured in the Dask run: fetch result + write store
+    t_client = (dask_s["client_fetch_s"] + dask_s["client_write_s"]) / dask_s["chunks_computed"]
     scale = full.n_points / config.n_points
     L = []
     L.append("# Distributed sweeps: Dask local cluster vs one process\n")
@@ -246,22 +258,33 @@ def write_results(args, full, config, comp, disp, t_write, rows, summaries, load
              f"CPU only, shared with other jobs while measured (load average "
              f"{load0[0]:.1f} at the start, {load1[0]:.1f} at the end), so absolute times are "
              f"upper bounds and ratios are the comparable figures. Timings are medians of the "
-             f"repeats, all modes interleaved in one run; every run's dataset was checked "
-             f"identical to the first.\n")
+             f"repeats, all modes interleaved in one run, each run a fresh process. "
+             + ("Every run's dataset is identical to the first.\n" if not mismatches else
+                f"**Datasets differing from the first run: {'; '.join(mismatches)}** (the "
+                f"code changed during the run, or a mode is not deterministic).\n"))
     sub = "the whole grid" if args.d_every == 1 else (
-        f"every {args.d_every}th d value of it, a measured subset; figures for the whole grid "
-        f"are extrapolated ×{scale:.0f} from it")
+        f"measured on every {args.d_every}th d value of it (1/{scale:.0f} of the points)")
     L.append(f"## End to end: `sweeps/beta_d.toml` ({full.n_points} points), {sub}\n")
     L.append(f"Grid measured: {config.shape[0]} × {config.shape[1]} = {config.n_points} points, "
              f"{config.n_chunks} chunks of {config.chunk_size}; compile and (for Dask) cluster "
              f"start included.\n")
-    L.append("| mode | median s | runs | vs one process | points/s | 10⁴ points (extrap.) s |")
-    L.append("|---|---|---|---|---|---|")
+    L.append("| mode | median s | runs | speed-up vs one process | points/s |")
+    L.append("|---|---|---|---|---|")
     for k, v in rows.items():
         L.append(f"| {k} | {med[k]:.1f} | {', '.join(f'{x:.1f}' for x in v)} | "
-                 f"{base / med[k]:.2f}× | {config.n_points / med[k]:.0f} | "
-                 f"{med[k] * scale:.0f} |")
+                 f"{base / med[k]:.2f}× | {config.n_points / med[k]:.0f} |")
     L.append("")
+    if whole is not None:
+        wrows, _, wmis = whole
+        wbase = wrows["one process (jobs=1)"][0]
+        L.append(f"The whole grid ({full.n_points} points, {full.n_chunks} chunks), one run of "
+                 f"each mode, same run" + (f" (**differing datasets: {'; '.join(wmis)}**)"
+                                           if wmis else ", identical datasets") + ":\n")
+        L.append("| mode | s | speed-up vs one process | points/s |")
+        L.append("|---|---|---|---|")
+        for k, v in wrows.items():
+            L.append(f"| {k} | {v[0]:.1f} | {wbase / v[0]:.2f}× | {full.n_points / v[0]:.0f} |")
+        L.append("")
     L.append("Per-worker throughput of the last Dask run (points per second of busy time):\n")
     L.append("| worker | chunks | points | busy s | points/s | first chunk s |")
     L.append("|---|---|---|---|---|---|")
@@ -277,14 +300,16 @@ def write_results(args, full, config, comp, disp, t_write, rows, summaries, load
     for c in comp:
         L.append(f"| first chunk in a fresh worker, {c['label']} | {c['first_s']:.2f} |")
     L.append(f"| same chunk again (compiled; chunk 0, the cheapest) | {comp[0]['steady_s']:.3f} |")
-    L.append(f"| mean steady chunk of this grid (workers' busy time less compiles) | "
+    L.append(f"| mean steady chunk of this grid (Dask run, all but each worker's first) | "
              f"{t_chunk:.3f} |")
     L.append(f"| task dispatch: no-op round trip, one at a time | {disp['noop_s'] * 1e3:.2f} ms |")
     L.append(f"| task dispatch: many tasks in flight, per task | "
              f"{disp['pipelined_s'] * 1e3:.2f} ms |")
     L.append(f"| chunk result round trip ({len(config.variables)} variables × "
              f"{config.chunk_size} points) | {disp['values_s'] * 1e3:.2f} ms |")
-    L.append(f"| store write by the client, per chunk | {t_write * 1e3:.2f} ms |")
+    L.append(f"| store write by the client, per chunk (alone) | {t_write * 1e3:.2f} ms |")
+    L.append(f"| the client's serial work per chunk in the Dask run (fetch + write) | "
+             f"{t_client * 1e3:.2f} ms |")
     L.append("")
     warm, cold, raise_ = comp[1]["first_s"], comp[0]["first_s"], comp[2]["first_s"]
     L.append(f"**Persistent compilation cache.** A fresh worker's first chunk takes "
@@ -303,8 +328,9 @@ def write_results(args, full, config, comp, disp, t_write, rows, summaries, load
     L.append(f"From the costs above: {n_chunks} chunks of {config.chunk_size} points; "
              f"{per_machine_workers} single-threaded workers per machine (this machine's "
              f"cores); steady chunk t_c = {t_chunk:.2f} s (this grid's mean, measured under the "
-             f"load above); the client's serial work per chunk t_s = result round trip + store "
-             f"write = {t_client * 1e3:.1f} ms; one compile per worker ({cold:.1f} s cold, "
+             f"load above); the client's serial work per chunk t_s = result fetch + store "
+             f"write = {t_client * 1e3:.1f} ms (measured in the Dask run); one compile per worker "
+             f"({cold:.1f} s cold, "
              f"{warm:.1f} s warm cache) and the cluster start ({t_start:.1f} s) paid once. "
              f"Wall ≈ start + compile + {n_chunks}·max(t_c / W, t_s) for W workers; the client "
              f"caps the rate at chunk_size / t_s = {config.chunk_size / t_client:.0f} points/s "

@@ -73,19 +73,25 @@ METHODS = ("augmented-lagrangian", "penalty")
 
 @dataclasses.dataclass(frozen=True)
 class OptimizerSettings:
-    """`method` (see module doc), `max_steps`, `learning_rate` (Adam, in the unit box),
-    `inner_steps` between multiplier updates, `mu` initial penalty weight, `mu_growth`, `mu_max`,
-    `tol` relative change of the objective for convergence, `constraint_tol` allowed violation
-    (relative to the limit)."""
+    """`method` (see module doc), `max_steps`, `learning_rate` (Adam, in the unit box; `b2` its
+    second-moment decay, shorter than optax's 0.999 so that the large gradients of an early
+    infeasible phase are forgotten within ~10 steps),
+    decaying along a cosine to `lr_final`·`learning_rate` at `max_steps`, `inner_steps` between
+    multiplier updates, `mu` initial penalty weight, `mu_growth`, `mu_max`, `tol` relative
+    change of the objective and `xtol` largest move (unit box) between two updates for
+    convergence, `constraint_tol` allowed violation (relative to the limit)."""
 
     method: str = "augmented-lagrangian"
-    max_steps: int = 150
+    max_steps: int = 200
     learning_rate: float = 0.03
-    inner_steps: int = 10
+    lr_final: float = 1e-3
+    b2: float = 0.9
+    inner_steps: int = 25
     mu: float = 10.0
-    mu_growth: float = 3.0
+    mu_growth: float = 2.0
     mu_max: float = 1e4
-    tol: float = 1e-4
+    tol: float = 1e-6
+    xtol: float = 2e-4
     constraint_tol: float = 1e-3
 
     def __post_init__(self):
@@ -95,7 +101,8 @@ class OptimizerSettings:
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < 1:
                 raise ValueError(f"{name}={v!r} is invalid: must be an integer >= 1")
-        for name in ("learning_rate", "mu", "tol", "constraint_tol", "mu_max"):
+        for name in ("learning_rate", "lr_final", "mu", "tol", "xtol", "constraint_tol",
+                     "mu_max"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise ValueError(f"{name}={v!r} is invalid: must be a finite number > 0")
@@ -123,7 +130,9 @@ class Optimizer:
             raise ValueError(f"bound {i}: lower={self.lower[i]!r} must be < upper="
                              f"{self.upper[i]!r}")
         self.settings = settings or OptimizerSettings()
-        self.tx = optax.adam(self.settings.learning_rate)
+        st = self.settings
+        self.tx = optax.adam(optax.cosine_decay_schedule(st.learning_rate, st.max_steps,
+                                                         alpha=st.lr_final), b2=st.b2)
         self.n_traces = 0
         # filter_jit: array leaves of `data` are traced, Python scalars (an input's ω) static.
         self._step = eqx.filter_jit(jax.vmap(self._one_step, in_axes=(0, 0, 0, 0, 0, None)))
@@ -132,6 +141,9 @@ class Optimizer:
     # x = lower + u (upper - lower), u in [0, 1]
     def _x(self, u):
         return jnp.asarray(self.lower) + u * jnp.asarray(self.upper - self.lower)
+
+    def _x_host(self, u):
+        return self.lower[None, :] + np.asarray(u) * (self.upper - self.lower)[None, :]
 
     def _value(self, u, data):
         obj, g, aux = self.fun(self._x(u), data)
@@ -174,12 +186,13 @@ class Optimizer:
         opt_state = jax.vmap(self.tx.init)(u)
         history = []
         prev_obj, prev_viol = None, np.max(np.maximum(np.asarray(g0), 0.0), axis=1)
+        prev_u = np.asarray(u)
         converged = False
         it = 0
         for it in range(1, st.max_steps + 1):
             u_new, opt_state, info = self._step(u, opt_state, lam, mu, scale, data)
             # `info` belongs to the point before the step (u): record that point.
-            rec = dict(iteration=it - 1, x=np.asarray(self._x(u)),
+            rec = dict(iteration=it - 1, x=self._x_host(u),
                        objective=np.asarray(info["objective"]),
                        constraints=np.asarray(info["constraints"]),
                        lagrangian=np.asarray(info["lagrangian"]),
@@ -194,21 +207,22 @@ class Optimizer:
                 viol = np.max(np.maximum(g, 0.0), axis=1)
                 if st.method == "augmented-lagrangian":
                     lam = jnp.maximum(0.0, lam + mu[:, None] * jnp.asarray(g))
-                grow = viol > 0.5 * prev_viol
+                grow = (viol > st.constraint_tol) & (viol > 0.5 * prev_viol)
                 mu = jnp.where(jnp.asarray(grow), jnp.minimum(mu * st.mu_growth, st.mu_max), mu)
                 prev_viol = viol
                 obj = rec["objective"]
                 feas = viol <= st.constraint_tol
+                moved = np.max(np.abs(np.asarray(u) - prev_u), axis=1)
                 if prev_obj is not None and np.any(feas):
                     rel = np.abs(obj - prev_obj) / np.maximum(np.abs(prev_obj), 1e-300)
                     b = int(np.argmax(np.where(feas, obj, -np.inf)))
-                    if rel[b] < st.tol:
+                    if rel[b] < st.tol and moved[b] < st.xtol:
                         converged = True
                         break
-                prev_obj = obj
+                prev_obj, prev_u = obj, np.asarray(u)
         obj, g, aux = self._eval(u, data)
         obj, g = np.asarray(obj), np.asarray(g)
-        final = dict(iteration=it, x=np.asarray(self._x(u)), objective=obj, constraints=g,
+        final = dict(iteration=it, x=self._x_host(u), objective=obj, constraints=g,
                      lagrangian=np.full(n_starts, np.nan), grad_norm=np.full(n_starts, np.nan),
                      lam=np.asarray(lam), mu=np.asarray(mu),
                      aux={k: np.asarray(v) for k, v in aux.items()})
@@ -453,7 +467,8 @@ def load_config(path: str, base: Optional[Params] = None) -> dict:
                            max_steps=int(d.get("max_steps", 200_000)))
     o = dict(cfg.get("optimizer", {}))
     starts, seed = int(o.pop("starts", 4)), int(o.pop("seed", 0))
-    for k in ("learning_rate", "mu", "mu_growth", "mu_max", "tol", "constraint_tol"):
+    for k in ("learning_rate", "lr_final", "mu", "mu_growth", "mu_max", "tol", "xtol",
+              "constraint_tol"):
         if k in o:
             o[k] = float(o[k])
     settings = OptimizerSettings(**o)
@@ -509,3 +524,36 @@ def final_json(result: dict, problem: DesignProblem, check: Optional[dict] = Non
     if check is not None:
         out["check"] = check
     return out
+
+
+def plot_history(result: dict, problem: DesignProblem, path: str) -> None:
+    """Energy, peak force / limit and the design variables against iteration, every start."""
+    from ._plots import _pyplot
+
+    plt = _pyplot()
+    hist = result["history"]
+    it = np.array([r["iteration"] for r in hist])
+    n_s = hist[0]["x"].shape[0]
+    nv = len(problem.names)
+    fig, axes = plt.subplots(1, 2 + nv, figsize=(4 * (2 + nv), 3.6))
+    for s in range(n_s):
+        lw = 2.0 if s == result["best"] else 0.9
+        axes[0].plot(it, [r["aux"]["energy"][s] for r in hist], lw=lw, label=f"start {s}")
+        for c, lim, sign in (("force_max", problem.force_max_limit, 1.0),
+                             ("force_min", problem.force_min_limit, -1.0)):
+            if lim is not None:
+                axes[1].plot(it, [sign * r["aux"][c][s] / lim for r in hist], lw=lw,
+                             ls="-" if sign > 0 else ":")
+        for j in range(nv):
+            axes[2 + j].plot(it, [np.exp(r["x"][s, j]) for r in hist], lw=lw)
+    axes[0].set(xlabel="iteration", ylabel="energy per cycle [J]", title="objective")
+    axes[0].legend(fontsize=7)
+    axes[1].axhline(1.0, color="k", lw=0.8)
+    axes[1].set(xlabel="iteration", ylabel="peak force / limit", title="constraint")
+    for j, n in enumerate(problem.names):
+        axes[2 + j].set(xlabel="iteration", ylabel=f"{n} [SI]", yscale="log", title=n)
+        axes[2 + j].axhline(problem.lower[j], color="0.6", lw=0.6)
+        axes[2 + j].axhline(problem.upper[j], color="0.6", lw=0.6)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)

@@ -6,13 +6,14 @@ chunk that the store does not yet hold and writes each result as it arrives.
 
 Design choices:
 
-* **The client is the only writer.** A worker returns the chunk's values (a few float64 per
-  point, about 100 bytes, so 0.1 GB for 10⁶ points); the client writes them with
-  `_storage.write_chunk` (data first, then the done-marker), exactly as the single-process
-  sweep does. A task can run twice: dask reruns it when the worker holding its result dies
-  before the client fetched it, or when a retry races a slow worker. With one writer every chunk
-  is written once, from one process, in the done-marker order; and workers need no write access
-  to the store at all (on a cluster the store may live on the client's disk only).
+* **The client is the only writer.** A worker returns the chunk's values (one float64 or
+  int64 per point and variable, 64 bytes a point for the 8 variables of `beta_d.toml`, 64 MB
+  for 10⁶ points); the client writes them with `_storage.write_chunk` (data first, then the
+  done-marker), exactly as the single-process sweep does. A chunk can be computed twice: dask
+  reruns it when the worker running it or holding its result dies, and a worker cut off by the
+  network may still finish a chunk that was rerun elsewhere. With one writer every chunk is
+  written once, by one process, in the done-marker order; and workers need no access to the
+  store at all (on a cluster it may live on the client's disk only).
 * **Losing a worker loses nothing.** The scheduler reschedules the chunks that were running or
   queued on it (the nanny restarts the process); chunks already written are in the store.
   Because `run_chunk` is deterministic, a rerun chunk has the same values bit for bit.
@@ -48,7 +49,7 @@ INSTALL_HINT = "pip install 'jaxdamper[distributed]'"
 CACHE_ENV = "JAXDAMPER_JAX_CACHE"
 
 # Per-process state of a worker: set once, by the first chunk that process runs.
-_WORKER = {"cache_dir": None, "chunks": 0}
+_WORKER = {"chunks": 0}
 
 
 def _import_distributed():
@@ -79,7 +80,6 @@ def _setup_worker_process(cache_dir: Optional[str]) -> None:
     jax.config.update("jax_compilation_cache_dir", cache_dir)
     # The sweep's executables take seconds to compile; cache everything that took over 0.1 s.
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.1)
-    _WORKER["cache_dir"] = cache_dir
 
 
 def run_chunk_task(config_text: str, index: int, cache_dir: Optional[str] = None):
@@ -126,7 +126,7 @@ def start_local_cluster(workers: int, **kwargs):
 
 
 def _connect(scheduler: Optional[str], workers: Optional[int]):
-    """(client, cluster or None). An address wins over `workers`; neither means 1 local worker."""
+    """(client, cluster or None) for a scheduler address, else a local cluster (default 1)."""
     distributed = _import_distributed()
     if scheduler:
         try:
@@ -182,7 +182,9 @@ def run_sweep_distributed(config, out: str, *, resume: bool = False,
     workers too often; every other chunk is written and `resume` retries these),
     `n_workers` and `workers`: per worker address its `pid`, `chunks`, `points`, `busy_s`,
     `points_per_s` (over its busy time), `points_per_s_wall` and `first_chunk_s` (the chunk
-    that paid for compilation, or loaded it from the persistent cache).
+    that paid for compilation, or loaded it from the persistent cache); `client_fetch_s` and
+    `client_write_s`, the client's time fetching results and writing the store, which bounds
+    the rate any number of workers can reach.
     """
     from . import _storage
     from ._sweep import _progress_bar
@@ -190,6 +192,8 @@ def run_sweep_distributed(config, out: str, *, resume: bool = False,
     distributed = _import_distributed()
     if stop_after_chunks is not None and stop_after_chunks < 1:
         raise ValueError(f"stop_after_chunks={stop_after_chunks!r} is invalid: must be >= 1")
+    if sum(x is not None for x in (workers, scheduler, client)) > 1:
+        raise ValueError("give one of --workers N, --scheduler ADDRESS (or client=), not several")
     cache = default_cache_dir() if cache_dir == "default" else cache_dir
     t_start = time.perf_counter()
     existed = os.path.exists(out)
@@ -203,6 +207,7 @@ def run_sweep_distributed(config, out: str, *, resume: bool = False,
     if own_client and todo:
         client, cluster = _connect(scheduler, workers)
     infos, failed = [], {}
+    client_s = dict(fetch=0.0, write=0.0)  # the client's own serial work, summed over chunks
     bar = None
     futures = {}
     try:
@@ -220,6 +225,7 @@ def run_sweep_distributed(config, out: str, *, resume: bool = False,
             futures[fut.key] = (i, fut)
         for fut in distributed.as_completed([f for _, f in futures.values()]):
             index, _ = futures.pop(fut.key)
+            t0 = time.perf_counter()
             try:
                 _, values, info = fut.result()
             except Exception as e:  # the task raised, or killed its workers too often
@@ -227,7 +233,10 @@ def run_sweep_distributed(config, out: str, *, resume: bool = False,
                 continue
             finally:
                 fut.release()
+                client_s["fetch"] += time.perf_counter() - t0
+            t0 = time.perf_counter()
             _storage.write_chunk(out, config, index, values)
+            client_s["write"] += time.perf_counter() - t0
             info["points"] = int(np.size(values["status"]))
             infos.append(info)
             if bar is not None:
@@ -255,7 +264,8 @@ def run_sweep_distributed(config, out: str, *, resume: bool = False,
                 chunks_skipped=len(done), points_computed=n_pts, seconds=wall,
                 points_per_s=n_pts / wall if wall > 0 else math.nan, failures=failures,
                 complete=complete, out=out, failed_chunks=failed, n_workers=len(table),
-                workers=table)
+                workers=table, client_fetch_s=client_s["fetch"],
+                client_write_s=client_s["write"])
 
 
 def worker_lines(summary: dict) -> list:

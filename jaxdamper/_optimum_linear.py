@@ -130,7 +130,7 @@ def _h(theta, d1_low, d1_high):
 
 
 def _optimal_angle(d1_low: float, d1_high: float) -> float:
-    """Root θ* of h(θ) on (0, π/2): bisection to a bracket, then Newton (h′ = −Δcos²θ − d1⁽²⁾cosθ)."""
+    """Root θ* of h(θ) on (0, π/2): bisection, then Newton (h′ = −Δcos²θ − d1⁽²⁾cosθ)."""
     lo, hi = 0.0, math.pi / 2
     for _ in range(60):
         mid = 0.5 * (lo + hi)

@@ -35,6 +35,7 @@ import sys
 import time
 from typing import Any, Mapping, Optional, Sequence
 
+import equinox as eqx
 import numpy as np
 
 from ._metrics import METRICS
@@ -353,21 +354,55 @@ def stiffness_ratio(base, cols, periods, period) -> np.ndarray:
 def predicted_cost(base, cols, periods, period) -> np.ndarray:
     """Predicted explicit-solver work of each point (a sort key, arbitrary units).
 
-    The step count of an explicit solver is set by the fastest motion it must follow: the
-    valve on its spring and on the oil column (ω² = (k + (1+ζ)A_v²/(βV))/m_v: at low β the oil
-    spring dominates and the valve chatters), and, weakly, the pressure relaxation 1/T of
-    eq 39. Cost ∝ t_end·(ω + 1/(100·T)). Only the order matters; see the benchmark for how
-    well it ranks measured step counts.
+    The step count of an explicit solver is set by the fastest motion it must follow: the valve
+    on its spring and on the oil column, ω² = (k + (1+ζ)A_v²/(βV))/m_v (in the groups of
+    eq 39/40: the valve's c2 plus the oil stiffness seen by the valve; at low β the oil spring
+    dominates and the valve chatters). Cost ∝ t_end·ω. Only the order matters; the benchmark
+    measures how well it ranks measured step counts (the pressure time scale T and the
+    predicted valve-open share were tried as extra factors and ranked worse).
     """
-    from ._groups import scales
-
     p = _with_columns(base, cols)
-    s = scales(p)
     k_oil = (1.0 + p.zeta) * p.A_v**2 / (p.beta * p.V)
     omega = np.sqrt((p.k + k_oil) / p.m_v)
-    t_end = periods * period
-    cost = t_end * (omega + 1.0 / (100.0 * np.asarray(s.T)))
+    cost = periods * period * omega
     return np.broadcast_to(np.asarray(cost, dtype=float), np.shape(next(iter(cols.values()))))
+
+
+class _RecurrenceHarmonic(eqx.Module):
+    """The same y(t) as `Harmonic`, with cos(nωt), sin(nωt) from the angle-addition recurrence:
+    2 transcendental calls per evaluation instead of 2N. Under vmap every point has its own t,
+    and for eq 41 this cuts the right-hand side's cost by ~3.5x (agreement ~1e-15 relative)."""
+
+    a: Any
+    b: Any
+    omega: Any
+
+    def __call__(self, t):
+        import jax.numpy as jnp
+
+        th = self.omega * t
+        c1, s1 = jnp.cos(th), jnp.sin(th)
+        cs, ss = [c1], [s1]
+        for _ in range(1, self.a.shape[0]):
+            cs.append(cs[-1] * c1 - ss[-1] * s1)
+            ss.append(ss[-1] * c1 + cs[-2] * s1)
+        c, s = jnp.stack(cs), jnp.stack(ss)
+        w = jnp.arange(1, self.a.shape[0] + 1, dtype=c.dtype) * self.omega
+        ac_bs = self.a * c + self.b * s
+        return jnp.sum(ac_bs), jnp.sum(w * (self.b * c - self.a * s)), -jnp.sum(w**2 * ac_bs)
+
+    @property
+    def period(self):
+        return 2.0 * np.pi / float(self.omega)
+
+
+def fast_drive(drive):
+    """`drive`, or for a `Harmonic` input its recurrence form (same values)."""
+    from ._inputs import Harmonic
+
+    if type(drive) is Harmonic:
+        return _RecurrenceHarmonic(a=drive.a, b=drive.b, omega=drive.omega)
+    return drive
 
 
 # ---- the jitted chunk kernel --------------------------------------------------------------
@@ -394,7 +429,7 @@ def _kernel(model_name: str, separate: bool, input_spec: str, metrics: tuple, se
 
     model = ode_model(model_name, separate_valves=separate)
     solver_obj = _solver_obj(solver)
-    drive = parse_input(input_spec)
+    drive = fast_drive(parse_input(input_spec))
     # forward-mode derivatives through the solve need diffrax's ForwardMode adjoint
     adjoint = diffrax.ForwardMode() if sens else None
 

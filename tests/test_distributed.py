@@ -160,7 +160,8 @@ if __name__ == "__main__":
 
 
 def test_resume_after_the_client_is_killed(config, reference, cluster, cache_dir, tmp_path,
-                                           capsys):
+                                           capsys, monkeypatch):
+    monkeypatch.setenv("JAXDAMPER_JAX_CACHE", cache_dir)  # the CLI's default cache directory
     cfg_path = tmp_path / "tiny.toml"
     cfg_path.write_text(TINY_TOML)
     script = tmp_path / "client.py"
@@ -209,6 +210,9 @@ def test_without_dask_workers_says_how_to_install(config, tmp_path, monkeypatch,
 def test_bad_worker_count_and_scheduler_address(config, tmp_path):
     with pytest.raises(ValueError, match="--workers 0 is invalid"):
         start_local_cluster(0)
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match="nonsense"):
         run_sweep_distributed(config, str(tmp_path / "x.zarr"), scheduler="nonsense://nowhere")
+    with pytest.raises(ValueError, match="not several"):
+        run_sweep_distributed(config, str(tmp_path / "x.zarr"), workers=2,
+                              scheduler="tcp://127.0.0.1:8786")
     assert not os.path.exists(tmp_path / "x.zarr")  # a failed connection leaves no store

@@ -189,7 +189,7 @@ def test_beta_to_zero_approaches_incompressible_m1_at_first_order():
 # ---- energy balance -----------------------------------------------------------------------
 def test_m7_energy_balance_over_a_cycle():
     """∫F·ẏ dt = ∫z·Q_o dt + ∫z·Q_v dt + Δ[βV z²/(2(1+ζ))] over the second period (m = 0)."""
-    tr = jd.simulate(P, jd.eq41(), rtol=1e-10, atol=1e-12, n_save=40001)
+    tr = jd.simulate(P, jd.eq41(), rtol=1e-10, atol=1e-12, n_save=20001)
     t, z = tr["t"], tr["z"]
     second = t >= t[-1] / 2 - 1e-15
     ts, zs = t[second], z[second]
@@ -198,7 +198,8 @@ def test_m7_energy_balance_over_a_cycle():
     lost_v = np.trapezoid(zs * tr["q_valve"][second], ts)
     stored = P.beta * P.V / (2 * (1 + P.zeta)) * (zs[-1] ** 2 - zs[0] ** 2)
     assert lost_v > 0.05 * w_in  # the valve does carry part of the loss
-    assert w_in == pytest.approx(lost_o + lost_v + stored, rel=2e-6)
+    # measured residual ~1e-8, set by the trapezoid rule on the 20001 samples
+    assert w_in == pytest.approx(lost_o + lost_v + stored, rel=1e-7)
 
 
 # ---- jit / vmap ---------------------------------------------------------------------------

@@ -86,8 +86,11 @@ def sample_segments(segs, ts, n_state):
     return out
 
 
-def m7_reference(p, drive, t_end, ts, rtol=1e-10, method="DOP853"):
-    """Event-located hybrid solution of eq 36/37; returns ([n, 4] = z, X, Ẋ, W), openings."""
+def m7_reference(p, drive, t_end, ts, rtol=1e-10, method="DOP853", stats=None):
+    """Event-located hybrid solution of eq 36/37; returns ([n, 4] = z, X, Ẋ, W), openings.
+
+    `stats` (a dict, optional) receives the accepted steps and RHS evaluations summed over
+    the segments."""
     D1, D2, Qo = orifice(p)
     K = (1.0 + p["zeta"]) / (p["beta"] * p["V"])
     A, Av, k, Xc, mv, dl = p["A"], p["A_v"], p["k"], p["x_pre"], p["m_v"], p["delta"]
@@ -117,10 +120,14 @@ def m7_reference(p, drive, t_end, ts, rtol=1e-10, method="DOP853"):
 
     t, z, W = 0.0, 0.0, 0.0
     segs, openings = [], 0
+    stats = {} if stats is None else stats
+    stats.update(steps=0, nfev=0)
     while t < t_end:
         if abs(z) < z_open:
             sol = solve_ivp(f_closed, (t, t_end), [z, W], method=method, rtol=rtol,
                             atol=[rtol * z_open, rtol * w_sc], events=ev_open, dense_output=True)
+            stats["steps"] += len(sol.t) - 1
+            stats["nfev"] += sol.nfev
             segs.append((sol.t[0], sol.t[-1],
                          lambda v: np.stack([v[0], 0 * v[0], 0 * v[0], v[1]], 1), sol.sol))
             t, (z, W) = sol.t[-1], sol.y[:, -1]
@@ -131,6 +138,8 @@ def m7_reference(p, drive, t_end, ts, rtol=1e-10, method="DOP853"):
         sol = solve_ivp(f_open, (t, t_end), [z, 0.0, 0.0, W], method=method, rtol=rtol,
                         atol=[rtol * z_open, rtol * x_sc, rtol * v_sc, rtol * w_sc],
                         events=ev_close, dense_output=True)
+        stats["steps"] += len(sol.t) - 1
+        stats["nfev"] += sol.nfev
         segs.append((sol.t[0], sol.t[-1], lambda v: v.T, sol.sol))
         t, (z, _, _, W) = sol.t[-1], sol.y[:, -1]
         assert sol.status >= 0, sol.message
@@ -271,10 +280,12 @@ def test_m7_default_tolerance_against_reference():
 
 
 # ---- M6 -------------------------------------------------------------------------------------
-@pytest.mark.parametrize("case", ["eq41", "sine-asymmetric"])
+@pytest.mark.parametrize("case", ["reference", "sine-asymmetric"] + [
+    pytest.param(n, marks=pytest.mark.slow)
+    for n in ("beta=10e-9", "beta=0.1e-9", "d x0.2", "d x5")])
 def test_m6_against_solve_ivp(case):
-    if case == "eq41":
-        change, drive_np, drive = {}, eq41_np, jd.eq41()
+    if case in POINTS:
+        change, drive_np, drive = POINTS[case], eq41_np, jd.eq41()
         t_end = 2 * PERIOD
     else:  # figure 11: compression and rebound orifices differ; β sweep value
         change = dict(beta=5e-9, d_reb=4.0e-4, l_reb=0.02)
@@ -293,8 +304,10 @@ def test_m6_against_solve_ivp(case):
 
 
 # ---- M5 -------------------------------------------------------------------------------------
-@pytest.mark.parametrize("change", [{}, pytest.param(dict(delta=20.0), marks=pytest.mark.slow)])
-def test_m5_against_solve_ivp(change):
+@pytest.mark.parametrize("name", ["reference"] + [
+    pytest.param(n, marks=pytest.mark.slow) for n in ("d x0.2", "d x5", "delta -60%")])
+def test_m5_against_solve_ivp(name):
+    change = POINTS[name]  # M5 is incompressible: the β points do not apply
     p = dict(REF, **change)
     ts = np.linspace(0.0, 2 * PERIOD, 1601)
     f_ref, xv = m5_reference(p, eq41_np, ts[-1], ts)

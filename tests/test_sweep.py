@@ -20,7 +20,7 @@ from jaxdamper.cli import main
 BASE = dict(
     model="full", periods=2, input="eq41",
     metrics=["energy", "force_max", "force_min", "valve_open_fraction", "valve_openings"],
-    base={"delta": 60.0}, rtol=1e-6, atol=1e-8, n_per_period=100, chunk_size=4,
+    base={"delta": 60.0}, rtol=1e-8, atol=1e-10, n_per_period=100, chunk_size=4,
     grid={"beta": {"logspace": [1e-9, 1e-8, 3]}, "d": {"linspace": [4e-4, 1.2e-3, 3]}},
 )
 
@@ -75,12 +75,12 @@ def test_sweep_equals_single_runs(full_store):
     assert ds.beta.attrs["units"] == "1/Pa" and ds.d.attrs["units"] == "m"
     for bi, di in [(0, 0), (1, 2), (2, 1)]:
         b, d = float(ds.beta[bi]), float(ds.d[di])
-        ref = single_run(b, d, 1e-6, 1e-8)
+        ref = single_run(b, d, 1e-8, 1e-10)
         pt = ds.isel(beta=bi, d=di)
-        # same tolerances, different code path (vmap, padding, save grid): agreement far
-        # inside the solver tolerance 1e-6
+        # same tolerances, different code path (vmap, padding, save grid, input evaluation):
+        # agreement to a few times the solver tolerance 1e-8
         for m in ("energy", "force_max", "force_min"):
-            np.testing.assert_allclose(float(pt[m]), ref[m], rtol=1e-6, err_msg=m)
+            np.testing.assert_allclose(float(pt[m]), ref[m], rtol=1e-7, err_msg=m)
         assert float(pt.valve_open_fraction) == pytest.approx(ref["valve_open_fraction"])
         assert float(pt.valve_openings) == ref["valve_openings"]
         assert int(pt.status) == 0
@@ -91,10 +91,10 @@ def test_sweep_accuracy_against_tight_run(full_store):
     """The sweep's tolerance, checked against an independent rtol = 1e-9 run."""
     ds = xr.open_zarr(full_store[0])
     b, d = float(ds.beta[1]), float(ds.d[1])
-    ref = single_run(b, d, 1e-9, 1e-11)
+    ref = single_run(b, d, 1e-10, 1e-12)
     pt = ds.sel(beta=b, d=d)
-    assert float(pt.energy) == pytest.approx(ref["energy"], rel=1e-4)
-    assert float(pt.force_max) == pytest.approx(ref["force_max"], rel=1e-3)
+    assert float(pt.energy) == pytest.approx(ref["energy"], rel=1e-6)
+    assert float(pt.force_max) == pytest.approx(ref["force_max"], rel=1e-5)
 
 
 def test_resume_gives_identical_values(tmp_path, full_store):
@@ -133,9 +133,10 @@ def test_worker_processes_give_identical_values(tmp_path):
 
 
 def test_failing_point_is_flagged_and_neighbours_intact():
-    # beta = 1e-10 needs ~15k steps, beta = 1e-8 ~1k: with max_steps 4000 only the first fails
+    # at rtol 1e-8 beta = 1e-10 needs ~40k steps, beta = 1e-8 ~3k: with max_steps 10000 only
+    # the first fails
     c = cfg(grid={"beta": {"values": [1e-10, 1e-8]}, "d": {"values": [5e-4, 1e-3]}},
-            max_steps=4000)
+            max_steps=10_000)
     vals = {}
     for i in range(c.n_chunks):
         r = run_chunk(c, i)
@@ -147,10 +148,10 @@ def test_failing_point_is_flagged_and_neighbours_intact():
             assert v["status"] == 1  # diffrax: max steps reached
             assert np.isnan(v["energy"]) and np.isnan(v["force_max"])
         else:
-            ref = single_run(b, d, 1e-6, 1e-8, max_steps=4000)
+            ref = single_run(b, d, 1e-8, 1e-10, max_steps=10_000)
             assert v["status"] == 0 and ref["status"] == 0
-            np.testing.assert_allclose(v["energy"], ref["energy"], rtol=1e-6)
-            np.testing.assert_allclose(v["force_max"], ref["force_max"], rtol=1e-6)
+            np.testing.assert_allclose(v["energy"], ref["energy"], rtol=1e-7)
+            np.testing.assert_allclose(v["force_max"], ref["force_max"], rtol=1e-7)
 
 
 def test_sensitivity_map_matches_finite_differences():
@@ -257,3 +258,16 @@ def test_shipped_sweep_files_load():
     assert c.dims == ("beta", "d")
     np.testing.assert_allclose([c.coords[0][0], c.coords[0][-1]], [1e-10, 1e-8])
     np.testing.assert_allclose([c.coords[1][0], c.coords[1][-1]], [1e-4, 2.5e-3])
+
+
+def test_recurrence_harmonic_equals_harmonic():
+    from jaxdamper._sweep import fast_drive
+
+    for drive in (jd.eq41(), jd.sine(0.004, 25.0), jd.eq41(scale=3.0)):
+        fd = fast_drive(drive)
+        assert fd.period == drive.period
+        for t in (0.0, 0.0123, 0.2, 0.41, 1.7):
+            ref = np.array([float(x) for x in drive(t)])
+            got = np.array([float(x) for x in fd(t)])
+            scale = np.abs(ref).max(initial=1e-300)
+            np.testing.assert_allclose(got, ref, rtol=0, atol=1e-13 * scale)

@@ -72,7 +72,8 @@ def _plot(path, coeffs, best, lo, hi):
     fig, ax = plt.subplots(figsize=(6, 4))
     ax.plot(y, w, label="W per cycle (eq 44)")
     ax.plot(y, w / 4, "--", label="quarter-cycle integral")
-    ax.plot([best["stroke"]], [best["energy_cycle"]], "o", label=f"optimum Y = {best['stroke']:.4g} m")
+    ax.plot([best["stroke"]], [best["energy_cycle"]], "o",
+            label=f"optimum Y = {best['stroke']:.4g} m")
     ax.set(xlabel="stroke Y_max [m]", ylabel="energy [N·m]",
            title=f"section 6: d1(1) = {coeffs[0]:g}, d1(2) = {coeffs[1]:g}, ε = {coeffs[2]:g}, "
                  f"ω = {coeffs[3]:g}")

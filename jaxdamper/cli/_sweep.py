@@ -73,4 +73,8 @@ def run(args) -> int:
         print_json({k: v for k, v in summary.items() if k != "out"})
     else:
         print(summary_line(summary))
+        if "workers" in summary:  # a distributed sweep: per-worker throughput
+            from .._distributed import worker_lines
+
+            print("\n".join(worker_lines(summary)))
     return 0

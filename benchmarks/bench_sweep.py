@@ -1,0 +1,589 @@
+"""Sweep benchmark (issue 3): the 10^4-point beta x d sweep end to end, per point against a
+SciPy loop and a loop of single diffrax solves, scaling, chunk size, ordering, solver choice,
+peak memory and the solver overhead ratio.
+
+    python benchmarks/bench_sweep.py                 # everything (~15 min on 2 cores)
+    python benchmarks/bench_sweep.py --parts e2e,perpoint --n-sample 50
+
+Raw numbers go to benchmarks/results/sweep.json (merged part by part), the report to
+benchmarks/results/sweep.md. Timings are wall-clock medians where repeated; every comparison
+is measured in the same run on the same machine.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import platform
+import shutil
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+
+import numpy as np
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+ROOT = os.path.dirname(HERE)
+RESULTS_JSON = os.path.join(HERE, "results", "sweep.json")
+RESULTS_MD = os.path.join(HERE, "results", "sweep.md")
+BETA_D = os.path.join(ROOT, "sweeps", "beta_d.toml")
+
+
+# ---- helpers --------------------------------------------------------------------------------
+def tree_rss(proc) -> int:
+    """Resident memory of a process and all its descendants [bytes]."""
+    import psutil
+
+    total = 0
+    try:
+        procs = [proc] + proc.children(recursive=True)
+    except psutil.NoSuchProcess:
+        return 0
+    for p in procs:
+        try:
+            total += p.memory_info().rss
+        except psutil.NoSuchProcess:
+            pass
+    return total
+
+
+def run_cli_sweep(config_text: str, extra=(), tag="run") -> dict:
+    """Run `jaxdamper sweep` in a fresh process (compile included), sampling the peak RSS of
+    the whole process tree every 0.1 s. Returns the CLI's JSON summary plus wall/peak_rss."""
+    import psutil
+
+    tmp = tempfile.mkdtemp(prefix=f"bench_sweep_{tag}_")
+    try:
+        cfg = os.path.join(tmp, "c.toml")
+        with open(cfg, "w") as fh:
+            fh.write(config_text)
+        cmd = [sys.executable, "-m", "jaxdamper", "sweep", cfg, "--out",
+               os.path.join(tmp, "o.zarr"), "--json", "--no-progress", *extra]
+        t0 = time.perf_counter()
+        proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        ps = psutil.Process(proc.pid)
+        peak = [0]
+
+        def sample():
+            while proc.poll() is None:
+                peak[0] = max(peak[0], tree_rss(ps))
+                time.sleep(0.1)
+
+        th = threading.Thread(target=sample, daemon=True)
+        th.start()
+        out, err = proc.communicate()
+        wall = time.perf_counter() - t0
+        th.join()
+        if proc.returncode != 0:
+            raise RuntimeError(f"sweep failed ({proc.returncode}): {err.strip()[-500:]}")
+        res = json.loads(out)
+        res.update(wall=wall, peak_rss_mb=peak[0] / 2**20)
+        import xarray as xr
+
+        ds = xr.open_zarr(os.path.join(tmp, "o.zarr"))
+        res["steps_total"] = int(ds.n_steps.sum())
+        return res
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
+def beta_d_text(nb, nd, chunk=None, beta=(1e-10, 1e-8), periods=2, extra=""):
+    text = open(BETA_D).read()
+    text = text.replace("logspace = [1e-10, 1e-8, 100]",
+                        f"logspace = [{beta[0]!r}, {beta[1]!r}, {nb}]")
+    text = text.replace("linspace = [1e-4, 2.5e-3, 100]", f"linspace = [1e-4, 2.5e-3, {nd}]")
+    text = text.replace("periods = 2", f"periods = {periods}")
+    if chunk is not None:
+        text = text.replace("chunk_size = 128", f"chunk_size = {chunk}")
+    return text.replace("[base]", extra + "\n[base]")
+
+
+def median_time(fn, repeat=3):
+    ts = []
+    out = None
+    for _ in range(repeat):
+        t = time.perf_counter()
+        out = fn()
+        ts.append(time.perf_counter() - t)
+    return float(np.median(ts)), out
+
+
+# ---- SciPy reference: compact right-hand side of eq 36/37 --------------------------------------
+def scipy_point(beta, d, method, rtol, atol, n_per=200):
+    """The full model (eq 36/37, symmetric valve, inelastic seat) with scipy.integrate.solve_ivp.
+
+    Scaled states as jaxdamper (Z = z/ξ, X̂ = X/x_ref, V̂ = Ẋ/(x_ref ω_v), W/(fν)) so one atol
+    means the same. Landing on the seat is a terminal event (X̂ = 0, falling); the solve
+    restarts from (X̂, V̂) = (0, 0). Returns (energy of the last period [J], force_max [N],
+    n_rhs evaluations).
+    """
+    from scipy.integrate import solve_ivp
+
+    import jaxdamper as jd
+
+    p = jd.Params(beta=beta, d=d)
+    D1, D2 = float(p.D1), float(p.D2)
+    xi = D1**2 / (4 * D2)
+    A, V, zeta, rho = p.A, p.V, p.zeta, p.rho
+    nu = beta * V * xi / ((1 + zeta) * A)
+    f = A * xi
+    x_ref = p.A_v * xi / p.k
+    v_ref = x_ref * math.sqrt(p.k / p.m_v)
+    kz = (1 + zeta) / (beta * V)
+    rv = p.C_v * math.pi * p.d_v * math.sin(p.alpha) * math.sqrt(2 / rho)
+    e = jd.eq41()
+    a, b, om = np.asarray(e.a), np.asarray(e.b), float(e.omega)
+    n = np.arange(1, len(a) + 1) * om
+
+    def rhs(t, s):
+        Z, Xh, Vh, _ = s
+        z = xi * Z
+        yd = float(np.dot(n, b * np.cos(n * t) - a * np.sin(n * t)))
+        qo = 2 * z / (D1 + math.sqrt(D1 * D1 + 4 * D2 * abs(z)))
+        X = max(x_ref * Xh, 0.0)
+        gx = p.gamma * X
+        qv = math.copysign(rv * gx / (1 + gx) * X * math.sqrt(abs(z)), z) if z != 0 else 0.0
+        Xd = v_ref * Vh
+        acc = (p.A_v * abs(z) - p.delta * Xd - p.k * (x_ref * Xh + p.x_pre)) / p.m_v
+        if Xh <= 0 and Vh <= 0:
+            acc = max(acc, 0.0)
+        return [kz * (A * yd - qo - qv) / xi, Xd / x_ref, acc / v_ref, A * z * yd / (f * nu)]
+
+    def land(t, s):
+        return s[1]
+
+    land.terminal, land.direction = True, -1
+    P = e.period
+    t_eval = np.linspace(P, 2 * P, n_per + 1)
+    t0, s0, nfev = 0.0, [0.0, 0.0, 0.0, 0.0], 0
+    ts, ys = [], []
+    while t0 < 2 * P:
+        sol = solve_ivp(rhs, (t0, 2 * P), s0, method=method, rtol=rtol, atol=atol,
+                        t_eval=t_eval[t_eval >= t0], events=land)
+        nfev += sol.nfev
+        ts.append(sol.t)
+        ys.append(sol.y)
+        if sol.status == 1:
+            t0 = float(sol.t_events[0][-1])
+            s0 = list(sol.y_events[0][-1])
+            s0[1] = s0[2] = 0.0
+            # avoid re-detecting the event at the restart point
+            t0 = np.nextafter(t0, np.inf)
+        elif sol.status == 0:
+            break
+        else:
+            raise RuntimeError(f"solve_ivp failed: {sol.message}")
+    t = np.concatenate(ts)
+    y = np.concatenate(ys, axis=1)
+    _, idx = np.unique(t, return_index=True)
+    t, y = t[idx], y[:, idx]
+    W = y[3] * f * nu
+    energy = W[-1] - W[0]
+    return energy, float(np.max(A * xi * y[0])), nfev
+
+
+# ---- parts ------------------------------------------------------------------------------------
+def part_e2e(res, args):
+    """The 10^4 sweep end to end (fresh process, compile included), scaling 10^2..10^4."""
+    out = {}
+    for nb, nd in ((10, 10), (32, 32), (100, 100)):
+        r = run_cli_sweep(beta_d_text(nb, nd), tag=f"e2e{nb * nd}")
+        out[str(nb * nd)] = r
+        print(f"e2e {nb * nd}: {r['wall']:.1f} s, {r['points_per_s']:.1f} pt/s, "
+              f"peak {r['peak_rss_mb']:.0f} MB, failures {r['failures']}", flush=True)
+    res["e2e"] = out
+
+
+def part_mem(res, args):
+    """Peak RSS against grid size at a fixed point cost (cheap points: beta 3e-9..1e-8, one
+    period), 10^3 / 10^4 / 10^5 points."""
+    out = {}
+    sizes = ((32, 32), (100, 100), (316, 316)) if not args.quick else ((10, 10), (32, 32))
+    for nb, nd in sizes:
+        r = run_cli_sweep(beta_d_text(nb, nd, beta=(3e-9, 1e-8), periods=1,
+                                      extra="n_per_period = 100"), tag=f"mem{nb * nd}")
+        out[str(nb * nd)] = r
+        print(f"mem {nb * nd}: {r['wall']:.1f} s, peak {r['peak_rss_mb']:.0f} MB", flush=True)
+    res["mem"] = out
+
+
+def part_chunk(res, args):
+    """Chunk size on the 32 x 32 grid (fresh process each, compile included)."""
+    out = {}
+    for cs in (32, 128, 512):
+        r = run_cli_sweep(beta_d_text(32, 32, chunk=cs), tag=f"chunk{cs}")
+        out[str(cs)] = r
+        print(f"chunk {cs}: {r['wall']:.1f} s, peak {r['peak_rss_mb']:.0f} MB", flush=True)
+    res["chunk"] = out
+
+
+def _config(nb=100, nd=100, **kw):
+    from jaxdamper._sweep import SweepConfig, load_config
+
+    d = load_config(BETA_D).to_dict()
+    d["grid"] = {"beta": {"logspace": [1e-10, 1e-8, nb]}, "d": {"linspace": [1e-4, 2.5e-3, nd]}}
+    d.update(kw)
+    return SweepConfig.from_dict(d)
+
+
+def part_order(res, args):
+    """Does ordering by predicted cost pay? Chunk efficiency (useful / paid point-steps) of
+    several orders from the 10^4 sweep's own step counts, and a measured wall time: the 32 x 32
+    grid in cost order vs in plain grid order with d as the outer dimension (chunks then mix
+    all beta values), both in one process."""
+    from scipy.stats import spearmanr
+
+    from jaxdamper._sweep import SweepConfig, run_chunk
+
+    c = _config(100, 100)
+    # step counts of every point (one in-process run of the 10^4 grid would be the e2e part;
+    # here the counts come from the Tsit5 kernel itself, chunk by chunk)
+    steps = np.empty(c.n_points)
+    if "e2e_steps" in res:
+        steps = np.asarray(res["e2e_steps"])
+    else:
+        for i in range(c.n_chunks):
+            steps[c.chunk_points(i)] = run_chunk(c, i)["n_steps"]
+        res["e2e_steps"] = steps.tolist()
+    cs = c.chunk_size
+
+    def eff(order):
+        x = steps[order]
+        paid = sum(x[i:i + cs].max() * len(x[i:i + cs]) for i in range(0, len(x), cs))
+        return float(x.sum() / paid)
+
+    rng = np.random.default_rng(0)
+    cost = c.point_costs()
+    out = dict(
+        eff_cost=eff(c.order_index), eff_grid_beta_outer=eff(np.arange(c.n_points)),
+        eff_grid_d_outer=eff(np.arange(c.n_points).reshape(100, 100).T.ravel()),
+        eff_random=eff(rng.permutation(c.n_points)), eff_oracle=eff(np.argsort(steps)),
+        spearman_cost_steps=float(spearmanr(cost, steps).statistic))
+    # measured: same 1024 points, cost order vs d-outer grid order
+    d = c.to_dict()
+    d["grid"] = {"beta": {"logspace": [1e-10, 1e-8, 32]}, "d": {"linspace": [1e-4, 2.5e-3, 32]}}
+    c_cost = SweepConfig.from_dict(d)
+    d2 = dict(d, order="grid", grid={"d": d["grid"]["d"], "beta": d["grid"]["beta"]})
+    c_grid = SweepConfig.from_dict(d2)
+    run_chunk(c_cost, 0)  # compile once (same kernel for both)
+    for name, cc in (("cost", c_cost), ("grid_d_outer", c_grid)):
+        t = time.perf_counter()
+        paid = useful = 0
+        for i in range(cc.n_chunks):
+            s = run_chunk(cc, i)["n_steps"]
+            paid += s.max() * len(s)
+            useful += s.sum()
+        out[f"wall_{name}"] = time.perf_counter() - t
+        out[f"eff_measured_{name}"] = float(useful / paid)
+    res["order"] = out
+    print("order", out, flush=True)
+
+
+def part_solver(res, args):
+    """Tsit5 vs Kvaerno5 per bucket: the stiffest chunk (largest t_end/T), the costliest chunk
+    (lowest beta) and a cheap chunk, 32 points each, at the sweep tolerance."""
+    from jaxdamper._sweep import run_chunk, stiffness_ratio
+
+    out = {}
+    for rtol in (1e-5, 1e-6):
+        base = _config(100, 100, chunk_size=32, rtol=rtol, atol=rtol * 1e-2)
+        ratio = stiffness_ratio(base.base_params(), base.flat_columns(np.arange(base.n_points)),
+                                base.periods, base.drive().period)
+        stiffest = int(np.argmax([ratio[base.chunk_points(i)].max()
+                                  for i in range(base.n_chunks)]))
+        picks = dict(cheap=0, stiffest=stiffest, costliest=base.n_chunks - 1)
+        for label, ci in picks.items():
+            for solver in ("tsit5", "kvaerno5"):
+                import dataclasses
+
+                cc = dataclasses.replace(base, solver=solver)
+                run_chunk(cc, ci)
+                t, r = median_time(lambda: run_chunk(cc, ci), repeat=1 if args.quick else 2)
+                key = f"rtol{rtol:g}_{label}_{solver}"
+                out[key] = dict(wall=t, steps_max=int(r["n_steps"].max()),
+                                steps_mean=float(r["n_steps"].mean()),
+                                failures=int(np.count_nonzero(r["status"])),
+                                t_over_T=float(ratio[cc.chunk_points(ci)].max()))
+                print(key, out[key], flush=True)
+    res["solver"] = out
+
+
+def part_perpoint(res, args):
+    """Per point: the sweep vs a Python loop of single diffrax solves vs a SciPy loop, on
+    n_sample points drawn at random from the 10^4 grid; accuracy of each against a tight
+    (rtol 1e-9) jaxdamper solve of the same points, and of SciPy's tightest run against it."""
+    import jax
+    import jax.numpy as jnp
+
+    from jaxdamper._sweep import _kernel
+
+    c = _config(100, 100)
+    rng = np.random.default_rng(1)
+    flat = np.sort(rng.choice(c.n_points, args.n_sample, replace=False))
+    cols = c.flat_columns(flat)
+    beta, d = cols["beta"], cols["d"]
+    n = len(flat)
+
+    fn = _kernel("full", False, "eq41", ("energy", "force_max"), (), "tsit5", 2.0, 200,
+                 2_000_000)
+    base = c.base_params()
+
+    def batch_run(rtol, atol, idx):
+        o = fn(base, {"beta": jnp.asarray(beta[idx]), "d": jnp.asarray(d[idx])},
+               jnp.asarray(rtol), jnp.asarray(atol))
+        return {k: np.asarray(v) for k, v in o.items()}
+
+    # tight reference (sorted by cost into batches of 10 to keep the slow points together)
+    order = np.argsort(c.point_costs()[flat])
+    ref = dict(energy=np.empty(n), force_max=np.empty(n))
+    t = time.perf_counter()
+    for i in range(0, n, 10):
+        idx = order[i:i + 10]
+        o = batch_run(1e-9, 1e-11, idx)
+        ref["energy"][idx], ref["force_max"][idx] = o["energy"], o["force_max"]
+    print(f"reference done in {time.perf_counter() - t:.0f} s", flush=True)
+    out = dict(n_sample=n)
+    # sweep tolerance, all points in one batch: accuracy of the sweep's numbers
+    o = batch_run(c.rtol, c.atol, np.arange(n))
+    err = np.abs(o["energy"] / ref["energy"] - 1)
+    out["sweep_energy_relerr_median"] = float(np.median(err))
+    out["sweep_energy_relerr_max"] = float(np.max(err))
+    errf = np.abs(o["force_max"] / ref["force_max"] - 1)
+    out["sweep_force_max_relerr_median"] = float(np.median(errf))
+    out["sweep_force_max_relerr_max"] = float(np.max(errf))
+    # Python loop of single (batch-1) diffrax solves, compiled once, sweep tolerance
+    one = lambda i: fn(base, {"beta": jnp.asarray(beta[i:i + 1]), "d": jnp.asarray(d[i:i + 1])},
+                        jnp.asarray(c.rtol), jnp.asarray(c.atol))
+    jax.block_until_ready(one(0))
+    t = time.perf_counter()
+    for i in range(n):
+        jax.block_until_ready(one(i))
+    out["diffrax_loop_s_per_point"] = (time.perf_counter() - t) / n
+    print("diffrax loop", out["diffrax_loop_s_per_point"], flush=True)
+    # SciPy loop: LSODA and Radau; the loosest rtol whose median energy error is at most the
+    # sweep's is the matched-accuracy setting
+    scipy_res = {}
+    for method in ("LSODA", "Radau"):
+        for rtol in ((1e-5, 1e-6, 1e-7) if not args.quick else (1e-6,)):
+            t = time.perf_counter()
+            es, fs, nf = [], [], []
+            for i in range(n):
+                e_, f_, k_ = scipy_point(beta[i], d[i], method, rtol, rtol * 1e-2)
+                es.append(e_)
+                fs.append(f_)
+                nf.append(k_)
+            dt = (time.perf_counter() - t) / n
+            er = np.abs(np.asarray(es) / ref["energy"] - 1)
+            scipy_res[f"{method}_{rtol:g}"] = dict(
+                s_per_point=dt, energy_relerr_median=float(np.median(er)),
+                energy_relerr_max=float(np.max(er)), nfev_mean=float(np.mean(nf)))
+            print(method, rtol, scipy_res[f"{method}_{rtol:g}"], flush=True)
+    out["scipy"] = scipy_res
+    matched = {k: v for k, v in scipy_res.items()
+               if v["energy_relerr_median"] <= max(out["sweep_energy_relerr_median"], 1e-12)}
+    pool = matched or scipy_res
+    best = min(pool, key=lambda k: pool[k]["s_per_point"])
+    out["scipy_best"] = best
+    out["scipy_best_matched"] = bool(matched)
+    res["perpoint"] = out
+
+
+def part_overhead(res, args):
+    """Solver overhead ratio on one 128-point chunk of the 10^4 grid: time per point-step of
+    the batched solve ÷ time of the 6 right-hand-side evaluations a Tsit5 step needs (FSAL),
+    evaluated on the same batch with per-point times."""
+    import jax
+    import jax.numpy as jnp
+
+    import jaxdamper as jd
+    from jaxdamper._metrics import last_period_times
+    from jaxdamper._solve import solve_ode
+    from jaxdamper._sweep import fast_drive
+
+    import diffrax
+
+    c = _config(100, 100)
+    ci = c.n_chunks // 2
+    cols = c.flat_columns(c.chunk_points(ci))
+    b, d = jnp.asarray(cols["beta"]), jnp.asarray(cols["d"])
+    N = len(cols["beta"])
+    model = jd.FullModel()
+    out = {}
+    for label, drive in (("recurrence", fast_drive(jd.eq41())), ("harmonic", jd.eq41())):
+        ts = last_period_times(drive.period, 2.0, c.n_per_period)
+
+        @jax.jit
+        def solve(b, d):
+            def one(b, d):
+                args = model.make_args(jd.Params(beta=b, d=d), drive)
+                _, _, st = solve_ode(model, args, ts, diffrax.Tsit5(), jnp.asarray(c.rtol),
+                                     jnp.asarray(c.atol), c.max_steps, None, t0=jnp.zeros(()))
+                return st["n_steps"] + st["n_rejected"]
+            return jax.vmap(one)(b, d)
+
+        K = 2000
+
+        @jax.jit
+        def rhs6(b, d):
+            def one(b, d):
+                args = model.make_args(jd.Params(beta=b, d=d), drive)
+
+                def body(i, carry):
+                    s, t = carry
+                    for _ in range(6):
+                        s = s + 1e-9 * model.rhs(t, s, args)
+                    return s, t + 1e-5
+                s0 = jnp.array([0.5, 0.1, 0.01, 0.0])
+                return jax.lax.fori_loop(0, K, body, (s0, 0.01 + b * 1e6))[0]
+            return jax.vmap(one)(b, d)
+
+        iters = jax.block_until_ready(solve(b, d))
+        t_solve, _ = median_time(lambda: jax.block_until_ready(solve(b, d)))
+        jax.block_until_ready(rhs6(b, d))
+        t_rhs, _ = median_time(lambda: jax.block_until_ready(rhs6(b, d)))
+        per_step = t_solve / (N * int(iters.max()))
+        per_rhs6 = t_rhs / (N * K)
+        out[label] = dict(batch=N, iterations=int(iters.max()), us_per_point_step=per_step * 1e6,
+                          us_per_6rhs=per_rhs6 * 1e6, overhead_ratio=per_step / per_rhs6)
+        print("overhead", label, out[label], flush=True)
+    res["overhead"] = out
+
+
+PARTS = dict(e2e=part_e2e, perpoint=part_perpoint, overhead=part_overhead, order=part_order,
+             solver=part_solver, chunk=part_chunk, mem=part_mem)
+
+
+# ---- report -----------------------------------------------------------------------------------
+def write_md(res):
+    L = ["# Sweep benchmark (issue 3)", "",
+         f"`python benchmarks/bench_sweep.py` — machine: {res.get('machine', '?')}. "
+         "The machine is shared: other jobs ran at the same time (load average at start "
+         f"{res.get('load', '?')}), so wall times are upper bounds; comparisons inside one "
+         "table were measured in the same run.", ""]
+    e2e = res.get("e2e")
+    if e2e:
+        L += ["## End to end: `jaxdamper sweep sweeps/beta_d.toml` (compile included)", "",
+              "Fresh process, 2 spawn-started worker processes, Tsit5, rtol 1e-5 / atol 1e-7 on "
+              "the scaled states, two periods of eq 41, chunk 128, cost order.", "",
+              "| points | wall [s] | points/s | solver steps (sum) | peak RSS, all processes "
+              "[MB] | failures |", "|---:|---:|---:|---:|---:|---:|"]
+        for k, r in e2e.items():
+            L.append(f"| {int(k):,} | {r['wall']:.1f} | {int(k) / r['wall']:.0f} | "
+                     f"{r['steps_total']:,} | {r['peak_rss_mb']:.0f} | {r['failures']} |")
+        L.append("")
+    pp = res.get("perpoint")
+    if pp and e2e and "10000" in e2e:
+        sweep_pp = e2e["10000"]["wall"] / 10000
+        sc = pp["scipy"][pp["scipy_best"]]
+        L += ["## Per point", "",
+              f"{pp['n_sample']} points drawn at random from the 10^4 grid; reference: jaxdamper "
+              "at rtol 1e-9. The sweep's per-point time is the 10^4 end-to-end wall time "
+              "(compile included) / 10^4, i.e. the grid's mean cost; the loops are the mean "
+              "over the sample (a random sample of the same grid).", "",
+              "| method | time per point [ms] | vs sweep | energy rel. error median / max |",
+              "|---|---:|---:|---|",
+              f"| sweep (vmapped chunks, 2 processes) | {sweep_pp * 1e3:.2f} | 1 | "
+              f"{pp['sweep_energy_relerr_median']:.1e} / {pp['sweep_energy_relerr_max']:.1e} |",
+              f"| Python loop of single diffrax solves (jitted once, 1 process) | "
+              f"{pp['diffrax_loop_s_per_point'] * 1e3:.1f} | "
+              f"{pp['diffrax_loop_s_per_point'] / sweep_pp:.0f}x | same as sweep |"]
+        for k, v in pp["scipy"].items():
+            mark = " (best matched)" if k == pp["scipy_best"] else ""
+            L.append(f"| SciPy solve_ivp {k.replace('_', ' rtol ')}{mark} | "
+                     f"{v['s_per_point'] * 1e3:.0f} | {v['s_per_point'] / sweep_pp:.0f}x | "
+                     f"{v['energy_relerr_median']:.1e} / {v['energy_relerr_max']:.1e} |")
+        L += ["", f"Speed-up per point over the best SciPy setting at matched accuracy "
+              f"({pp['scipy_best']}{'' if pp['scipy_best_matched'] else ', not matched'}): "
+              f"**{sc['s_per_point'] / sweep_pp:.0f}x** (target >= 200x).", ""]
+    ov = res.get("overhead")
+    if ov:
+        L += ["## Solver overhead ratio", "",
+              "One 128-point chunk from the middle of the cost order. Time per point-step "
+              "(accepted + rejected) of the batched Tsit5 solve ÷ time of the 6 right-hand-side "
+              "evaluations one Tsit5 step needs, on the same batch with per-point times.", "",
+              "| input evaluation | µs per point-step | µs per 6 RHS | overhead ratio |",
+              "|---|---:|---:|---:|"]
+        for k, v in ov.items():
+            L.append(f"| {k} | {v['us_per_point_step']:.2f} | {v['us_per_6rhs']:.2f} | "
+                     f"{v['overhead_ratio']:.1f} |")
+        L += ["", "`recurrence` is what the sweep uses (cos/sin of nωt by angle addition, "
+              "`_sweep.fast_drive`); `harmonic` evaluates 2N transcendentals per call.", ""]
+    od = res.get("order")
+    if od:
+        L += ["## Ordering points by predicted cost", "",
+              "Chunk efficiency = useful point-steps / point-steps paid (under vmap a chunk "
+              "runs until its slowest point is done), from the 10^4 grid's step counts, chunk "
+              "128:", "",
+              "| order | efficiency |", "|---|---:|",
+              f"| predicted cost (`_sweep.predicted_cost`) | {od['eff_cost']:.2f} |",
+              f"| grid order, beta outer | {od['eff_grid_beta_outer']:.2f} |",
+              f"| grid order, d outer | {od['eff_grid_d_outer']:.2f} |",
+              f"| random | {od['eff_random']:.2f} |",
+              f"| oracle (sorted by measured steps) | {od['eff_oracle']:.2f} |", "",
+              f"Spearman rank correlation of predicted cost and measured steps: "
+              f"{od['spearman_cost_steps']:.2f}. Measured on the 32 x 32 grid in one process: "
+              f"cost order {od['wall_cost']:.1f} s (efficiency {od['eff_measured_cost']:.2f}) "
+              f"vs grid order with d outer {od['wall_grid_d_outer']:.1f} s "
+              f"({od['eff_measured_grid_d_outer']:.2f}): "
+              f"**{od['wall_grid_d_outer'] / od['wall_cost']:.1f}x** from ordering.", ""]
+    so = res.get("solver")
+    if so:
+        L += ["## Solver per bucket: Tsit5 vs Kvaerno5", "",
+              "32-point chunks of the 10^4 grid in cost order, one process.", "",
+              "| rtol | chunk | max t_end/T | solver | wall [s] | steps max | steps mean | "
+              "failures |", "|---|---|---:|---|---:|---:|---:|---:|"]
+        for k, v in so.items():
+            rt, label, solver = k.split("_")
+            L.append(f"| {rt[4:]} | {label} | {v['t_over_T']:.2g} | {solver} | {v['wall']:.2f} "
+                     f"| {v['steps_max']} | {v['steps_mean']:.0f} | {v['failures']} |")
+        L.append("")
+    ch = res.get("chunk")
+    if ch:
+        L += ["## Chunk size (32 x 32 grid, fresh process, compile included)", "",
+              "| chunk | wall [s] | peak RSS [MB] |", "|---:|---:|---:|"]
+        for k, v in ch.items():
+            L.append(f"| {k} | {v['wall']:.1f} | {v['peak_rss_mb']:.0f} |")
+        L.append("")
+    me = res.get("mem")
+    if me:
+        L += ["## Peak memory against grid size", "",
+              "Cheap points (beta 3e-9…1e-8, one period) so that 10^5 points fit the time: "
+              "peak RSS of the whole process tree (main + 2 workers), sampled every 0.1 s.", "",
+              "| points | wall [s] | peak RSS [MB] |", "|---:|---:|---:|"]
+        for k, v in me.items():
+            L.append(f"| {int(k):,} | {v['wall']:.1f} | {v['peak_rss_mb']:.0f} |")
+        L.append("")
+    L += res.get("notes", [])
+    with open(RESULTS_MD, "w") as fh:
+        fh.write("\n".join(L) + "\n")
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--parts", default=",".join(PARTS))
+    ap.add_argument("--n-sample", type=int, default=50)
+    ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--report-only", action="store_true")
+    args = ap.parse_args()
+    res = {}
+    if os.path.exists(RESULTS_JSON):
+        with open(RESULTS_JSON) as fh:
+            res = json.load(fh)
+    if not args.report_only:
+        res["machine"] = f"{platform.machine()}, {os.cpu_count()} CPUs, {platform.system()}"
+        res["load"] = round(os.getloadavg()[0], 1)
+        for name in args.parts.split(","):
+            t = time.perf_counter()
+            PARTS[name](res, args)
+            print(f"[{name}] {time.perf_counter() - t:.0f} s", flush=True)
+            with open(RESULTS_JSON, "w") as fh:
+                json.dump(res, fh)
+    write_md(res)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,151 @@
+"""`jaxdamper optimize CONFIG.toml`: maximise energy per cycle under a peak-force limit."""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import os
+import sys
+
+import numpy as np
+
+from ._common import UsageError, add_param_options, params_from_args, print_json
+
+
+def add_parser(sub):
+    p = sub.add_parser("optimize", help="gradient-based design: max energy s.t. force limit")
+    p.add_argument("config", metavar="CONFIG.toml", help="design file (see sweeps/design.toml)")
+    p.add_argument("--out", metavar="DIR", default="out/optimize",
+                   help="where history.csv, history.json, result.json and history.png go "
+                        "(default out/optimize)")
+    p.add_argument("--no-plot", action="store_true", help="do not draw history.png")
+    p.add_argument("--no-check", action="store_true",
+                   help="skip the local sweep and the re-simulation of the optimum")
+    p.add_argument("--starts", type=int, help="override [optimizer] starts")
+    p.add_argument("--max-steps", type=int, help="override [optimizer] max_steps")
+    p.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
+    p.add_argument("--json", action="store_true", help="final design as one JSON object")
+    add_param_options(p)
+    p.set_defaults(func=run)
+
+
+def _progress(problem, quiet):
+    names = problem.names
+
+    def cb(rec):
+        if quiet:
+            return
+        e = rec["aux"]["energy"]
+        g = rec["constraints"]
+        viol = np.max(np.maximum(g, 0.0), axis=1) if g.size else np.zeros_like(e)
+        feas = viol <= 1e-3
+        b = int(np.argmax(np.where(feas, e, -np.inf))) if feas.any() else int(np.argmin(viol))
+        x = ", ".join(f"{n}={v:.4g}" for n, v in zip(names, np.exp(rec["x"][b])))
+        print(f"iter {rec['iteration']:4d}  best start {b}: energy {e[b]:.6g} J  force_max "
+              f"{rec['aux']['force_max'][b]:.6g} N  violation {viol[b]:.2e}  {x}  "
+              f"(feasible starts {int(feas.sum())}/{len(e)})", file=sys.stderr, flush=True)
+
+    return cb
+
+
+def _atomic_write(path, write):
+    tmp = f"{path}.tmp-{os.getpid()}"
+    try:
+        with open(tmp, "w", newline="") as fh:
+            write(fh)
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.remove(tmp)
+
+
+def _jsonable(v):
+    if isinstance(v, dict):
+        return {k: _jsonable(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)):
+        return [_jsonable(x) for x in v]
+    if isinstance(v, (float, np.floating)):
+        return float(v) if math.isfinite(float(v)) else None
+    if isinstance(v, (np.integer,)):
+        return int(v)
+    if isinstance(v, np.bool_):
+        return bool(v)
+    return v
+
+
+def run(args) -> int:
+    import dataclasses
+
+    from .._design import (
+        check_design,
+        final_json,
+        history_rows,
+        load_config,
+        optimise_design,
+    )
+
+    if not os.path.isfile(args.config):
+        raise UsageError(f"file {args.config!r} not found")
+    cfg = load_config(args.config, base=params_from_args(args))
+    settings = cfg["settings"]
+    if args.max_steps is not None:
+        if args.max_steps < 1:
+            raise UsageError(f"--max-steps {args.max_steps}: must be an integer >= 1")
+        settings = dataclasses.replace(settings, max_steps=args.max_steps)
+    starts = cfg["starts"] if args.starts is None else args.starts
+    if starts < 1:
+        raise UsageError(f"--starts {starts}: must be an integer >= 1")
+    parent = os.path.dirname(os.path.abspath(args.out))
+    if not os.path.isdir(parent):
+        raise UsageError(f"output directory {parent!r} does not exist")
+    os.makedirs(args.out, exist_ok=True)
+    problem = cfg["problem"]
+    res = optimise_design(problem, cfg["params"], cfg["drive"], model=cfg["model"],
+                          options=cfg["options"], settings=settings, starts=starts,
+                          seed=cfg["seed"], callback=_progress(problem, args.quiet))
+    check = None
+    chk = cfg["check"]
+    if not args.no_check and chk.get("enabled", True):
+        check = check_design(problem, res, cfg["drive"], model=cfg["model"],
+                             options=cfg["options"], steps=tuple(chk.get("steps", (0.01, 0.05))),
+                             tolerance=float(chk.get("tolerance", 1e-3)),
+                             constraint_tol=float(chk.get("constraint_tol", 2e-3)))
+    out = _jsonable(final_json(res, problem, check))
+    out["n_traces"] = res["optimizer"].n_traces
+    header, rows = history_rows(res, problem)
+
+    def write_csv(fh):
+        w = csv.writer(fh)
+        w.writerow(header)
+        for r in rows:
+            w.writerow([f"{v:.10g}" if isinstance(v, (float, np.floating)) else int(v)
+                        for v in r])
+
+    _atomic_write(os.path.join(args.out, "history.csv"), write_csv)
+    hist_json = [dict(zip(header, [_jsonable(v.item() if hasattr(v, "item") else v)
+                                   for v in r])) for r in rows]
+    _atomic_write(os.path.join(args.out, "history.json"),
+                  lambda fh: json.dump(hist_json, fh, allow_nan=False))
+    _atomic_write(os.path.join(args.out, "result.json"),
+                  lambda fh: json.dump(out, fh, indent=1, allow_nan=False))
+    if not args.no_plot:
+        from .._design import plot_history
+
+        plot_history(res, problem, os.path.join(args.out, "history.png"))
+    if args.json:
+        print_json(out)
+    else:
+        print(f"optimum after {out['iterations']} iterations ({out['wall_time_s']:.1f} s, "
+              f"{'converged' if out['converged'] else 'step limit reached'}):")
+        for n, v in out["params"].items():
+            print(f"  {n} = {v:.6g}")
+        print(f"  energy = {out['energy']:.6g} J, force_max = {out['force_max']:.6g} N "
+              f"(limit {problem.force_max_limit}), force_min = {out['force_min']:.6g} N")
+        if check is not None:
+            print(f"  check: {check['sweep_better']} of {check['sweep_feasible']} feasible "
+                  f"neighbours better by > {check['tolerance']:g}; re-simulated force_max "
+                  f"{check['resim_force_max']:.6g} N -> "
+                  f"{'PASSED' if check['passed'] else 'FAILED'}")
+        print(f"  history: {os.path.join(args.out, 'history.csv')}")
+    return 0
