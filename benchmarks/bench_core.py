@@ -46,13 +46,16 @@ REPEATS = 7
 N_SAVE = 2001
 
 
-def median_time(fn, repeats=REPEATS):
-    times = []
+def round_robin_medians(fns, repeats=REPEATS):
+    """Median wall time of each callable, timed in interleaved rounds so that a change of
+    machine load during the benchmark affects every row alike."""
+    times = [[] for _ in fns]
     for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return statistics.median(times)
+        for i, fn in enumerate(fns):
+            t0 = time.perf_counter()
+            fn()
+            times[i].append(time.perf_counter() - t0)
+    return [statistics.median(t) for t in times]
 
 
 def trace_error(force, f_ref):
@@ -63,7 +66,7 @@ def benchmark(lines):
     ts = np.linspace(0.0, 2 * PERIOD, N_SAVE)
     truth, _ = m7_reference(REF, eq41_np, ts[-1], ts, rtol=1e-12)
     f_true = REF["A"] * truth[:, 0]
-    rows = []
+    rows, fns = [], []
     newton = diffrax.Kvaerno5(root_finder=optx.Newton(rtol=1e-8, atol=1e-10))
     for name, solver in (("Tsit5", diffrax.Tsit5()), ("Kvaerno5", diffrax.Kvaerno5()),
                          ("Kvaerno5 + Newton root finder", newton)):
@@ -72,9 +75,9 @@ def benchmark(lines):
         t0 = time.perf_counter()
         tr = run()
         first = time.perf_counter() - t0
-        med = median_time(run)
-        rows.append(dict(name=f"jaxdamper {name} (rtol 1e-6, atol 1e-8)", first=first, run=med,
-                         compile=first - med, steps=f"{tr.n_steps} (+{tr.n_rejected} rejected)",
+        fns.append(run)
+        rows.append(dict(name=f"jaxdamper {name} (rtol 1e-6, atol 1e-8)", first=first,
+                         steps=f"{tr.n_steps} (+{tr.n_rejected} rejected)",
                          err=trace_error(tr["force"], f_true)))
     target = rows[0]["err"]
     for method in ("LSODA", "Radau"):
@@ -88,11 +91,13 @@ def benchmark(lines):
         rtol, err = chosen
         st = {}
         m7_reference(REF, eq41_np, ts[-1], ts, rtol=rtol, method=method, stats=st)
-        med = median_time(lambda: m7_reference(REF, eq41_np, ts[-1], ts, rtol=rtol,
-                                               method=method), repeats=5)
+        fns.append(lambda rtol=rtol, method=method: m7_reference(
+            REF, eq41_np, ts[-1], ts, rtol=rtol, method=method))
         rows.append(dict(name=f"SciPy {method}, event-located (rtol {rtol:g})", first=None,
-                         run=med, compile=None, steps=f"{st['steps']} ({st['nfev']} RHS calls)",
-                         err=err))
+                         steps=f"{st['steps']} ({st['nfev']} RHS calls)", err=err))
+    for r, med in zip(rows, round_robin_medians(fns)):
+        r["run"] = med
+        r["compile"] = None if r["first"] is None else r["first"] - med
     base = rows[0]["run"]
     lines += [
         "## One full-model run: two periods of eq 41, reference set, 2001 saved samples",
@@ -100,7 +105,8 @@ def benchmark(lines):
         f"Error = max |F − F_ref| / max |F_ref| against the event-located DOP853 reference at "
         f"rtol 1e-12. SciPy methods run the same hybrid model with event location; each got the "
         f"loosest rtol (by decades, atol scaled alike) whose error is at most jaxdamper Tsit5's "
-        f"({target:.2e}). Medians of {REPEATS} runs (SciPy: 5).",
+        f"({target:.2e}). Run time: median of {REPEATS} rounds, every row timed once per round "
+        f"(interleaved). Compile = first call − median run.",
         "",
         "| solver | compile [s] | run, median [s] | steps | error / peak | run time ÷ Tsit5 |",
         "|---|---|---|---|---|---|",
@@ -183,7 +189,7 @@ def main():
     benchmark(lines)
     lines.insert(4, f"Load average (1 min) at start {load0:.1f}, after the timing table "
                     f"{os.getloadavg()[0]:.1f}: other jobs shared the cores, so compile times "
-                    f"are noisy; all rows were timed one after another in this one process.")
+                    f"are noisy; the run-time rows were timed interleaved in this one process.")
     lines.insert(5, "")
     accuracy(lines)
     path = os.path.join(HERE, "results", "core.md")

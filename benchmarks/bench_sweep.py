@@ -86,6 +86,7 @@ def run_cli_sweep(config_text: str, extra=(), tag="run") -> dict:
 
         ds = xr.open_zarr(os.path.join(tmp, "o.zarr"))
         res["steps_total"] = int(ds.n_steps.sum())
+        res["_steps"] = ds.n_steps.values.ravel().tolist()
         return res
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
@@ -154,7 +155,9 @@ def scipy_point(beta, d, method, rtol, atol, n_per=200):
         return [kz * (A * yd - qo - qv) / xi, Xd / x_ref, acc / v_ref, A * z * yd / (f * nu)]
 
     def land(t, s):
-        return s[1]
+        # offset: solve_ivp counts g == 0 at both ends of a step as a crossing, and a valve
+        # resting on its seat has X̂ = 0 exactly; 1e-12 of the scaled travel is negligible
+        return s[1] + 1e-12
 
     land.terminal, land.direction = True, -1
     P = e.period
@@ -165,14 +168,13 @@ def scipy_point(beta, d, method, rtol, atol, n_per=200):
         sol = solve_ivp(rhs, (t0, 2 * P), s0, method=method, rtol=rtol, atol=atol,
                         t_eval=t_eval[t_eval >= t0], events=land)
         nfev += sol.nfev
-        ts.append(sol.t)
-        ys.append(sol.y)
+        if np.size(sol.t):
+            ts.append(np.asarray(sol.t))
+            ys.append(np.asarray(sol.y).reshape(4, -1))
         if sol.status == 1:
             t0 = float(sol.t_events[0][-1])
             s0 = list(sol.y_events[0][-1])
             s0[1] = s0[2] = 0.0
-            # avoid re-detecting the event at the restart point
-            t0 = np.nextafter(t0, np.inf)
         elif sol.status == 0:
             break
         else:
@@ -192,6 +194,9 @@ def part_e2e(res, args):
     out = {}
     for nb, nd in ((10, 10), (32, 32), (100, 100)):
         r = run_cli_sweep(beta_d_text(nb, nd), tag=f"e2e{nb * nd}")
+        steps = r.pop("_steps")
+        if nb * nd == 10_000:
+            res["e2e_steps"] = steps
         out[str(nb * nd)] = r
         print(f"e2e {nb * nd}: {r['wall']:.1f} s, {r['points_per_s']:.1f} pt/s, "
               f"peak {r['peak_rss_mb']:.0f} MB, failures {r['failures']}", flush=True)
@@ -204,8 +209,10 @@ def part_mem(res, args):
     out = {}
     sizes = ((32, 32), (100, 100), (316, 316)) if not args.quick else ((10, 10), (32, 32))
     for nb, nd in sizes:
-        r = run_cli_sweep(beta_d_text(nb, nd, beta=(3e-9, 1e-8), periods=1,
-                                      extra="n_per_period = 100"), tag=f"mem{nb * nd}")
+        text = beta_d_text(nb, nd, beta=(3e-9, 1e-8), periods=1)
+        text = text.replace("n_per_period = 200", "n_per_period = 100")
+        r = run_cli_sweep(text, tag=f"mem{nb * nd}")
+        r.pop("_steps")
         out[str(nb * nd)] = r
         print(f"mem {nb * nd}: {r['wall']:.1f} s, peak {r['peak_rss_mb']:.0f} MB", flush=True)
     res["mem"] = out
@@ -216,6 +223,7 @@ def part_chunk(res, args):
     out = {}
     for cs in (32, 128, 512):
         r = run_cli_sweep(beta_d_text(32, 32, chunk=cs), tag=f"chunk{cs}")
+        r.pop("_steps")
         out[str(cs)] = r
         print(f"chunk {cs}: {r['wall']:.1f} s, peak {r['peak_rss_mb']:.0f} MB", flush=True)
     res["chunk"] = out
@@ -352,6 +360,10 @@ def part_perpoint(res, args):
     err = np.abs(o["energy"] / ref["energy"] - 1)
     out["sweep_energy_relerr_median"] = float(np.median(err))
     out["sweep_energy_relerr_max"] = float(np.max(err))
+    o4 = batch_run(1e-4, 1e-6, np.arange(n))
+    err4 = np.abs(o4["energy"] / ref["energy"] - 1)
+    out["rtol1e-4_energy_relerr_median"] = float(np.median(err4))
+    out["rtol1e-4_energy_relerr_max"] = float(np.max(err4))
     errf = np.abs(o["force_max"] / ref["force_max"] - 1)
     out["sweep_force_max_relerr_median"] = float(np.median(errf))
     out["sweep_force_max_relerr_max"] = float(np.max(errf))
@@ -367,18 +379,19 @@ def part_perpoint(res, args):
     # SciPy loop: LSODA and Radau; the loosest rtol whose median energy error is at most the
     # sweep's is the matched-accuracy setting
     scipy_res = {}
-    for method in ("LSODA", "Radau"):
-        for rtol in ((1e-5, 1e-6, 1e-7) if not args.quick else (1e-6,)):
+    # Radau is run on the first 10 points only: it is slow here, and wrong (see report)
+    for method, tols, npts in (("LSODA", (1e-5, 1e-6, 1e-7), n), ("Radau", (1e-6,), 10)):
+        for rtol in (tols if not args.quick else (1e-6,)):
             t = time.perf_counter()
             es, fs, nf = [], [], []
-            for i in range(n):
+            for i in range(npts):
                 e_, f_, k_ = scipy_point(beta[i], d[i], method, rtol, rtol * 1e-2)
                 es.append(e_)
                 fs.append(f_)
                 nf.append(k_)
-            dt = (time.perf_counter() - t) / n
-            er = np.abs(np.asarray(es) / ref["energy"] - 1)
-            scipy_res[f"{method}_{rtol:g}"] = dict(
+            dt = (time.perf_counter() - t) / npts
+            er = np.abs(np.asarray(es) / ref["energy"][:npts] - 1)
+            scipy_res[f"{method}_{rtol:g}"] = dict(n_points=npts,
                 s_per_point=dt, energy_relerr_median=float(np.median(er)),
                 energy_relerr_max=float(np.max(er)), nfev_mean=float(np.mean(nf)))
             print(method, rtol, scipy_res[f"{method}_{rtol:g}"], flush=True)
@@ -396,6 +409,7 @@ def part_overhead(res, args):
     """Solver overhead ratio on one 128-point chunk of the 10^4 grid: time per point-step of
     the batched solve ÷ time of the 6 right-hand-side evaluations a Tsit5 step needs (FSAL),
     evaluated on the same batch with per-point times."""
+    import diffrax
     import jax
     import jax.numpy as jnp
 
@@ -403,8 +417,6 @@ def part_overhead(res, args):
     from jaxdamper._metrics import last_period_times
     from jaxdamper._solve import solve_ode
     from jaxdamper._sweep import fast_drive
-
-    import diffrax
 
     c = _config(100, 100)
     ci = c.n_chunks // 2
@@ -493,10 +505,14 @@ def write_md(res):
               f"{pp['diffrax_loop_s_per_point'] / sweep_pp:.0f}x | same as sweep |"]
         for k, v in pp["scipy"].items():
             mark = " (best matched)" if k == pp["scipy_best"] else ""
-            L.append(f"| SciPy solve_ivp {k.replace('_', ' rtol ')}{mark} | "
+            L.append(f"| SciPy solve_ivp {k.replace('_', ' rtol ')}{mark}, "
+                     f"{v['n_points']} points | "
                      f"{v['s_per_point'] * 1e3:.0f} | {v['s_per_point'] / sweep_pp:.0f}x | "
                      f"{v['energy_relerr_median']:.1e} / {v['energy_relerr_max']:.1e} |")
-        L += ["", f"Speed-up per point over the best SciPy setting at matched accuracy "
+        L += ["", f"Sweep at rtol 1e-4 instead: energy error median "
+              f"{pp['rtol1e-4_energy_relerr_median']:.1e}, max "
+              f"{pp['rtol1e-4_energy_relerr_max']:.1e}.", "",
+              f"Speed-up per point over the best SciPy setting at matched accuracy "
               f"({pp['scipy_best']}{'' if pp['scipy_best_matched'] else ', not matched'}): "
               f"**{sc['s_per_point'] / sweep_pp:.0f}x** (target >= 200x).", ""]
     ov = res.get("overhead")

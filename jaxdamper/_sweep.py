@@ -284,8 +284,9 @@ class SweepConfig:
         """Flat (C-order) grid indices in compute order: chunk i is `order_index[i*cs:(i+1)*cs]`."""
         if self.order == "grid":
             return np.arange(self.n_points)
-        cost = self.point_costs()
-        return np.argsort(cost, kind="stable")
+        # costliest first: with several workers the cheap chunks fill in at the end
+        # (longest-processing-time-first scheduling), so no worker is left with a slow tail
+        return np.argsort(-self.point_costs(), kind="stable")
 
     def point_costs(self) -> np.ndarray:
         """`predicted_cost` of every grid point (flat, C order), on the host in float64."""

@@ -222,9 +222,11 @@ def test_vmapped_period_metrics_equal_per_point():
 
 
 # ---- separate valves ----------------------------------------------------------------------
-def test_separate_equal_valves_reproduce_symmetric_model():
-    sym = jd.simulate(P, jd.eq41(), rtol=1e-10, atol=1e-12)
-    p2 = P.replace(reb_k=P.k)  # a rebound valve with the same values
+@pytest.mark.parametrize("change", [{}, pytest.param(dict(delta=20.0), marks=pytest.mark.slow)])
+def test_separate_equal_valves_reproduce_symmetric_model(change):
+    p = P.replace(**change)
+    sym = jd.simulate(p, jd.eq41(), rtol=1e-10, atol=1e-12)
+    p2 = p.replace(reb_k=p.k)  # a rebound valve with the same values
     assert p2.rebound is not None
     sep = jd.simulate(p2, jd.eq41(), rtol=1e-10, atol=1e-12)
     peak = np.max(np.abs(sym["force"]))

@@ -233,13 +233,13 @@ def last_period_energy(ts, work):
 
 
 # ---- M7 -------------------------------------------------------------------------------------
-def _m7_compare(name, rtol_jax=1e-9):
+def _m7_compare(name, rtol_jax=1e-9, solver=None):
     change = POINTS[name]
     p = dict(REF, **change)
     ts = np.linspace(0.0, 2.0 * PERIOD, 4001)
     ref, openings = m7_reference(p, eq41_np, ts[-1], ts)
     tr = jd.simulate(jd.Params(**change), jd.eq41(), model="full", n_save=len(ts),
-                     rtol=rtol_jax, atol=rtol_jax * 1e-2, max_steps=1_000_000)
+                     rtol=rtol_jax, atol=rtol_jax * 1e-2, max_steps=1_000_000, solver=solver)
     assert tr.status == 0
     f_ref = p["A"] * ref[:, 0]
     peak = np.max(np.abs(f_ref))
@@ -277,6 +277,14 @@ def test_m7_default_tolerance_against_reference():
     """At the default rtol 1e-6 the reference-set trace is within 0.5 % too."""
     r = _m7_compare("reference", rtol_jax=1e-6)
     assert r["trace"] <= 5e-3 and r["energy"] <= 1e-3
+
+
+def test_m7_implicit_solver_through_the_seat_against_reference():
+    """Kvaerno5 (the stiff path) inside `SeatedSolver` lands the valve correctly too."""
+    import diffrax
+
+    r = _m7_compare("reference", rtol_jax=1e-6, solver=diffrax.Kvaerno5())
+    assert r["trace"] <= 5e-3 and r["energy"] <= 1e-3, (r["trace"], r["energy"])
 
 
 # ---- M6 -------------------------------------------------------------------------------------

@@ -58,10 +58,11 @@ def test_config_shape_and_order():
     c = cfg()
     assert c.dims == ("beta", "d") and c.shape == (3, 3) and c.n_points == 9 and c.n_chunks == 3
     np.testing.assert_allclose(c.coords[0], [1e-9, np.sqrt(1e-17), 1e-8], rtol=1e-12)
-    # the compute order is a permutation, cheapest predicted points first (high beta)
+    # the compute order is a permutation, costliest predicted points first (low beta)
     assert sorted(c.order_index.tolist()) == list(range(9))
     cost = c.point_costs()
-    assert np.all(np.diff(cost[c.order_index]) >= 0)
+    assert np.all(np.diff(cost[c.order_index]) <= 0)
+    assert c.order_index[0] // 3 == 0 and c.order_index[-1] // 3 == 2
     assert np.concatenate([c.chunk_points(i) for i in range(3)]).tolist() == c.order_index.tolist()
     # to_dict round-trips (what the workers receive)
     assert SweepConfig.from_dict(c.to_dict()).digest == c.digest

@@ -126,7 +126,8 @@ def _bar_chart(path, res):
     names = list(res.gradient)
     vals = [res.normalised[n] if res.normalised[n] is not None else 0.0 for n in names]
     fig, ax = plt.subplots(figsize=(max(4, 1.1 * len(names) + 2), 3.8))
-    ax.bar(names, vals, color=["C3" if v < 0 else "C0" for v in vals], label="AD")
+    ax.bar(names, vals, color=["C3" if v < 0 else "C0" for v in vals],
+           label="automatic differentiation (red: < 0)")
     if res.fd_gradient is not None:
         fdn = [(res.fd_gradient[n] * res.values[n] / res.value)
                if res.fd_gradient[n] is not None and res.value else float("nan") for n in names]

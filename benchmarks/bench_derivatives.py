@@ -1,0 +1,258 @@
+"""Benchmark: cost of gradients through the solve, their accuracy, and the design optimiser.
+
+    python benchmarks/bench_derivatives.py [--repeats 5] [--batch 8] [--full]
+
+Writes benchmarks/results/derivatives.md. All timings are medians of `--repeats` runs after a
+warm-up (compilation excluded, reported separately), measured side by side in this process;
+ratios are against the plain solve measured in the same loop.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import statistics
+import time
+
+import diffrax
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+import jaxdamper  # noqa: F401  (float64)
+from jaxdamper import FullModel, Params, eq41, sine
+from jaxdamper._metrics import period_metrics
+from jaxdamper._sensitivity import (
+    SolveOptions,
+    _batch_metrics,
+    _batch_value_and_grad,
+    _tangent_solver,
+    _value_and_grad,
+    as_arrays,
+    sensitivity,
+    static_options,
+)
+
+NAMES = ("beta", "d", "delta", "k")
+HERE = os.path.dirname(os.path.abspath(__file__))
+
+
+def _median_time(fn, repeats):
+    t0 = time.perf_counter()
+    jax.block_until_ready(fn())
+    first = time.perf_counter() - t0
+    ts = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        jax.block_until_ready(fn())
+        ts.append(time.perf_counter() - t0)
+    return statistics.median(ts), first
+
+
+def bench_costs(batch, repeats):
+    """Plain solve vs 4-parameter gradient (forward, reverse), single point and per point in a
+    vmapped batch (β spread over 1–4e-9 1/Pa, d over 0.4–0.7 mm)."""
+    base = as_arrays(Params())
+    model, drive = FullModel(), eq41()
+    opts = static_options(SolveOptions())
+    fopts = static_options(_tangent_solver(SolveOptions()))
+    rtol, atol = jnp.asarray(1e-6), jnp.asarray(1e-8)
+    rng = np.random.default_rng(0)
+    pts = np.column_stack([np.exp(rng.uniform(np.log(1e-9), np.log(4e-9), batch)),
+                           rng.uniform(4e-4, 7e-4, batch), np.full(batch, 50.0),
+                           np.full(batch, 2e5)])
+    one = jnp.asarray(pts[:1])
+    allp = jnp.asarray(pts)
+    v0 = jnp.asarray(pts[0])
+    cases = {
+        "plain solve (metrics only)": (
+            lambda: _batch_metrics(model, base, NAMES, one, drive, opts, rtol, atol),
+            lambda: _batch_metrics(model, base, NAMES, allp, drive, opts, rtol, atol)),
+        "gradient, forward (jacfwd + ForwardMode)": (
+            lambda: _value_and_grad(model, base, NAMES, v0, drive, "energy", "forward", fopts,
+                                    rtol, atol),
+            lambda: _batch_value_and_grad(model, base, NAMES, allp, drive, "energy", "forward",
+                                          fopts, rtol, atol)),
+        "gradient, reverse (grad + RecursiveCheckpointAdjoint)": (
+            lambda: _value_and_grad(model, base, NAMES, v0, drive, "energy", "reverse", opts,
+                                    rtol, atol),
+            lambda: _batch_value_and_grad(model, base, NAMES, allp, drive, "energy", "reverse",
+                                          opts, rtol, atol)),
+    }
+    rows = []
+    for name, (single, batched) in cases.items():
+        t1, c1 = _median_time(single, repeats)
+        tb, cb = _median_time(batched, repeats)
+        rows.append((name, t1, tb / batch, c1, cb))
+    # forward mode through DirectAdjoint instead of ForwardMode (both allow jvp)
+    def direct():
+        f = lambda v: period_metrics(model, base.replace(**dict(zip(NAMES, v))), drive,
+                                     solver=diffrax.Tsit5(scan_kind="lax"),
+                                     adjoint=diffrax.DirectAdjoint(), max_steps=20_000)["energy"]
+        return jax.jacfwd(f)(v0)
+    dj = eqx.filter_jit(direct)
+    try:
+        td, cd = _median_time(dj, repeats)
+        rows.append(("gradient, forward (jacfwd + DirectAdjoint, max_steps 2e4)", td, None, cd,
+                     None))
+    except Exception as e:  # pragma: no cover - report, do not fail the benchmark
+        rows.append((f"gradient, forward via DirectAdjoint failed: {type(e).__name__}", None,
+                     None, None, None))
+    return rows
+
+
+@eqx.filter_jit
+def _metrics_logp(logp, drive, base):
+    p = base.replace(**{n: jnp.exp(logp[i]) for i, n in enumerate(NAMES)})
+    return period_metrics(FullModel(), p, drive, rtol=1e-10, atol=1e-12)
+
+
+def bench_accuracy():
+    """Normalised error |AD − FD| / max|FD| of ∂W/∂ln p (4 parameters) at the test points."""
+    points = [("reference, eq 41", eq41(), {}), ("just past blow-off onset, eq 41 × 0.03",
+                                                  eq41(0.03), {}),
+              ("valve closed, eq 41 × 0.02", eq41(0.02), {}),
+              ("sine 4 mm 30 rad/s, β = 4e-9, X_c = 0.8 mm", sine(4e-3, 30.0),
+               {"beta": 4e-9, "x_pre": 8e-4})]
+    rows = []
+    for label, drive, over in points:
+        p = Params().replace(**over)
+        res = {tol: sensitivity("energy", NAMES, p, drive, options=SolveOptions(rtol=tol[0],
+                                                                                 atol=tol[1]),
+                                fd_check=(tol[0] == 1e-6))
+               for tol in ((1e-10, 1e-12), (1e-6, 1e-8))}
+        tight = res[(1e-10, 1e-12)]
+        ad = np.array([tight.gradient[n] * tight.values[n] for n in NAMES])
+        base = as_arrays(p)
+        x0 = np.log([tight.values[n] for n in NAMES])
+        h = 1e-4
+        fd = []
+        for i in range(4):
+            e = np.zeros(4)
+            e[i] = h
+            fd.append((float(_metrics_logp(jnp.asarray(x0 + e), drive, base)["energy"])
+                       - float(_metrics_logp(jnp.asarray(x0 - e), drive, base)["energy"]))
+                      / (2 * h))
+        fd = np.array(fd)
+        err = np.max(np.abs(ad - fd)) / np.max(np.abs(fd))
+        loose = res[(1e-6, 1e-8)]
+        rows.append((label, tight.value, ad, err, max(v for v in loose.fd_error.values()),
+                     loose.flags, int(tight.metrics["valve_openings"])))
+    return rows
+
+
+def bench_optimiser():
+    from jaxdamper import _optimum_linear as ol
+    from jaxdamper._design import DesignProblem, Optimizer, OptimizerSettings, optimise_design
+
+    rows = []
+
+    def fun(x, data):
+        d1, d2, eps, om, lim = data
+        y = jnp.exp(x[0])
+        w = ol.work_per_cycle(y, d1, d2, eps, om)
+        return w, jnp.stack([eps / y / lim - 1.0]), dict(energy=w)
+
+    lo, hi = (float(v) for v in ol.valid_strokes(2.0, 0.1))
+    opt = Optimizer(fun, [np.log(lo) + 1e-9], [np.log(hi) - 1e-9],
+                    OptimizerSettings(max_steps=300, learning_rate=0.05, inner_steps=10,
+                                      tol=1e-7, xtol=1e-4))
+    data = tuple(jnp.asarray(v) for v in (2.0, 0.1, 1.0, 1.0, 10.0))
+    x0 = np.log([[0.8], [1.0], [2.0], [3.0]])
+    t0 = time.perf_counter()
+    opt.run(x0, data)
+    first = time.perf_counter() - t0
+    res = opt.run(x0, data)
+    ref = ol.optimum(2.0, 0.1)
+    rows.append(("section 6 (eq 44), 1 variable, 4 starts", res["wall_time_s"], first,
+                 res["iterations"], res["converged"],
+                 f"stroke {np.exp(res['x'][res['best'], 0]):.6f} m (closed form "
+                 f"{ref['stroke']:.6f})", opt.n_traces))
+    prob = DesignProblem(("x_pre",), (4e-4,), (2.5e-3,), force_max_limit=17000.0)
+    t0 = time.perf_counter()
+    r = optimise_design(prob, settings=OptimizerSettings(max_steps=150), starts=2)
+    total = time.perf_counter() - t0
+    rows.append(("damper M7, eq 41, x_pre, force_max <= 17 kN, 2 starts", r["wall_time_s"],
+                 total, r["iterations"], r["converged"],
+                 f"x_pre {r['params']['x_pre']:.5e} m, energy {r['energy']:.2f} J, force_max "
+                 f"{r['force_max']:.1f} N", r["optimizer"].n_traces))
+    return rows
+
+
+def bench_full_example():
+    from jaxdamper._design import check_design, load_config, optimise_design
+
+    cfg = load_config(os.path.join(HERE, "..", "sweeps", "design.toml"))
+    t0 = time.perf_counter()
+    r = optimise_design(cfg["problem"], cfg["params"], cfg["drive"], options=cfg["options"],
+                        settings=cfg["settings"], starts=cfg["starts"], seed=cfg["seed"])
+    total = time.perf_counter() - t0
+    t1 = time.perf_counter()
+    chk = check_design(cfg["problem"], r, cfg["drive"], options=cfg["options"])
+    return ("sweeps/design.toml (d, k, x_pre; force_max <= 15 kN; 3 starts)", r["wall_time_s"],
+            total, r["iterations"], r["converged"],
+            ", ".join(f"{n} {v:.4g}" for n, v in r["params"].items())
+            + f"; energy {r['energy']:.2f} J; check {'passed' if chk['passed'] else 'FAILED'} "
+              f"({time.perf_counter() - t1:.1f} s)", r["optimizer"].n_traces)
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--batch", type=int, default=8)
+    ap.add_argument("--full", action="store_true", help="also time sweeps/design.toml")
+    a = ap.parse_args()
+    costs = bench_costs(a.batch, a.repeats)
+    acc = bench_accuracy()
+    opt = bench_optimiser()
+    if a.full:
+        opt.append(bench_full_example())
+    plain1, plainb = costs[0][1], costs[0][2]
+    lines = ["# Gradients and design", "",
+             f"`python benchmarks/bench_derivatives.py --repeats {a.repeats} --batch {a.batch}"
+             f"{' --full' if a.full else ''}` — {platform.processor() or platform.machine()}, "
+             f"{os.cpu_count()} cores (shared with other jobs; ratios measured side by side are "
+             f"the robust numbers), jax {jax.__version__}, diffrax {diffrax.__version__}.", "",
+             "## Cost of a 4-parameter gradient (β, d, δ, k) of the energy per cycle", "",
+             "Full model (M7), eq 41, two periods, Tsit5, rtol 1e-6, atol 1e-8. Median of "
+             f"{a.repeats} runs after a warm-up; per point in a vmapped batch of {a.batch} points "
+             "(β 1–4e-9 1/Pa, d 0.4–0.7 mm).", "",
+             "| case | single point [ms] | × plain | per point in batch [ms] | × plain | "
+             "compile+first run single / batch [s] |", "|---|---|---|---|---|---|"]
+    for name, t1, tb, c1, cb in costs:
+        if t1 is None:
+            lines.append(f"| {name} | – | – | – | – | – |")
+            continue
+        lines.append(f"| {name} | {1e3 * t1:.1f} | {t1 / plain1:.2f} | "
+                     + (f"{1e3 * tb:.1f} | {tb / plainb:.2f} | {c1:.1f} / {cb:.1f} |"
+                        if tb is not None else f"– | – | {c1:.1f} / – |"))
+    lines += ["", "Jacobian-vector products cannot go through `RecursiveCheckpointAdjoint` (a "
+              "`custom_vjp`); forward mode uses `diffrax.ForwardMode()` (or `DirectAdjoint`).",
+              "", "## Gradient accuracy: AD against central finite differences", "",
+              "∂W/∂ln p for p = β, d, δ, k. AD at rtol 1e-10; reference: central differences "
+              "(step 1e-4 in ln p) of plain re-solves at rtol 1e-10. Error = max |AD − FD| / "
+              "max |FD| over the four parameters. Last columns: the tool's own consistency "
+              "check at the default rtol 1e-6 (step 1e-3).", "",
+              "| point | W [J] | openings | ∂W/∂ln β, ∂W/∂ln d, ∂W/∂ln δ, ∂W/∂ln k [J] | "
+              "error (tight) | check error (default tol) | flags |",
+              "|---|---|---|---|---|---|---|"]
+    for label, w, ad, err, cerr, flags, op in acc:
+        lines.append(f"| {label} | {w:.5g} | {op} | {', '.join(f'{v:.5g}' for v in ad)} | "
+                     f"{err:.1e} | {cerr:.1e} | {', '.join(flags) or 'none'} |")
+    lines += ["", "## Optimiser wall time", "",
+              "| problem | wall time to stop [s] | incl. compile [s] | iterations | converged | "
+              "result | step traces |", "|---|---|---|---|---|---|---|"]
+    for name, wt, tot, it, conv, txt, ntr in opt:
+        lines.append(f"| {name} | {wt:.1f} | {tot:.1f} | {it} | {conv} | {txt} | {ntr} |")
+    lines.append("")
+    path = os.path.join(HERE, "results", "derivatives.md")
+    os.makedirs(os.path.dirname(path), exist_ok=True)
+    with open(path, "w") as fh:
+        fh.write("\n".join(lines))
+    print("\n".join(lines))
+
+
+if __name__ == "__main__":
+    main()
