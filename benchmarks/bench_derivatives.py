@@ -39,18 +39,6 @@ NAMES = ("beta", "d", "delta", "k")
 HERE = os.path.dirname(os.path.abspath(__file__))
 
 
-def _median_time(fn, repeats):
-    t0 = time.perf_counter()
-    jax.block_until_ready(fn())
-    first = time.perf_counter() - t0
-    ts = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        jax.block_until_ready(fn())
-        ts.append(time.perf_counter() - t0)
-    return statistics.median(ts), first
-
-
 def bench_costs(batch, repeats):
     """Plain solve vs 4-parameter gradient (forward, reverse), single point and per point in a
     vmapped batch (β spread over 1–4e-9 1/Pa, d over 0.4–0.7 mm)."""
@@ -81,25 +69,35 @@ def bench_costs(batch, repeats):
             lambda: _batch_value_and_grad(model, base, NAMES, allp, drive, "energy", "reverse",
                                           opts, rtol, atol)),
     }
-    rows = []
-    for name, (single, batched) in cases.items():
-        t1, c1 = _median_time(single, repeats)
-        tb, cb = _median_time(batched, repeats)
-        rows.append((name, t1, tb / batch, c1, cb))
     # forward mode through DirectAdjoint instead of ForwardMode (both allow jvp)
     def direct():
         f = lambda v: period_metrics(model, base.replace(**dict(zip(NAMES, v))), drive,
                                      solver=diffrax.Tsit5(scan_kind="lax"),
                                      adjoint=diffrax.DirectAdjoint(), max_steps=20_000)["energy"]
         return jax.jacfwd(f)(v0)
-    dj = eqx.filter_jit(direct)
-    try:
-        td, cd = _median_time(dj, repeats)
-        rows.append(("gradient, forward (jacfwd + DirectAdjoint, max_steps 2e4)", td, None, cd,
-                     None))
-    except Exception as e:  # pragma: no cover - report, do not fail the benchmark
-        rows.append((f"gradient, forward via DirectAdjoint failed: {type(e).__name__}", None,
-                     None, None, None))
+
+    cases["gradient, forward (jacfwd + DirectAdjoint, max_steps 2e4)"] = (
+        eqx.filter_jit(direct), None)
+    fns = {(name, kind): fn for name, pair in cases.items()
+           for kind, fn in zip(("single", "batch"), pair) if fn is not None}
+    first = {}
+    for key, fn in fns.items():
+        t0 = time.perf_counter()
+        jax.block_until_ready(fn())
+        first[key] = time.perf_counter() - t0
+    # round-robin repeats, so that load from other jobs hits every case alike
+    times = {key: [] for key in fns}
+    for _ in range(repeats):
+        for key, fn in fns.items():
+            t0 = time.perf_counter()
+            jax.block_until_ready(fn())
+            times[key].append(time.perf_counter() - t0)
+    med = {key: statistics.median(v) for key, v in times.items()}
+    rows = []
+    for name in cases:
+        tb = med.get((name, "batch"))
+        rows.append((name, med[(name, "single")], None if tb is None else tb / batch,
+                     first[(name, "single")], first.get((name, "batch"))))
     return rows
 
 
@@ -217,7 +215,8 @@ def main():
              f"the robust numbers), jax {jax.__version__}, diffrax {diffrax.__version__}.", "",
              "## Cost of a 4-parameter gradient (β, d, δ, k) of the energy per cycle", "",
              "Full model (M7), eq 41, two periods, Tsit5, rtol 1e-6, atol 1e-8. Median of "
-             f"{a.repeats} runs after a warm-up; per point in a vmapped batch of {a.batch} points "
+             f"{a.repeats} round-robin runs after a warm-up; per point in a vmapped batch of "
+             f"{a.batch} points "
              "(β 1–4e-9 1/Pa, d 0.4–0.7 mm).", "",
              "| case | single point [ms] | × plain | per point in batch [ms] | × plain | "
              "compile+first run single / batch [s] |", "|---|---|---|---|---|---|"]

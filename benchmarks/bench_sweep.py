@@ -17,6 +17,7 @@ import json
 import math
 import os
 import platform
+import resource
 import shutil
 import subprocess
 import sys
@@ -63,6 +64,7 @@ def run_cli_sweep(config_text: str, extra=(), tag="run") -> dict:
             fh.write(config_text)
         cmd = [sys.executable, "-m", "jaxdamper", "sweep", cfg, "--out",
                os.path.join(tmp, "o.zarr"), "--json", "--no-progress", *extra]
+        ru0 = resource.getrusage(resource.RUSAGE_CHILDREN)
         t0 = time.perf_counter()
         proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         ps = psutil.Process(proc.pid)
@@ -77,11 +79,15 @@ def run_cli_sweep(config_text: str, extra=(), tag="run") -> dict:
         th.start()
         out, err = proc.communicate()
         wall = time.perf_counter() - t0
+        ru1 = resource.getrusage(resource.RUSAGE_CHILDREN)
         th.join()
         if proc.returncode != 0:
             raise RuntimeError(f"sweep failed ({proc.returncode}): {err.strip()[-500:]}")
         res = json.loads(out)
-        res.update(wall=wall, peak_rss_mb=peak[0] / 2**20)
+        # CPU seconds of the whole tree (workers are reaped by the CLI process, which we reap):
+        # less sensitive than wall time to other jobs sharing the 2 cores
+        cpu = (ru1.ru_utime - ru0.ru_utime) + (ru1.ru_stime - ru0.ru_stime)
+        res.update(wall=wall, cpu_s=cpu, peak_rss_mb=peak[0] / 2**20)
         import xarray as xr
 
         ds = xr.open_zarr(os.path.join(tmp, "o.zarr"))
@@ -303,7 +309,8 @@ def part_solver(res, args):
                                 base.periods, base.drive().period)
         stiffest = int(np.argmax([ratio[base.chunk_points(i)].max()
                                   for i in range(base.n_chunks)]))
-        picks = dict(cheap=0, stiffest=stiffest, costliest=base.n_chunks - 1)
+        # the cost order is costliest first
+        picks = dict(costliest=0, stiffest=stiffest, cheap=base.n_chunks - 1)
         for label, ci in picks.items():
             for solver in ("tsit5", "kvaerno5"):
                 import dataclasses
@@ -481,10 +488,11 @@ def write_md(res):
         L += ["## End to end: `jaxdamper sweep sweeps/beta_d.toml` (compile included)", "",
               "Fresh process, 2 spawn-started worker processes, Tsit5, rtol 1e-5 / atol 1e-7 on "
               "the scaled states, two periods of eq 41, chunk 128, cost order.", "",
-              "| points | wall [s] | points/s | solver steps (sum) | peak RSS, all processes "
-              "[MB] | failures |", "|---:|---:|---:|---:|---:|---:|"]
+              "| points | wall [s] | points/s | CPU, all processes [s] | solver steps (sum) | "
+              "peak RSS, all processes [MB] | failures |", "|---:|---:|---:|---:|---:|---:|---:|"]
         for k, r in e2e.items():
-            L.append(f"| {int(k):,} | {r['wall']:.1f} | {int(k) / r['wall']:.0f} | "
+            cpu = f"{r['cpu_s']:.0f}" if "cpu_s" in r else "–"
+            L.append(f"| {int(k):,} | {r['wall']:.1f} | {int(k) / r['wall']:.0f} | {cpu} | "
                      f"{r['steps_total']:,} | {r['peak_rss_mb']:.0f} | {r['failures']} |")
         L.append("")
     pp = res.get("perpoint")
@@ -560,9 +568,10 @@ def write_md(res):
     ch = res.get("chunk")
     if ch:
         L += ["## Chunk size (32 x 32 grid, fresh process, compile included)", "",
-              "| chunk | wall [s] | peak RSS [MB] |", "|---:|---:|---:|"]
+              "| chunk | wall [s] | CPU [s] | peak RSS [MB] |", "|---:|---:|---:|---:|"]
         for k, v in ch.items():
-            L.append(f"| {k} | {v['wall']:.1f} | {v['peak_rss_mb']:.0f} |")
+            cpu = f"{v['cpu_s']:.0f}" if "cpu_s" in v else "–"
+            L.append(f"| {k} | {v['wall']:.1f} | {cpu} | {v['peak_rss_mb']:.0f} |")
         L.append("")
     me = res.get("mem")
     if me:
