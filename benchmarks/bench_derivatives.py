@@ -241,6 +241,10 @@ def main():
         lines.append(f"| {label} | {w:.5g} | {op} | {', '.join(f'{v:.5g}' for v in ad)} | "
                      f"{err:.1e} | {cerr:.1e} | {', '.join(flags) or 'none'} |")
     lines += ["", "## Optimiser wall time", "",
+              "Wall time of `Optimizer.run` until it stopped (converged or step limit). For the "
+              "section 6 problem the step was compiled by a first run (second column); for the "
+              "damper problems the first (compiling) run is the one timed, so both columns "
+              "include compilation (~10 s).", "",
               "| problem | wall time to stop [s] | incl. compile [s] | iterations | converged | "
               "result | step traces |", "|---|---|---|---|---|---|---|"]
     for name, wt, tot, it, conv, txt, ntr in opt:

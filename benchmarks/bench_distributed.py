@@ -13,7 +13,8 @@ file says so):
    store write per chunk.
 3. On paper: wall time and throughput of a 10⁶-point sweep on N machines from those costs.
 
-Run: `python benchmarks/bench_distributed.py [--d-every 5] [--repeats 2]`.
+Run: `python benchmarks/bench_distributed.py --d-every 5 --repeats 2 --whole-once` (about 25 min
+on the shared 2-core machine; without `--whole-once` about 12 min).
 """
 
 from __future__ import annotations
@@ -56,6 +57,13 @@ def median(xs):
     return statistics.median(xs) if xs else float("nan")
 
 
+def cheapest_chunk(config) -> int:
+    """The chunk whose costliest point has the lowest predicted cost (it compiles the same
+    kernel as any other chunk, and its short run keeps first − steady a clean compile time)."""
+    cost = config.point_costs()
+    return int(np.argmin([cost[config.chunk_points(i)].max() for i in range(config.n_chunks)]))
+
+
 def first_chunk_costs(config, cache_dir, eqx_on_error, label):
     """Start a 2-worker cluster; time its start, chunk 0 on each fresh worker, then again."""
     from distributed import Client
@@ -77,13 +85,14 @@ def first_chunk_costs(config, cache_dir, eqx_on_error, label):
             os.environ["EQX_ON_ERROR"] = old
     text = json.dumps(config.to_dict(), sort_keys=True)
     addrs = sorted(client.scheduler_info()["workers"])
+    c = cheapest_chunk(config)
     try:
-        # chunk 0 is the cheapest chunk (cost order); each worker runs it first, then 3 times more
-        first = client.gather([client.submit(run_chunk_task, text, 0, cache_dir, workers=[a],
+        # each worker runs the cheapest chunk first (compile + run), then 3 times more (run)
+        first = client.gather([client.submit(run_chunk_task, text, c, cache_dir, workers=[a],
                                              pure=False) for a in addrs])
         again = []
         for _ in range(3):
-            again += client.gather([client.submit(run_chunk_task, text, 0, cache_dir,
+            again += client.gather([client.submit(run_chunk_task, text, c, cache_dir,
                                                   workers=[a], pure=False) for a in addrs])
     finally:
         client.close()
@@ -254,7 +263,8 @@ def write_results(args, full, config, comp, disp, t_write, rows, summaries, mism
     L = []
     L.append("# Distributed sweeps: Dask local cluster vs one process\n")
     L.append(f"Command: `python benchmarks/bench_distributed.py --d-every {args.d_every} "
-             f"--repeats {args.repeats}`. Machine: {platform.machine()}, {os.cpu_count()} cores, "
+             f"--repeats {args.repeats}{' --whole-once' if args.whole_once else ''}`. "
+             f"Machine: {platform.machine()}, {os.cpu_count()} cores, "
              f"CPU only, shared with other jobs while measured (load average "
              f"{load0[0]:.1f} at the start, {load1[0]:.1f} at the end), so absolute times are "
              f"upper bounds and ratios are the comparable figures. Timings are medians of the "
@@ -299,7 +309,8 @@ def write_results(args, full, config, comp, disp, t_write, rows, summaries, mism
         L.append(f"| 2-worker cluster start ({c['label']}) | {c['start_s']:.2f} |")
     for c in comp:
         L.append(f"| first chunk in a fresh worker, {c['label']} | {c['first_s']:.2f} |")
-    L.append(f"| same chunk again (compiled; chunk 0, the cheapest) | {comp[0]['steady_s']:.3f} |")
+    L.append(f"| same chunk again (compiled; the cheapest chunk, {cheapest_chunk(config)}) | "
+             f"{comp[0]['steady_s']:.3f} |")
     L.append(f"| mean steady chunk of this grid (Dask run, all but each worker's first) | "
              f"{t_chunk:.3f} |")
     L.append(f"| task dispatch: no-op round trip, one at a time | {disp['noop_s'] * 1e3:.2f} ms |")

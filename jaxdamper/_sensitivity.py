@@ -233,7 +233,7 @@ class Sensitivity:
     parameters (SI), `gradient` ∂M/∂p (SI), `normalised` ∂lnM/∂lnp (None where p or M is 0),
     `mode`, `metrics` (all metrics at the point), and the finite-difference check: `fd_gradient`
     (∂M/∂p by central differences), `fd_error` (per parameter, see module docstring),
-    `fd_step`, `flags` (list of strings) and `consistent`."""
+    `fd_step`, `flags` (list of strings) and `consistent` (None without the check)."""
 
     metric: str
     unit: str
@@ -249,8 +249,12 @@ class Sensitivity:
     flags: list = dataclasses.field(default_factory=list)
 
     @property
-    def consistent(self) -> bool:
-        return not self.flags
+    def consistent(self) -> Optional[bool]:
+        """No flag raised; None when the finite-difference check was skipped and no other
+        flag (solver failure, non-finite gradient) was raised."""
+        if self.flags:
+            return False
+        return None if self.fd_gradient is None else True
 
     def to_json(self) -> dict:
         out = dict(metric=self.metric, unit=self.unit, value=self.value, gradient=self.gradient,
