@@ -330,7 +330,7 @@ def part_solver(res, args):
 def part_perpoint(res, args):
     """Per point: the sweep vs a Python loop of single diffrax solves vs a SciPy loop, on
     n_sample points drawn at random from the 10^4 grid; accuracy of each against a tight
-    (rtol 1e-9) jaxdamper solve of the same points, and of SciPy's tightest run against it."""
+    (rtol 1e-9, atol 1e-10) jaxdamper solve of the same points."""
     import jax
     import jax.numpy as jnp
 
@@ -358,22 +358,24 @@ def part_perpoint(res, args):
     t = time.perf_counter()
     for i in range(0, n, 10):
         idx = order[i:i + 10]
-        o = batch_run(1e-9, 1e-11, idx)
+        # atol 1e-10: at atol 1e-11 the seat projection stalls on chattering points (hundreds of
+        # thousands of rejected steps, max steps reached; reported to the core)
+        o = batch_run(1e-9, 1e-10, idx)
         ref["energy"][idx], ref["force_max"][idx] = o["energy"], o["force_max"]
     print(f"reference done in {time.perf_counter() - t:.0f} s", flush=True)
-    out = dict(n_sample=n)
+    out = dict(n_sample=n, reference_failures=int(np.isnan(ref["energy"]).sum()))
     # sweep tolerance, all points in one batch: accuracy of the sweep's numbers
     o = batch_run(c.rtol, c.atol, np.arange(n))
     err = np.abs(o["energy"] / ref["energy"] - 1)
-    out["sweep_energy_relerr_median"] = float(np.median(err))
-    out["sweep_energy_relerr_max"] = float(np.max(err))
+    out["sweep_energy_relerr_median"] = float(np.nanmedian(err))
+    out["sweep_energy_relerr_max"] = float(np.nanmax(err))
     o4 = batch_run(1e-4, 1e-6, np.arange(n))
     err4 = np.abs(o4["energy"] / ref["energy"] - 1)
-    out["rtol1e-4_energy_relerr_median"] = float(np.median(err4))
-    out["rtol1e-4_energy_relerr_max"] = float(np.max(err4))
+    out["rtol1e-4_energy_relerr_median"] = float(np.nanmedian(err4))
+    out["rtol1e-4_energy_relerr_max"] = float(np.nanmax(err4))
     errf = np.abs(o["force_max"] / ref["force_max"] - 1)
-    out["sweep_force_max_relerr_median"] = float(np.median(errf))
-    out["sweep_force_max_relerr_max"] = float(np.max(errf))
+    out["sweep_force_max_relerr_median"] = float(np.nanmedian(errf))
+    out["sweep_force_max_relerr_max"] = float(np.nanmax(errf))
     # Python loop of single (batch-1) diffrax solves, compiled once, sweep tolerance
     one = lambda i: fn(base, {"beta": jnp.asarray(beta[i:i + 1]), "d": jnp.asarray(d[i:i + 1])},
                         jnp.asarray(c.rtol), jnp.asarray(c.atol))
@@ -399,8 +401,8 @@ def part_perpoint(res, args):
             dt = (time.perf_counter() - t) / npts
             er = np.abs(np.asarray(es) / ref["energy"][:npts] - 1)
             scipy_res[f"{method}_{rtol:g}"] = dict(n_points=npts,
-                s_per_point=dt, energy_relerr_median=float(np.median(er)),
-                energy_relerr_max=float(np.max(er)), nfev_mean=float(np.mean(nf)))
+                s_per_point=dt, energy_relerr_median=float(np.nanmedian(er)),
+                energy_relerr_max=float(np.nanmax(er)), nfev_mean=float(np.mean(nf)))
             print(method, rtol, scipy_res[f"{method}_{rtol:g}"], flush=True)
     out["scipy"] = scipy_res
     matched = {k: v for k, v in scipy_res.items()
@@ -461,9 +463,12 @@ def part_overhead(res, args):
             return jax.vmap(one)(b, d)
 
         iters = jax.block_until_ready(solve(b, d))
-        t_solve, _ = median_time(lambda: jax.block_until_ready(solve(b, d)))
         jax.block_until_ready(rhs6(b, d))
-        t_rhs, _ = median_time(lambda: jax.block_until_ready(rhs6(b, d)))
+        # interleaved, minimum of 5: the least disturbed measurement on a shared machine
+        t_solve = t_rhs = float("inf")
+        for _ in range(5):
+            t_solve = min(t_solve, median_time(lambda: jax.block_until_ready(solve(b, d)), 1)[0])
+            t_rhs = min(t_rhs, median_time(lambda: jax.block_until_ready(rhs6(b, d)), 1)[0])
         per_step = t_solve / (N * int(iters.max()))
         per_rhs6 = t_rhs / (N * K)
         out[label] = dict(batch=N, iterations=int(iters.max()), us_per_point_step=per_step * 1e6,

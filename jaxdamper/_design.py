@@ -65,6 +65,7 @@ from ._sensitivity import (
     static_options,
     with_values,
 )
+from ._solve import solver_by_name
 
 METHODS = ("augmented-lagrangian", "penalty")
 
@@ -457,12 +458,13 @@ def load_config(path: str, base: Optional[Params] = None) -> dict:
                             force_max_limit=_opt_float(cons.get("force_max")),
                             force_min_limit=_opt_float(cons.get("force_min")),
                             objective=d.get("objective", "energy"))
-    solver = d.get("solver", "tsit5")
-    if solver not in ("tsit5", "kvaerno5"):
-        raise ValueError(f"{path}: solver {solver!r}: allowed are tsit5, kvaerno5")
+    try:
+        solver = solver_by_name(d.get("solver", "tsit5"))
+    except ValueError as e:
+        raise ValueError(f"{path}: {e}") from None
     options = SolveOptions(periods=float(d.get("periods", 2.0)),
                            n_per_period=int(d.get("n_per_period", 1000)),
-                           solver=diffrax.Kvaerno5() if solver == "kvaerno5" else diffrax.Tsit5(),
+                           solver=solver,
                            rtol=float(d.get("rtol", 1e-6)), atol=float(d.get("atol", 1e-8)),
                            max_steps=int(d.get("max_steps", 200_000)))
     o = dict(cfg.get("optimizer", {}))

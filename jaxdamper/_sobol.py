@@ -24,6 +24,7 @@ from ._inputs import parse_input
 from ._metrics import METRICS
 from ._params import Params
 from ._sensitivity import SolveOptions, batch_metrics, check_names
+from ._solve import solver_by_name
 
 
 def _salib():
@@ -149,7 +150,6 @@ def sobol_from_config(path: str, base: Optional[Params] = None) -> dict:
     """Run `damper_sobol` from a TOML file: a `[sobol]` table (keys n_base, metrics, model,
     input, periods, seed, rtol, atol, max_steps, solver, chunk) with a `[sobol.ranges]` table
     and an optional flat `[params]` table for the base point (see README)."""
-    import diffrax
 
     from ._params import params_from_mapping
     from .cli._common import read_toml
@@ -167,11 +167,12 @@ def sobol_from_config(path: str, base: Optional[Params] = None) -> dict:
         raise ValueError(f"{path}: unknown key {sorted(bad)[0]!r} in [sobol]: allowed are "
                          f"{', '.join(sorted(_CONFIG_KEYS))}")
     params = params_from_mapping(cfg.get("params", {}), base=base)
-    solver = s.get("solver", "tsit5")
-    if solver not in ("tsit5", "kvaerno5"):
-        raise ValueError(f"{path}: solver {solver!r}: allowed are tsit5, kvaerno5")
+    try:
+        solver = solver_by_name(s.get("solver", "tsit5"))
+    except ValueError as e:
+        raise ValueError(f"{path}: {e}") from None
     opts = SolveOptions(periods=float(s.get("periods", 2.0)),
-                        solver=diffrax.Kvaerno5() if solver == "kvaerno5" else diffrax.Tsit5(),
+                        solver=solver,
                         rtol=float(s.get("rtol", 1e-6)), atol=float(s.get("atol", 1e-8)),
                         max_steps=int(s.get("max_steps", 200_000)))
     return damper_sobol(s.get("ranges", {}), s.get("metrics", ["energy", "force_max"]), params,

@@ -47,6 +47,16 @@ def ode_model(name: str, separate_valves: bool = False):
     raise ValueError(f"unknown ODE model {name!r}: allowed are {', '.join(ODE_MODELS)}")
 
 
+SOLVER_NAMES = ("tsit5", "kvaerno5")
+
+
+def solver_by_name(name: str) -> diffrax.AbstractSolver:
+    """The diffrax solver behind a configuration/CLI name: `tsit5` or `kvaerno5`."""
+    if name not in SOLVER_NAMES:
+        raise ValueError(f"solver {name!r}: allowed are {', '.join(SOLVER_NAMES)}")
+    return default_solver(stiff=name == "kvaerno5")
+
+
 def default_solver(stiff: bool = False) -> diffrax.AbstractSolver:
     """Tsit5 (explicit, 5th order) or, for stiff points, Kvaerno5 (L-stable ESDIRK)."""
     return diffrax.Kvaerno5() if stiff else diffrax.Tsit5()
