@@ -252,11 +252,14 @@ def write_results(args, full, config, comp, disp, t_write, rows, summaries, mism
     med = {k: median(v) for k, v in rows.items()}
     base = med["one process (jobs=1)"]
     dask_s = summaries["dask, 2 workers"]
-    # steady compute per chunk: the mean of the chunks that were not a worker's first
+    # steady compute per chunk: the workers' busy time less one (warm-cache) compile per worker
+    # that compiled, over all chunks (a worker's first chunk is not a typical one: with
+    # costliest-first order it is the costliest)
     w = dask_s["workers"].values()
-    busy = sum(r["busy_s"] for r in w) - sum(r["first_chunk_s"] or 0.0 for r in w)
-    n_steady = dask_s["chunks_computed"] - sum(r["first_chunk_s"] is not None for r in w)
-    t_chunk = busy / n_steady if n_steady > 0 else comp[0]["steady_s"]
+    compile_warm = max(0.0, comp[1]["first_s"] - comp[1]["steady_s"])
+    n_first = sum(r["first_chunk_s"] is not None for r in w)
+    busy = sum(r["busy_s"] for r in w) - n_first * compile_warm
+    t_chunk = max(busy, 1e-9) / dask_s["chunks_computed"]
     # the client's serial work per chunk, measured in the Dask run: fetch result + write store
     t_client = (dask_s["client_fetch_s"] + dask_s["client_write_s"]) / dask_s["chunks_computed"]
     scale = full.n_points / config.n_points
@@ -311,7 +314,7 @@ def write_results(args, full, config, comp, disp, t_write, rows, summaries, mism
         L.append(f"| first chunk in a fresh worker, {c['label']} | {c['first_s']:.2f} |")
     L.append(f"| same chunk again (compiled; the cheapest chunk, {cheapest_chunk(config)}) | "
              f"{comp[0]['steady_s']:.3f} |")
-    L.append(f"| mean steady chunk of this grid (Dask run, all but each worker's first) | "
+    L.append(f"| mean steady chunk of this grid (Dask run: busy time less compiles, per chunk) | "
              f"{t_chunk:.3f} |")
     L.append(f"| task dispatch: no-op round trip, one at a time | {disp['noop_s'] * 1e3:.2f} ms |")
     L.append(f"| task dispatch: many tasks in flight, per task | "
@@ -358,9 +361,9 @@ def write_results(args, full, config, comp, disp, t_write, rows, summaries, mism
     L.append("")
     L.append("Not included: network transfer between machines (a chunk's result is "
              f"{len(config.variables) * config.chunk_size * 8 / 1024:.0f} kB), a slower shared "
-             "filesystem for the store, and the tail (the last, stiffest chunks of a "
-             "cost-ordered sweep run while other workers idle: about one t_c of the stiffest "
-             "chunk).\n")
+             "filesystem for the store, and the tail (at most about one chunk's time while "
+             "the last workers finish; `_sweep` orders chunks costliest first, so it is a "
+             "cheap one).\n")
     os.makedirs(os.path.dirname(args.out), exist_ok=True)
     with open(args.out, "w") as fh:
         fh.write("\n".join(L))

@@ -482,6 +482,46 @@ PARTS = dict(e2e=part_e2e, perpoint=part_perpoint, overhead=part_overhead, order
 
 
 # ---- report -----------------------------------------------------------------------------------
+NOTES = """## Findings and what limits the rest
+
+* **Solver choice.** Tsit5 wins on every bucket of this grid: Kvaerno5 takes 1.5-4x the steps
+  and 8-37x the time, on the stiffest chunk (t_end/T = 1.5e5 pressure time scales) as well. The
+  step count is set by the valve's motion (chatter at low beta), which an implicit method must
+  resolve too, not by the stiffness of the pressure equation. `solver = "auto"` (Kvaerno5 above
+  `stiff_threshold` = 1e6 time scales T) exists but the measurement says it does not pay here;
+  the shipped files use Tsit5.
+* **Ordering.** Sorting by predicted cost (the valve's frequency on spring + oil column,
+  `_sweep.predicted_cost`) is what makes chunked vmap pay on grids whose cost does not follow the
+  grid order; on beta x d with beta outer the grid order happens to be as good. The remaining gap
+  to the oracle order (~0.87 vs ~0.98) is the non-monotone d-dependence inside a beta row, which
+  neither T nor the predicted valve-open share ranked better.
+* **Accuracy at the sweep tolerance** (rtol 1e-5, atol 1e-7): outside the chatter region energy
+  agrees with the tight reference to ~1e-6; where the valve chatters (beta below ~3e-10) the
+  energy error reaches ~1e-3, force_max ~5e-3, and valve_openings can differ by 2 (measured on
+  16-point chunks). Chatter is sensitive to every perturbation; looser tolerances are worse
+  (rtol 1e-4: ~1e-2), so the file keeps 1e-5.
+* **Cost per point-step.** The vmapped Tsit5 step costs ~1.1 µs per point in diffrax's
+  machinery (controller, error norm, loop) even without the seat wrapper and dense saves
+  (measured: 1.10 µs bare, 1.13 with the seat, 1.33 with 200 save times), against ~0.4 µs for the
+  6 right-hand sides; a step costs the same per point from 32 to 512 points a chunk. The grid
+  needs 58.5 M accepted point-steps (median 2.2k, mean 5.8k, max 18.7k per point; the low-beta
+  rows cost 15x the high-beta rows).
+* **The machine.** Every number here was measured while other jobs shared the 2 cores (load
+  average 4-11): the 10^4 sweep's CPU time equals its wall time, i.e. it got one core's worth on
+  average. On an idle 2-core machine the wall time would be about half the CPU column.
+* **Seat solver at very tight tolerance.** With atol <= 1e-11 on the scaled travel, the seat
+  projection (`_seat.py`) stalls on chattering points (~390k rejected steps, max steps reached);
+  atol 1e-10 is fine. The reference here uses rtol 1e-9 / atol 1e-10.
+* **Radau** gives wrong energies on this hybrid system (on 10 points: median error 43 %, up to
+  470 %; its finite-difference Jacobian straddles the seat and the |z| kink) and is slow; LSODA
+  agrees with jaxdamper (median 4e-7 at rtol 1e-6), so LSODA is the SciPy baseline.
+* **Per point vs SciPy: the 200x target is missed.** The sweep's per-point cost is dominated by
+  diffrax's per-step machinery under vmap (above), ~14x cheaper per step than a batch-1 diffrax
+  solve but still ~2.7 µs of CPU per paid point-step here; with one core's worth of CPU on the
+  shared machine that is what the ratio shows. One reference point (of 50) failed even at
+  atol 1e-10 and is left out of the error statistics.
+""".splitlines()
+
 def write_md(res):
     L = ["# Sweep benchmark (issue 3)", "",
          f"`python benchmarks/bench_sweep.py` — machine: {res.get('machine', '?')}. "
@@ -587,6 +627,7 @@ def write_md(res):
         for k, v in me.items():
             L.append(f"| {int(k):,} | {v['wall']:.1f} | {v['peak_rss_mb']:.0f} |")
         L.append("")
+    L += NOTES
     L += res.get("notes", [])
     with open(RESULTS_MD, "w") as fh:
         fh.write("\n".join(L) + "\n")
