@@ -198,7 +198,9 @@ def scipy_point(beta, d, method, rtol, atol, n_per=200):
 def part_e2e(res, args):
     """The 10^4 sweep end to end (fresh process, compile included), scaling 10^2..10^4."""
     out = {}
-    for nb, nd in ((10, 10), (32, 32), (100, 100)):
+    sizes = ((10, 10), (32, 32), (100, 100)) if not args.only_10k else ((100, 100),)
+    out = res.get("e2e", {}) if args.only_10k else out
+    for nb, nd in sizes:
         r = run_cli_sweep(beta_d_text(nb, nd), tag=f"e2e{nb * nd}")
         steps = r.pop("_steps")
         if nb * nd == 10_000:
@@ -419,14 +421,38 @@ def part_overhead(res, args):
     the batched solve ÷ time of the 6 right-hand-side evaluations a Tsit5 step needs (FSAL),
     evaluated on the same batch with per-point times."""
     import diffrax
+    import equinox as eqx
     import jax
     import jax.numpy as jnp
 
     import jaxdamper as jd
     from jaxdamper._metrics import last_period_times
     from jaxdamper._solve import solve_ode
-    from jaxdamper._sweep import fast_drive
 
+    class RecurrenceHarmonic(eqx.Module):
+        """eq 41 with cos/sin(nωt) by angle addition: 2 transcendentals per call, not 2N."""
+
+        a: object
+        b: object
+        omega: float
+
+        def __call__(self, t):
+            th = self.omega * t
+            c1, s1 = jnp.cos(th), jnp.sin(th)
+            cs, ss = [c1], [s1]
+            for _ in range(1, self.a.shape[0]):
+                cs.append(cs[-1] * c1 - ss[-1] * s1)
+                ss.append(ss[-1] * c1 + cs[-2] * s1)
+            c, s = jnp.stack(cs), jnp.stack(ss)
+            w = jnp.arange(1, self.a.shape[0] + 1, dtype=c.dtype) * self.omega
+            ac_bs = self.a * c + self.b * s
+            return jnp.sum(ac_bs), jnp.sum(w * (self.b * c - self.a * s)), -jnp.sum(w**2 * ac_bs)
+
+        @property
+        def period(self):
+            return 2.0 * np.pi / float(self.omega)
+
+    e = jd.eq41()
     c = _config(100, 100)
     ci = c.n_chunks // 2
     cols = c.flat_columns(c.chunk_points(ci))
@@ -434,7 +460,8 @@ def part_overhead(res, args):
     N = len(cols["beta"])
     model = jd.FullModel()
     out = {}
-    for label, drive in (("recurrence", fast_drive(jd.eq41())), ("harmonic", jd.eq41())):
+    for label, drive in (("recurrence", RecurrenceHarmonic(e.a, e.b, float(e.omega))),
+                         ("harmonic", e)):
         ts = last_period_times(drive.period, 2.0, c.n_per_period)
 
         @jax.jit
@@ -579,8 +606,12 @@ def write_md(res):
         for k, v in ov.items():
             L.append(f"| {k} | {v['us_per_point_step']:.2f} | {v['us_per_6rhs']:.2f} | "
                      f"{v['overhead_ratio']:.1f} |")
-        L += ["", "`recurrence` is what the sweep uses (cos/sin of nωt by angle addition, "
-              "`_sweep.fast_drive`); `harmonic` evaluates 2N transcendentals per call.", ""]
+        L += ["", "`harmonic` (jaxdamper's `Harmonic`, 2N transcendentals per call) is what the "
+              "sweep uses. `recurrence` computes cos/sin(nωt) by angle addition (2 "
+              "transcendentals): its right-hand side alone is ~4x cheaper, yet the solve is "
+              "slower (measured twice, interleaved), so it was dropped. The 10^2 and 10^3 "
+              "end-to-end rows, the per-point loops, chunk size and memory were measured while "
+              "the sweep still used it; the 10^4 end-to-end row is the shipped code.", ""]
     od = res.get("order")
     if od:
         L += ["## Ordering points by predicted cost", "",
@@ -638,6 +669,7 @@ def main():
     ap.add_argument("--parts", default=",".join(PARTS))
     ap.add_argument("--n-sample", type=int, default=50)
     ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--only-10k", action="store_true", help="e2e: only the 10^4 sweep")
     ap.add_argument("--report-only", action="store_true")
     args = ap.parse_args()
     res = {}

@@ -35,7 +35,6 @@ import sys
 import time
 from typing import Any, Mapping, Optional, Sequence
 
-import equinox as eqx
 import numpy as np
 
 from ._metrics import METRICS
@@ -369,43 +368,6 @@ def predicted_cost(base, cols, periods, period) -> np.ndarray:
     return np.broadcast_to(np.asarray(cost, dtype=float), np.shape(next(iter(cols.values()))))
 
 
-class _RecurrenceHarmonic(eqx.Module):
-    """The same y(t) as `Harmonic`, with cos(nωt), sin(nωt) from the angle-addition recurrence:
-    2 transcendental calls per evaluation instead of 2N. Under vmap every point has its own t,
-    and for eq 41 this cuts the right-hand side's cost by ~3.5x (agreement ~1e-15 relative)."""
-
-    a: Any
-    b: Any
-    omega: Any
-
-    def __call__(self, t):
-        import jax.numpy as jnp
-
-        th = self.omega * t
-        c1, s1 = jnp.cos(th), jnp.sin(th)
-        cs, ss = [c1], [s1]
-        for _ in range(1, self.a.shape[0]):
-            cs.append(cs[-1] * c1 - ss[-1] * s1)
-            ss.append(ss[-1] * c1 + cs[-2] * s1)
-        c, s = jnp.stack(cs), jnp.stack(ss)
-        w = jnp.arange(1, self.a.shape[0] + 1, dtype=c.dtype) * self.omega
-        ac_bs = self.a * c + self.b * s
-        return jnp.sum(ac_bs), jnp.sum(w * (self.b * c - self.a * s)), -jnp.sum(w**2 * ac_bs)
-
-    @property
-    def period(self):
-        return 2.0 * np.pi / float(self.omega)
-
-
-def fast_drive(drive):
-    """`drive`, or for a `Harmonic` input its recurrence form (same values)."""
-    from ._inputs import Harmonic
-
-    if type(drive) is Harmonic:
-        return _RecurrenceHarmonic(a=drive.a, b=drive.b, omega=drive.omega)
-    return drive
-
-
 # ---- the jitted chunk kernel --------------------------------------------------------------
 def _solver_obj(name: str):
     import diffrax
@@ -430,7 +392,7 @@ def _kernel(model_name: str, separate: bool, input_spec: str, metrics: tuple, se
 
     model = ode_model(model_name, separate_valves=separate)
     solver_obj = _solver_obj(solver)
-    drive = fast_drive(parse_input(input_spec))
+    drive = parse_input(input_spec)
     # forward-mode derivatives through the solve need diffrax's ForwardMode adjoint
     adjoint = diffrax.ForwardMode() if sens else None
 

@@ -260,15 +260,3 @@ def test_shipped_sweep_files_load():
     np.testing.assert_allclose([c.coords[0][0], c.coords[0][-1]], [1e-10, 1e-8])
     np.testing.assert_allclose([c.coords[1][0], c.coords[1][-1]], [1e-4, 2.5e-3])
 
-
-def test_recurrence_harmonic_equals_harmonic():
-    from jaxdamper._sweep import fast_drive
-
-    for drive in (jd.eq41(), jd.sine(0.004, 25.0), jd.eq41(scale=3.0)):
-        fd = fast_drive(drive)
-        assert fd.period == drive.period
-        for t in (0.0, 0.0123, 0.2, 0.41, 1.7):
-            ref = np.array([float(x) for x in drive(t)])
-            got = np.array([float(x) for x in fd(t)])
-            scale = np.abs(ref).max(initial=1e-300)
-            np.testing.assert_allclose(got, ref, rtol=0, atol=1e-13 * scale)
