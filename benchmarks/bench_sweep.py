@@ -533,20 +533,20 @@ NOTES = """## Findings and what limits the rest
   6 right-hand sides; a step costs the same per point from 32 to 512 points a chunk. The grid
   needs 58.5 M accepted point-steps (median 2.2k, mean 5.8k, max 18.7k per point; the low-beta
   rows cost 15x the high-beta rows).
-* **The machine.** Every number here was measured while other jobs shared the 2 cores (load
-  average 4-11): the 10^4 sweep's CPU time equals its wall time, i.e. it got one core's worth on
-  average. On an idle 2-core machine the wall time would be about half the CPU column.
+* **The machine.** Other jobs shared the 2 cores during these measurements. The 10^4 row is
+  the last run (load average ~2: 156 CPU-s in 80 s wall, both cores used); earlier runs of the
+  same sweep under load 7-11 took 175-231 s. Rows in one table were measured in one run.
 * **Seat solver at very tight tolerance.** With atol <= 1e-11 on the scaled travel, the seat
   projection (`_seat.py`) stalls on chattering points (~390k rejected steps, max steps reached);
   atol 1e-10 is fine. The reference here uses rtol 1e-9 / atol 1e-10.
 * **Radau** gives wrong energies on this hybrid system (on 10 points: median error 43 %, up to
   470 %; its finite-difference Jacobian straddles the seat and the |z| kink) and is slow; LSODA
   agrees with jaxdamper (median 4e-7 at rtol 1e-6), so LSODA is the SciPy baseline.
-* **Per point vs SciPy: the 200x target is missed.** The sweep's per-point cost is dominated by
-  diffrax's per-step machinery under vmap (above), ~14x cheaper per step than a batch-1 diffrax
-  solve but still ~2.7 µs of CPU per paid point-step here; with one core's worth of CPU on the
-  shared machine that is what the ratio shows. One reference point (of 50) failed even at
-  atol 1e-10 and is left out of the error statistics.
+* **Per point vs SciPy: the 200x target is missed** (72x at matched accuracy). The sweep pays
+  ~2.3 µs of CPU per paid point-step (156 CPU-s over 58.5 M useful / 0.87 efficiency), a batch-1
+  diffrax loop ~13 µs per step, LSODA ~15 µs per RHS call in Python; the floor is diffrax's
+  per-step machinery under vmap (above), not the physics. One reference point (of 50) failed
+  even at atol 1e-10 and is left out of the error statistics.
 """.splitlines()
 
 def write_md(res):
@@ -573,9 +573,9 @@ def write_md(res):
         sc = pp["scipy"][pp["scipy_best"]]
         L += ["## Per point", "",
               f"{pp['n_sample']} points drawn at random from the 10^4 grid; reference: jaxdamper "
-              "at rtol 1e-9. The sweep's per-point time is the 10^4 end-to-end wall time "
-              "(compile included) / 10^4, i.e. the grid's mean cost; the loops are the mean "
-              "over the sample (a random sample of the same grid).", "",
+              "at rtol 1e-9, atol 1e-10. The sweep's per-point time is the 10^4 end-to-end "
+              "wall time (compile included) / 10^4, i.e. the grid's mean cost; the loops are "
+              "the mean over the sample (a random sample of the same grid).", "",
               "| method | time per point [ms] | vs sweep | energy rel. error median / max |",
               "|---|---:|---:|---|",
               f"| sweep (vmapped chunks, 2 processes) | {sweep_pp * 1e3:.2f} | 1 | "
@@ -610,8 +610,9 @@ def write_md(res):
               "sweep uses. `recurrence` computes cos/sin(nωt) by angle addition (2 "
               "transcendentals): its right-hand side alone is ~4x cheaper, yet the solve is "
               "slower (measured twice, interleaved), so it was dropped. The 10^2 and 10^3 "
-              "end-to-end rows, the per-point loops, chunk size and memory were measured while "
-              "the sweep still used it; the 10^4 end-to-end row is the shipped code.", ""]
+              "end-to-end rows, chunk size and memory were measured while the sweep still used "
+              "it; the 10^4 end-to-end row and the per-point table are the shipped code, "
+              "measured in one run.", ""]
     od = res.get("order")
     if od:
         L += ["## Ordering points by predicted cost", "",
