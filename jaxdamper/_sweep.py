@@ -38,6 +38,7 @@ from typing import Any, Mapping, Optional, Sequence
 import numpy as np
 
 from ._metrics import METRICS
+from ._solve import solver_by_name
 
 STATUS_NONFINITE = 100
 CONFIG_KEYS = ("model", "periods", "input", "metrics", "base", "grid", "sensitivities", "rtol",
@@ -369,12 +370,6 @@ def predicted_cost(base, cols, periods, period) -> np.ndarray:
 
 
 # ---- the jitted chunk kernel --------------------------------------------------------------
-def _solver_obj(name: str):
-    import diffrax
-
-    return diffrax.Kvaerno5() if name == "kvaerno5" else diffrax.Tsit5()
-
-
 @functools.lru_cache(maxsize=None)
 def _kernel(model_name: str, separate: bool, input_spec: str, metrics: tuple, sens: tuple,
             solver: str, periods: float, n_per_period: int, max_steps: int):
@@ -391,7 +386,7 @@ def _kernel(model_name: str, separate: bool, input_spec: str, metrics: tuple, se
     from ._solve import ode_model
 
     model = ode_model(model_name, separate_valves=separate)
-    solver_obj = _solver_obj(solver)
+    solver_obj = solver_by_name(solver)
     drive = parse_input(input_spec)
     # forward-mode derivatives through the solve need diffrax's ForwardMode adjoint
     adjoint = diffrax.ForwardMode() if sens else None

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import math
 import sys
+
 import tomllib
 
 from .._params import Params, params_from_mapping

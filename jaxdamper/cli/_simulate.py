@@ -8,7 +8,14 @@ import numpy as np
 
 from .._groups import DimensionlessParams, dimensionless
 from .._inputs import parse_input
-from .._solve import DEFAULT_ATOL, DEFAULT_RTOL, MODELS, simulate, simulate_dimensionless
+from .._solve import (
+    DEFAULT_ATOL,
+    DEFAULT_RTOL,
+    MODELS,
+    simulate,
+    simulate_dimensionless,
+    solver_by_name,
+)
 from ._common import UsageError, add_param_options, params_from_args, parse_set_pairs, print_json
 
 GROUP_SET_NAMES = ("c1", "c2", "c3", "c4", "c5", "T", "nu", "xi", "f", "h")
@@ -34,12 +41,6 @@ def add_parser(sub):
     p.add_argument("--json", action="store_true", help="print a JSON summary on stdout")
     add_param_options(p)
     p.set_defaults(func=run)
-
-
-def _solver(name):
-    import diffrax
-
-    return diffrax.Kvaerno5() if name == "kvaerno5" else diffrax.Tsit5()
 
 
 def _groups_from_args(args) -> DimensionlessParams:
@@ -73,7 +74,7 @@ def run(args) -> int:
             if not os.path.isdir(parent):
                 raise UsageError(f"output directory {parent!r} does not exist")
     drive = parse_input(args.input)
-    solver = _solver(args.solver)
+    solver = solver_by_name(args.solver)
     if args.dimensionless:
         if args.model != "full":
             raise UsageError("--dimensionless runs the full model only (eq 39/40)")
