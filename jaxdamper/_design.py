@@ -412,23 +412,17 @@ def load_config(path: str, base: Optional[Params] = None) -> dict:
     `problem`, `params`, `drive`, `model`, `options`, `settings`, `starts`, `seed`, `check`."""
     from ._inputs import parse_input
     from ._params import params_from_mapping
-    from .cli._common import read_toml
+    from .cli._common import read_toml, reject_unknown
 
     cfg = read_toml(path)
-    unknown = set(cfg) - {"design", "optimizer", "check", "params"}
-    if unknown:
-        raise ValueError(f"{path}: unknown table {sorted(unknown)[0]!r}: allowed are design, "
-                         f"optimizer, check, params")
+    reject_unknown(path, cfg, ("design", "optimizer", "check", "params"), "table")
     d = cfg.get("design")
     if not isinstance(d, dict):
         raise ValueError(f"{path}: missing [design] table")
     for tbl, keys, name in ((d, _DESIGN_KEYS, "design"), (cfg.get("optimizer", {}), _OPT_KEYS,
                                                           "optimizer"),
                             (cfg.get("check", {}), _CHECK_KEYS, "check")):
-        bad = set(tbl) - keys
-        if bad:
-            raise ValueError(f"{path}: unknown key {sorted(bad)[0]!r} in [{name}]: allowed are "
-                             f"{', '.join(sorted(keys))}")
+        reject_unknown(path, tbl, sorted(keys), "key", f" in [{name}]")
     variables = d.get("variables")
     if not isinstance(variables, dict) or not variables:
         raise ValueError(f"{path}: [design.variables] must list at least one parameter as "

@@ -152,20 +152,14 @@ def sobol_from_config(path: str, base: Optional[Params] = None) -> dict:
     and an optional flat `[params]` table for the base point (see README)."""
 
     from ._params import params_from_mapping
-    from .cli._common import read_toml
+    from .cli._common import read_toml, reject_unknown
 
     cfg = read_toml(path)
-    unknown = set(cfg) - {"sobol", "params"}
-    if unknown:
-        raise ValueError(f"{path}: unknown table {sorted(unknown)[0]!r}: allowed are sobol, "
-                         f"params")
+    reject_unknown(path, cfg, ("sobol", "params"), "table")
     s = cfg.get("sobol")
     if not isinstance(s, dict):
         raise ValueError(f"{path}: missing [sobol] table")
-    bad = set(s) - _CONFIG_KEYS
-    if bad:
-        raise ValueError(f"{path}: unknown key {sorted(bad)[0]!r} in [sobol]: allowed are "
-                         f"{', '.join(sorted(_CONFIG_KEYS))}")
+    reject_unknown(path, s, sorted(_CONFIG_KEYS), "key", " in [sobol]")
     params = params_from_mapping(cfg.get("params", {}), base=base)
     try:
         solver = solver_by_name(s.get("solver", "tsit5"))

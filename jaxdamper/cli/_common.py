@@ -48,6 +48,14 @@ def read_toml(path: str) -> dict:
         raise UsageError(f"file {path!r} is not valid TOML: {e}") from None
 
 
+def reject_unknown(path: str, found, allowed, what: str, where: str = "") -> None:
+    """Raise `ValueError` for the first name in `found` not in `allowed` (config files)."""
+    bad = set(found) - set(allowed)
+    if bad:
+        raise ValueError(f"{path}: unknown {what} {sorted(bad)[0]!r}{where}: allowed are "
+                         f"{', '.join(allowed)}")
+
+
 def params_from_args(args, extra=None) -> Params:
     """Reference set, then `--params FILE`, then `--set` pairs (then `extra`)."""
     values = {}
