@@ -42,6 +42,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from . import _algebraic as alg
+from ._atomic import atomic_path
 from ._full import FullModel
 from ._groups import scales
 from ._inputs import eq41, sine
@@ -445,14 +446,11 @@ def _pyplot():
 
 def _save(fig, path):
     plt = _pyplot()
-    tmp = f"{path}.tmp-{os.getpid()}.png"
     try:
-        fig.savefig(tmp, dpi=DPI)
-        os.replace(tmp, path)
+        with atomic_path(path, suffix=".png") as tmp:
+            fig.savefig(tmp, dpi=DPI)
     finally:
         plt.close(fig)
-        if os.path.exists(tmp):
-            os.remove(tmp)
 
 
 def _draw_07(d, path):

@@ -6,6 +6,8 @@ import os
 
 import numpy as np
 
+from ._atomic import atomic_path
+
 
 def _pyplot():
     import matplotlib
@@ -53,5 +55,6 @@ def four_panels(traj, path: str, title: str | None = None) -> None:
         fig.suptitle(title)
     fig.tight_layout()
     os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
-    fig.savefig(path, dpi=110)
+    with atomic_path(path, suffix=".png") as tmp:
+        fig.savefig(tmp, dpi=110)
     plt.close(fig)

@@ -19,6 +19,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from . import _algebraic as alg
+from ._atomic import atomic_path
 from ._compressible import CompressibleModel
 from ._full import DimensionlessFullModel, FullModel
 from ._groups import DimensionlessParams, dimensionless
@@ -133,17 +134,10 @@ class Trajectory:
 
     def to_csv(self, path: str) -> None:
         """Write the contract's columns, header row first (atomically: temp file + rename)."""
-        import os
-
         arr = np.column_stack([np.asarray(self.data[c], dtype=float) for c in self.columns])
-        tmp = f"{path}.tmp-{os.getpid()}"
-        try:
+        with atomic_path(path) as tmp:
             np.savetxt(tmp, arr, delimiter=",", header=",".join(self.columns), comments="",
                        fmt="%.10g")
-            os.replace(tmp, path)
-        finally:
-            if os.path.exists(tmp):
-                os.remove(tmp)
 
 
 def save_times(t_end: float, n_save: int, t0: float = 0.0) -> jax.Array:

@@ -24,6 +24,8 @@ import warnings
 
 import numpy as np
 
+from ._atomic import atomic_path
+
 ATTR = "jaxdamper_sweep"
 FORMAT = 1
 _INT_VARS = ("n_steps", "status")
@@ -205,10 +207,5 @@ def export_netcdf(path: str, nc_path: str) -> None:
     ds.attrs = {k: (json.dumps(v) if isinstance(v, dict) else v) for k, v in ds.attrs.items()}
     parent = os.path.dirname(os.path.abspath(nc_path))
     os.makedirs(parent, exist_ok=True)
-    tmp = os.path.join(parent, f".{os.path.basename(nc_path)}.tmp-{os.getpid()}")
-    try:
+    with atomic_path(nc_path) as tmp:
         ds.to_netcdf(tmp)
-        os.replace(tmp, nc_path)
-    finally:
-        if os.path.exists(tmp):
-            os.remove(tmp)

@@ -10,6 +10,7 @@ import sys
 
 import numpy as np
 
+from .._atomic import atomic_path
 from ._common import UsageError, add_param_options, params_from_args, print_json
 
 
@@ -50,14 +51,8 @@ def _progress(problem, quiet):
 
 
 def _atomic_write(path, write):
-    tmp = f"{path}.tmp-{os.getpid()}"
-    try:
-        with open(tmp, "w", newline="") as fh:
-            write(fh)
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.remove(tmp)
+    with atomic_path(path) as tmp, open(tmp, "w", newline="") as fh:
+        write(fh)
 
 
 def _jsonable(v):
