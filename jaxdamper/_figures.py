@@ -101,12 +101,6 @@ N_SAVE_FULL = 8001  # two periods: ~25 samples per valve period (f_v = 712 Hz)
 # ---- helpers ----------------------------------------------------------------------------
 
 
-def _as_arrays(p: Params) -> Params:
-    """Params with array leaves: `simulate`'s jit then treats values as traced, so the
-    variants of one figure set share one compilation instead of recompiling per value."""
-    return jax.tree_util.tree_map(lambda v: jnp.asarray(v, dtype=float), p)
-
-
 def fig17_drive():
     """The figure 17 input: y = FIG17_AMPLITUDE·sin(t/T), T the reference time scale."""
     return sine(FIG17_AMPLITUDE, 1.0 / float(scales(REFERENCE).T))
@@ -190,7 +184,7 @@ def data_07() -> dict:
     m = 10.0
     runs, status = {}, 0
     for name, mass in (("m0", 0.0), ("m10", m)):
-        tr = simulate(_as_arrays(REFERENCE.replace(m=mass)), eq41(), n_save=4001)
+        tr = simulate(REFERENCE.replace(m=mass), eq41(), n_save=4001)
         runs[name] = tr.data
         status = max(status, tr.status)
     t = runs["m0"]["t"]
@@ -262,7 +256,7 @@ def data_11() -> dict:
     base = REFERENCE.replace(d_reb=FIG11_D_REB_FACTOR * REFERENCE.d)
     for beta in FIG11_BETAS + (None,):
         p = base.replace(beta=beta) if beta is not None else REFERENCE
-        tr = simulate(_as_arrays(p), drv, model="compressible", periods=FIG11_PERIODS,
+        tr = simulate(p, drv, model="compressible", periods=FIG11_PERIODS,
                       n_save=1000 * FIG11_PERIODS + 1)
         cols = _dimensionless_columns(tr, s)
         G, dY = cols["G"][-1001:], cols["dY"][-1001:]
@@ -300,7 +294,7 @@ def data_full(key: str) -> dict:
 
 
 def _full_run(p: Params, drv, s) -> dict:
-    tr = simulate(_as_arrays(p), drv, n_save=N_SAVE_FULL)
+    tr = simulate(p, drv, n_save=N_SAVE_FULL)
     d = tr.data
     out = _dimensionless_columns(tr, s)
     qs = REFERENCE.A * s.nu / s.T

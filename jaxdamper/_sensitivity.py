@@ -47,7 +47,14 @@ import numpy as np
 from ._inputs import eq41
 from ._metrics import METRICS, UNITS, period_metrics
 from ._params import ALL_NAMES, PARAM_FIELDS, REBOUND_FIELDS, VALVE_FIELDS, Params
-from ._solve import DEFAULT_ATOL, DEFAULT_MAX_STEPS, DEFAULT_RTOL, ODE_MODELS, ode_model
+from ._solve import (
+    DEFAULT_ATOL,
+    DEFAULT_MAX_STEPS,
+    DEFAULT_RTOL,
+    ODE_MODELS,
+    as_traced,
+    ode_model,
+)
 
 SMOOTH_METRICS = ("energy", "force_max", "force_min", "valve_travel_max")
 PIECEWISE_CONSTANT_METRICS = ("valve_open_fraction", "valve_openings")
@@ -97,9 +104,8 @@ def with_values(p: Params, names: tuple, values) -> Params:
     return p.replace(**{n: values[i] for i, n in enumerate(names)})
 
 
-def as_arrays(p: Params) -> Params:
-    """Every numeric field of `p` as a float64 array leaf, so jit traces (not bakes) it."""
-    return jax.tree_util.tree_map(lambda v: jnp.asarray(v, dtype=float), p)
+# Every numeric field of a Params as a float64 array leaf, so jit traces (not bakes) it.
+as_arrays = as_traced
 
 
 def model_for(model: str, p: Params, names: Sequence[str] = ()):
