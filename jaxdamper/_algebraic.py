@@ -108,6 +108,3 @@ def m1_coefficients(p: Params) -> dict:
     """d1, d2, d3, m of eq 7 from physical parameters."""
     return dict(d1=p.d1, d2=p.d2, d3=p.d3, m=p.m)
 
-
-def bypass_coefficients(p: Params) -> dict:
-    return dict(d1_bypass=p.d1_bypass, f_crit=p.critical_force)

@@ -27,11 +27,12 @@ class CompressibleArgs(eqx.Module):
     D2r: object
 
 
-def orifice_coefficients(p: Params, z):
-    """(D1, D2) active for the sign of z: compression (z >= 0) or rebound (z < 0)."""
-    D1c, D2c = p.orifice_D(rebound=False)
-    D1r, D2r = p.orifice_D(rebound=True)
-    return jnp.where(z >= 0, D1c, D1r), jnp.where(z >= 0, D2c, D2r)
+def orifice_flow_by_sign(z, args):
+    """Q_o(z) [m³/s] (eq 33) with the compression (z >= 0) or rebound (z < 0) coefficients
+    `args.D1c, D2c` / `args.D1r, D2r` (figure 11's asymmetric orifice)."""
+    D1 = jnp.where(z >= 0, args.D1c, args.D1r)
+    D2 = jnp.where(z >= 0, args.D2c, args.D2r)
+    return orifice_flow(z, D1, D2)
 
 
 class CompressibleModel(eqx.Module):
@@ -55,9 +56,7 @@ class CompressibleModel(eqx.Module):
     @staticmethod
     def _flows(s, args):
         z = args.xi * s[0]
-        D1 = jnp.where(z >= 0, args.D1c, args.D1r)
-        D2 = jnp.where(z >= 0, args.D2c, args.D2r)
-        return z, orifice_flow(z, D1, D2)
+        return z, orifice_flow_by_sign(z, args)
 
     def rhs(self, t, s, args):
         p = args.p

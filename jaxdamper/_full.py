@@ -25,7 +25,8 @@ from __future__ import annotations
 import equinox as eqx
 import jax.numpy as jnp
 
-from ._flow import orifice_flow, safe_sqrt_abs, valve_R
+from ._compressible import orifice_flow_by_sign
+from ._flow import safe_sqrt_abs, valve_flow, valve_R
 from ._groups import DimensionlessParams, scales
 from ._params import Params
 from ._seat import seat_acceleration
@@ -84,12 +85,10 @@ class FullModel(eqx.Module):
     def _flows(self, s, args):
         p = args.p
         z = args.xi * s[0]
-        D1 = jnp.where(z >= 0, args.D1c, args.D1r)
-        D2 = jnp.where(z >= 0, args.D2c, args.D2r)
-        qo = orifice_flow(z, D1, D2)
+        qo = orifice_flow_by_sign(z, args)
         xs, vs = self._valve_states(s, args)
         R = sum(valve_R(v, x, p.rho) for v, x in zip(self.valves(p), xs))
-        qv = jnp.sign(z) * R * safe_sqrt_abs(z)
+        qv = valve_flow(z, R)
         return z, qo, qv, xs, vs
 
     def rhs(self, t, s, args):

@@ -220,9 +220,9 @@ def _algebraic_columns(p: Params, drive, ts, which: int):
     c = alg.m1_coefficients(p)
     m1 = alg.algebraic_force(v, a, **c)
     m2 = alg.constant_pressure_force(v, a, **c, d1_bypass=p.d1_bypass, f_crit=p.critical_force)
-    ve = alg.equivalent_velocity(v, d1=p.d1, d2=p.d2, d3=p.d3, d1_bypass=p.d1_bypass,
-                                 d2_bypass=p.d2_bypass, f_crit=p.critical_force)
-    m3 = p.m * a + p.d1 * ve + p.d2 * ve * jnp.abs(ve) + p.d3 * jnp.sign(v)
+    bypass = dict(d1_bypass=p.d1_bypass, d2_bypass=p.d2_bypass, f_crit=p.critical_force)
+    ve = alg.equivalent_velocity(v, d1=p.d1, d2=p.d2, d3=p.d3, **bypass)
+    m3 = alg.equivalent_velocity_force(v, a, **c, **bypass)
     m4, x, xdot = alg.backlash_force(y, v, a, half_width=p.backlash, **c)
     force = jnp.stack([m1, m2, m3, m4])[which]
     return dict(t=ts, y=y, ydot=v, force=force, v_e=ve, q_bypass=p.A * (v - ve), x=x, xdot=xdot)
