@@ -223,6 +223,13 @@ class Params(eqx.Module):
             return self.f_crit
         return self.A * self.k * self.x_pre / self.A_v
 
+    def with_rebound_valve(self) -> "Params":
+        """`self` with a separate rebound valve (a copy of the compression valve if none yet),
+        so `reb_*` fields can be set or traced."""
+        if self.rebound is not None:
+            return self
+        return self.replace(**{"reb_" + VALVE_FIELDS[0]: getattr(self, VALVE_FIELDS[0])})
+
     def replace(self, **changes) -> "Params":
         """A copy with fields changed; accepts flat rebound-valve names `reb_k`, `reb_x_pre`, …"""
         return replace_params(self, changes)

@@ -46,7 +46,7 @@ import numpy as np
 
 from ._inputs import eq41
 from ._metrics import METRICS, UNITS, period_metrics
-from ._params import ALL_NAMES, PARAM_FIELDS, REBOUND_FIELDS, VALVE_FIELDS, Params
+from ._params import ALL_NAMES, PARAM_FIELDS, REBOUND_FIELDS, Params
 from ._solve import (
     DEFAULT_ATOL,
     DEFAULT_MAX_STEPS,
@@ -119,9 +119,7 @@ def model_for(model: str, p: Params, names: Sequence[str] = ()):
 
 def _rebound_base(p: Params, names) -> Params:
     # A named rebound-valve field needs a `rebound` valve to exist before tracing.
-    if any(n in REBOUND_FIELDS for n in names) and p.rebound is None:
-        return p.replace(**{"reb_" + VALVE_FIELDS[0]: getattr(p, VALVE_FIELDS[0])})
-    return p
+    return p.with_rebound_valve() if any(n in REBOUND_FIELDS for n in names) else p
 
 
 @dataclasses.dataclass(frozen=True)

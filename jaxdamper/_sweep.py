@@ -461,11 +461,9 @@ def run_chunk(config: SweepConfig, chunk_index: int) -> dict:
     cols = {k: jnp.asarray(v, dtype=jnp.float64) for k, v in config.flat_columns(padded).items()}
     base = config.base_params()
     separate = base.rebound is not None or any(d.startswith("reb_") for d in config.dims)
-    if separate and base.rebound is None:
+    if separate:
         # a rebound valve swept from the grid starts from the compression valve's values
-        base = base.replace(**{"reb_" + k: getattr(base, k)
-                               for k in ("m_v", "delta", "k", "x_pre", "A_v", "d_v", "alpha",
-                                         "C_v", "gamma")})
+        base = base.with_rebound_valve()
     fn = _kernel(config.model, separate, config.input, config.metrics, config.sensitivities,
                  config.chunk_solver(chunk_index), config.periods, config.n_per_period,
                  config.max_steps)
