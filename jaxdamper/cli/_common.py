@@ -56,8 +56,9 @@ def reject_unknown(path: str, found, allowed, what: str, where: str = "") -> Non
                          f"{', '.join(allowed)}")
 
 
-def params_from_args(args, extra=None) -> Params:
-    """Reference set, then `--params FILE`, then `--set` pairs (then `extra`)."""
+def params_from_args(args, extra=None, use_set: bool = True) -> Params:
+    """Reference set, then `--params FILE`, then `--set` pairs (unless `use_set` is False,
+    when they name something else, e.g. dimensionless groups), then `extra`."""
     values = {}
     if getattr(args, "params", None):
         table = read_toml(args.params)
@@ -65,7 +66,8 @@ def params_from_args(args, extra=None) -> Params:
             if isinstance(v, dict):
                 raise UsageError(f"--params {args.params}: {k!r} is a table; the file must be flat")
         values.update(table)
-    values.update(parse_set_pairs(getattr(args, "set", []) or []))
+    if use_set:
+        values.update(parse_set_pairs(getattr(args, "set", []) or []))
     if extra:
         values.update(extra)
     return params_from_mapping(values)

@@ -49,18 +49,10 @@ def _groups_from_args(args) -> DimensionlessParams:
     if bad:
         raise UsageError(f"--dimensionless: unknown group {bad[0]!r}: allowed are "
                          f"{', '.join(GROUP_SET_NAMES)}")
-    base = dimensionless(params_from_args(argparse_ns_without_set(args)))
+    base = dimensionless(params_from_args(args, use_set=False))
     values = {n: getattr(base, n) for n in GROUP_SET_NAMES}
     values.update(pairs)
     return DimensionlessParams(**values)
-
-
-def argparse_ns_without_set(args):
-    import argparse
-
-    ns = argparse.Namespace(**vars(args))
-    ns.set = []
-    return ns
 
 
 def run(args) -> int:
