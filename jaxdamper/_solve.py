@@ -205,12 +205,16 @@ def simulate(params: Optional[Params] = None, drive: Optional[Drive] = None, *,
 
     sep = (p.rebound is not None) if separate_valves is None else bool(separate_valves)
     m = ode_model(model, separate_valves=sep)
-    args = m.make_args(p, drive)
+    return _trajectory(model, m, m.make_args(p, drive), ts, solver, rtol, atol, max_steps)
+
+
+def _trajectory(name, m, args, ts, solver, rtol, atol, max_steps) -> Trajectory:
+    """Solve ODE model `m` on the save grid `ts` and wrap the result as a `Trajectory`."""
     solver = solver if solver is not None else default_solver()
     _, out, stats = solve_ode(m, args, ts, solver, jnp.asarray(rtol), jnp.asarray(atol),
                               int(max_steps))
     data = {k: np.asarray(v) for k, v in out.items()}
-    return Trajectory(model=model, data=data, columns=m.columns, n_steps=int(stats["n_steps"]),
+    return Trajectory(model=name, data=data, columns=m.columns, n_steps=int(stats["n_steps"]),
                       n_rejected=int(stats["n_rejected"]), status=int(stats["result"]))
 
 
@@ -257,11 +261,5 @@ def simulate_dimensionless(groups: Optional[DimensionlessParams] = None,
     ts = save_times(float(tau_end), n_save)
     _check_tolerances(rtol, atol)
     m = DimensionlessFullModel()
-    args = m.make_args(g, drive)
-    solver = solver if solver is not None else default_solver()
-    _, out, stats = solve_ode(m, args, ts, solver, jnp.asarray(rtol), jnp.asarray(atol),
-                              int(max_steps))
-    data = {k: np.asarray(v) for k, v in out.items()}
-    return Trajectory(model="full-dimensionless", data=data, columns=m.columns,
-                      n_steps=int(stats["n_steps"]), n_rejected=int(stats["n_rejected"]),
-                      status=int(stats["result"]))
+    return _trajectory("full-dimensionless", m, m.make_args(g, drive), ts, solver, rtol, atol,
+                       max_steps)
