@@ -150,7 +150,8 @@ def store_write_cost(config, tmp, n=40):
 
 _RUNNER = """
 import json, sys
-from jaxdamper.sweep.engine import SweepConfig, run_sweep
+from jaxdamper.sweep.config import SweepConfig
+from jaxdamper.sweep.pool import run_sweep
 from jaxdamper.sweep.distributed import run_sweep_distributed
 if __name__ == "__main__":
     cfg_path, out, mode, cache = sys.argv[1:5]
@@ -211,7 +212,7 @@ def main(argv=None):
     ap.add_argument("--out", default=RESULTS)
     args = ap.parse_args(argv)
 
-    from jaxdamper.sweep.engine import load_config
+    from jaxdamper.sweep.config import load_config
 
     full = load_config(os.path.join(ROOT, "sweeps", "beta_d.toml"))
     config = subset_config(full, args.d_every)

@@ -32,9 +32,19 @@ LAYERS = [
 ]
 LEVEL = {name: i for i, layer in enumerate(LAYERS) for name in layer}
 
+# Inside a layer's package, the modules of a pipeline in order: a module imports only earlier
+# ones (and never the package itself, whose `__init__` re-exports them all). The sweep: the
+# cost model → the config (orders its points by cost) → the chunk kernel → the zarr store → the
+# local pool (runs chunks, writes the store) → Dask (the same chunks; the pool's progress bar)
+# → the heatmaps; `engine` is a compatibility alias for code outside the package (no code;
+# nothing in jaxdamper imports it).
+SUBLAYERS = {
+    "sweep": ["cost", "config", "chunk", "storage", "pool", "distributed", "plots", "engine"],
+}
+
 
 def _part(module: str) -> str:
-    """`jaxdamper.sweep.engine` → `sweep`."""
+    """`jaxdamper.sweep.pool` → `sweep`."""
     parts = module.split(".")
     return parts[1] if len(parts) > 1 else ""
 
@@ -46,7 +56,11 @@ def _imports():
         for node in ast.walk(ast.parse(f.read_text())):
             if isinstance(node, ast.ImportFrom) and node.level == 0 and node.module \
                     and node.module.startswith("jaxdamper."):
-                yield mod, node.module, node.lineno
+                pkg = ROOT.parent.joinpath(*node.module.split("."))
+                for a in node.names:  # `from package import module` imports the module
+                    sub = pkg / a.name
+                    is_mod = sub.with_suffix(".py").is_file() or (sub / "__init__.py").is_file()
+                    yield mod, f"{node.module}.{a.name}" if is_mod else node.module, node.lineno
             elif isinstance(node, ast.Import):
                 for a in node.names:
                     if a.name.startswith("jaxdamper."):
@@ -67,6 +81,27 @@ def test_imports_point_backwards_along_the_pipeline():
             continue  # the package's re-exports; imports inside one layer's package
         if LEVEL[dst] > LEVEL[src] or (LEVEL[dst] == LEVEL[src] and dst != src):
             bad.append(f"{mod}:{line} imports {target}")
+    assert not bad, "\n".join(bad)
+
+
+@pytest.mark.parametrize("package", sorted(SUBLAYERS))
+def test_modules_of_a_package_import_backwards_along_its_pipeline(package):
+    order = SUBLAYERS[package]
+    files = {p.stem for p in (ROOT / package).glob("*.py")} - {"__init__"}
+    assert files == set(order), f"give every module of jaxdamper.{package} a place in SUBLAYERS"
+    rank = {name: i for i, name in enumerate(order)}
+    bad = []
+    for mod, target, line in _imports():
+        if target == f"jaxdamper.{package}.engine":
+            bad.append(f"{mod}:{line} imports the compatibility alias {target}")
+            continue
+        src, dst = mod.split("."), target.split(".")
+        if len(src) < 3 or src[1] != package or dst[1] != package:
+            continue  # not between two modules of this package
+        if len(dst) == 2:
+            bad.append(f"{mod}:{line} imports the package {target}: import the module")
+        elif rank[dst[2]] > rank[src[2]]:
+            bad.append(f"{mod}:{line} imports {target}, later in {order}")
     assert not bad, "\n".join(bad)
 
 

@@ -17,8 +17,9 @@ distributed = pytest.importorskip("distributed")
 
 from jaxdamper.cli import main  # noqa: E402
 from jaxdamper.sweep import storage as _storage  # noqa: E402
+from jaxdamper.sweep.config import SweepConfig  # noqa: E402
 from jaxdamper.sweep.distributed import run_sweep_distributed, start_local_cluster  # noqa: E402
-from jaxdamper.sweep.engine import SweepConfig, run_sweep  # noqa: E402
+from jaxdamper.sweep.pool import run_sweep  # noqa: E402
 
 # 16 points in 8 chunks, costs spread over two decades of beta (cheap points and slow ones).
 TINY = dict(model="full", periods=2, input="eq41", n_per_period=50, chunk_size=2,
@@ -146,7 +147,7 @@ def test_stop_then_resume_on_the_cluster(config, reference, client, cache_dir, t
 _KILLED_CLIENT = """
 import os, signal, sys
 from jaxdamper.sweep.distributed import run_sweep_distributed
-from jaxdamper.sweep.engine import load_config
+from jaxdamper.sweep.config import load_config
 
 def die_after_two(index, info, n=[0]):
     n[0] += 1

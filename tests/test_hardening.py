@@ -47,15 +47,16 @@ def sine_csv(path, periods=1.0, n=211, amplitude=0.005):
 def no_solve(monkeypatch):
     """Fail the test if any ODE solve starts (outputs must be refused before the work)."""
     import jaxdamper.cli._simulate as sim
-    import jaxdamper.sweep.engine as eng
+    import jaxdamper.sweep.chunk as chunk
+    import jaxdamper.sweep.pool as pool
 
     def boom(*a, **k):
         raise AssertionError("a solve started before the bad input was refused")
 
     monkeypatch.setattr(sim, "simulate", boom)
     monkeypatch.setattr(sim, "simulate_dimensionless", boom)
-    monkeypatch.setattr(eng, "run_sweep", boom)
-    monkeypatch.setattr(eng, "run_chunk", boom)
+    monkeypatch.setattr(pool, "run_sweep", boom)  # where the command line looks it up
+    monkeypatch.setattr(chunk, "run_chunk", boom)  # where the pool and Dask tasks look it up
 
 
 @pytest.fixture
@@ -91,7 +92,8 @@ def sweep_toml(tmp_path, input="sine:0.005:30", chunk=1, n=2, name="s.toml"):
 
 # ---- row 1: csv: inputs in sweep, sensitivity and optimize --------------------------------
 def test_row1_csv_input_in_a_sweep_matches_the_sine_it_samples(tmp_path):
-    from jaxdamper.sweep.engine import load_config, run_sweep
+    from jaxdamper.sweep.config import load_config
+    from jaxdamper.sweep.pool import run_sweep
     from jaxdamper.sweep.storage import open_dataset
 
     csv = sine_csv(tmp_path / "in.csv")
@@ -170,7 +172,8 @@ def _tree_bytes(path):
 
 @pytest.fixture(scope="module")
 def finished_store(tmp_path_factory):
-    from jaxdamper.sweep.engine import load_config, run_sweep
+    from jaxdamper.sweep.config import load_config
+    from jaxdamper.sweep.pool import run_sweep
 
     d = tmp_path_factory.mktemp("store")
     cfg_path = sweep_toml(d, chunk=1, n=3)
@@ -190,11 +193,11 @@ def _copy_store(finished_store, tmp_path):
 
 def test_row2_resume_of_a_finished_store_changes_no_byte(finished_store, tmp_path, capsys,
                                                          monkeypatch):
-    import jaxdamper.sweep.engine as eng
+    import jaxdamper.sweep.chunk as chunk
 
     cfg, out = _copy_store(finished_store, tmp_path)
     before = _tree_bytes(out)
-    monkeypatch.setattr(eng, "run_chunk", lambda *a: pytest.fail("recomputed a chunk"))
+    monkeypatch.setattr(chunk, "run_chunk", lambda *a: pytest.fail("recomputed a chunk"))
     rc, stdout, err = run_cli(["sweep", cfg, "--out", out, "--resume", "--jobs", "1",
                                "--no-progress"], capsys)
     assert rc == 0, err
@@ -260,7 +263,7 @@ def test_row2_every_damage_is_named(damage, words, finished_store, tmp_path, cap
 def test_store_records_provenance(finished_store):
     import zarr
 
-    from jaxdamper.sweep.engine import load_config
+    from jaxdamper.sweep.config import load_config
 
     cfg, out = finished_store
     attrs = zarr.open_group(out, mode="r").attrs
@@ -273,7 +276,7 @@ def test_store_records_provenance(finished_store):
 # ---- full disk while a sweep writes: exit 2 naming the path, the store resumes ------------
 def test_full_disk_mid_sweep_exits_2_and_the_store_resumes(tmp_path, capsys, monkeypatch):
     import jaxdamper.sweep.storage as st
-    from jaxdamper.sweep.engine import load_config
+    from jaxdamper.sweep.config import load_config
 
     cfg = sweep_toml(tmp_path, chunk=1, n=3)
     out = str(tmp_path / "disk.zarr")
@@ -402,7 +405,7 @@ def test_row5_huge_grid_is_refused_with_the_memory_it_needs(tmp_path, memory_4g,
 
 
 def test_row5_chunk_size_is_capped_at_the_points_and_checked(tmp_path, memory_4g, capsys):
-    from jaxdamper.sweep.engine import SweepConfig
+    from jaxdamper.sweep.config import SweepConfig
 
     cfg = SweepConfig.from_dict(dict(chunk_size=10**9, grid=dict(
         beta={"logspace": [1e-10, 1e-8, 12]})))
@@ -567,7 +570,7 @@ def test_a_killed_store_creation_leaves_nothing_behind(tmp_path):
     import subprocess
     import sys
 
-    from jaxdamper.sweep.engine import load_config
+    from jaxdamper.sweep.config import load_config
     from jaxdamper.sweep.storage import create_store, verify_store
 
     dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"],

@@ -156,8 +156,8 @@ def test_groups_with_random_set_values(pairs, as_json):
           suppress_health_check=[HealthCheck.too_slow])
 @given(text=sweep_configs())
 def test_random_sweep_configs(text):
-    import jaxdamper.sweep.engine as eng
-    from jaxdamper.sweep.engine import SweepConfig
+    import jaxdamper.sweep.pool as pool
+    from jaxdamper.sweep.config import SweepConfig
 
     seen = []
 
@@ -170,7 +170,7 @@ def test_random_sweep_configs(text):
                     failures=None, complete=False, out=out)
 
     with tempfile.TemporaryDirectory() as d, pytest.MonkeyPatch.context() as mp:
-        mp.setattr(eng, "run_sweep", stub)
+        mp.setattr(pool, "run_sweep", stub)
         mp.setenv("JAXDAMPER_MAX_MEMORY", "2G")
         cfg = os.path.join(d, "c.toml")
         with open(cfg, "w", encoding="utf-8", errors="surrogatepass") as fh:

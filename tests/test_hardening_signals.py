@@ -132,7 +132,7 @@ def test_sigkill_of_the_sweep_leaves_no_worker_running(tmp_path):
 
 
 def test_sigterm_ends_cleanly_resumable_and_leaves_nothing(tmp_path):
-    from jaxdamper.sweep.engine import load_config
+    from jaxdamper.sweep.config import load_config
     from jaxdamper.sweep.storage import verify_store
 
     proc, out = start_sweep(tmp_path)

@@ -25,7 +25,7 @@ from scipy_reference import m7_period_metrics
 import jaxdamper as jd
 from jaxdamper.metrics import period_metrics
 
-RTOL, ATOL = 1e-5, 1e-7  # the sweep's defaults (jaxdamper.sweep.engine.DEFAULTS)
+RTOL, ATOL = 1e-5, 1e-7  # the sweep's defaults (jaxdamper.sweep.config.DEFAULTS)
 
 # name -> parameter change from the reference set (SI)
 POINTS = {

@@ -15,7 +15,9 @@ import xarray as xr
 import jaxdamper as jd
 from jaxdamper.cli import main
 from jaxdamper.sweep import storage as _storage
-from jaxdamper.sweep.engine import SweepConfig, load_config, run_chunk, run_sweep
+from jaxdamper.sweep.chunk import run_chunk
+from jaxdamper.sweep.config import SweepConfig, load_config
+from jaxdamper.sweep.pool import run_sweep
 
 BASE = dict(
     model="full", periods=2, input="eq41",

@@ -6,7 +6,8 @@ import pytest
 
 import jaxdamper  # noqa: F401
 from jaxdamper.params import Params
-from jaxdamper.sweep.engine import SweepConfig, load_config, run_sweep
+from jaxdamper.sweep.config import SweepConfig, load_config
+from jaxdamper.sweep.pool import run_sweep
 from jaxdamper.sweep.storage import open_dataset
 from jaxdamper.vehicle import simulate_vehicle
 from jaxdamper.vehicle.quarter_car import VehicleParams

@@ -56,7 +56,8 @@ def _check_outputs(args) -> None:
 
 
 def run(args) -> int:
-    from jaxdamper.sweep.engine import SweepConfig, load_config, run_sweep, summary_line
+    from jaxdamper.sweep.config import SweepConfig, load_config
+    from jaxdamper.sweep.pool import run_sweep, summary_line
 
     config = load_config(args.config)
     if args.chunk_size is not None:
@@ -100,7 +101,7 @@ def run(args) -> int:
 
             export_netcdf(args.out, args.netcdf)
         if args.plot:
-            from jaxdamper.sweep.engine import heatmaps
+            from jaxdamper.sweep.plots import heatmaps
             from jaxdamper.sweep.storage import open_dataset
 
             heatmaps(open_dataset(args.out), args.plot, config)

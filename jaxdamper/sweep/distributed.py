@@ -1,6 +1,7 @@
-"""Sweeps on a `dask.distributed` cluster (issue 5): the chunks of `_sweep` run as dask tasks.
+"""Sweeps on a `dask.distributed` cluster (issue 5): the chunks of `jaxdamper.sweep.chunk` run as
+dask tasks.
 
-A chunk is already an independent unit of work: `_sweep.run_chunk(config, index)` is a pure
+A chunk is already an independent unit of work: `chunk.run_chunk(config, index)` is a pure
 function of the sweep configuration and the chunk index. This module submits one task per
 chunk that the store does not yet hold and writes each result as it arrives.
 
@@ -19,7 +20,7 @@ Design choices:
   Because `run_chunk` is deterministic, a rerun chunk has the same values bit for bit.
 * **Killing the client loses only chunks in flight.** Every chunk whose done-marker was written
   survives; `resume=True` submits only the missing ones (`_storage.done_chunks`).
-* **Compile once per worker.** `_sweep` caches compiled functions per process, and each worker
+* **Compile once per worker.** `chunk` caches compiled functions per process, and each worker
   also points JAX's persistent compilation cache at a shared directory (default
   `$XDG_CACHE_HOME/jaxdamper/jax`, override with `JAXDAMPER_JAX_CACHE`, empty to disable),
   so a restarted worker, a second sweep or another node with the same directory loads the
@@ -45,8 +46,9 @@ from typing import Optional
 
 import numpy as np
 
+from jaxdamper.sweep.chunk import default_cache_dir, enable_compile_cache
+
 INSTALL_HINT = "pip install 'jaxdamper[distributed]'"
-CACHE_ENV = "JAXDAMPER_JAX_CACHE"
 
 # Per-process state of a worker: set once, by the first chunk that process runs.
 _WORKER = {"chunks": 0}
@@ -62,40 +64,28 @@ def _import_distributed():
     return distributed
 
 
-def default_cache_dir() -> Optional[str]:
-    """The persistent compilation cache directory workers use (None: disabled)."""
-    if CACHE_ENV in os.environ:
-        return os.environ[CACHE_ENV] or None
-    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
-    return os.path.join(base, "jaxdamper", "jax")
-
-
 def _setup_worker_process(cache_dir: Optional[str]) -> None:
     """Enable JAX's persistent compilation cache in this process, before its first compile."""
     if _WORKER["chunks"] or cache_dir is None:
         return
-    import jax
-
-    os.makedirs(cache_dir, exist_ok=True)
-    jax.config.update("jax_compilation_cache_dir", cache_dir)
-    # The sweep's executables take seconds to compile; cache everything that took over 0.1 s.
-    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.1)
+    enable_compile_cache(cache_dir)
 
 
 def run_chunk_task(config_text: str, index: int, cache_dir: Optional[str] = None):
     """The dask task: compute chunk `index` of the sweep whose config is `config_text` (JSON of
     `SweepConfig.to_dict`, parsed once per process) in this worker process.
 
-    **Returns:** `(index, values, info)`: `values` as `_sweep.run_chunk` gives them; `info`
+    **Returns:** `(index, values, info)`: `values` as `chunk.run_chunk` gives them; `info`
     says where and how long (`worker`, `pid`, `seconds`, `first` = first chunk of this process,
     which pays for compilation).
     """
-    from jaxdamper.sweep.engine import _config_from_cache, run_chunk
+    from jaxdamper.sweep.chunk import run_chunk
+    from jaxdamper.sweep.config import config_from_json
 
     _setup_worker_process(cache_dir)
     first = _WORKER["chunks"] == 0
     t0 = time.perf_counter()
-    values = run_chunk(_config_from_cache(config_text), int(index))
+    values = run_chunk(config_from_json(config_text), int(index))
     seconds = time.perf_counter() - t0
     _WORKER["chunks"] += 1
     try:
@@ -192,10 +182,10 @@ def run_sweep_distributed(config, out: str, *, resume: bool = False,
                           progress: bool = True, stop_after_chunks: Optional[int] = None,
                           cache_dir="default", client=None, on_chunk_written=None) -> dict:
     """Run the sweep `config` on a dask cluster and stream it into the zarr store `out`: the
-    same store, resume and dataset as `_sweep.run_sweep`.
+    same store, resume and dataset as `pool.run_sweep`.
 
     **Arguments:**
-    - `config`: a `SweepConfig` (see `_sweep.load_config`).
+    - `config`: a `SweepConfig` (see `config.load_config`).
     - `out`: path of the zarr store; must not exist unless `resume`.
     - `resume`: continue an interrupted store (same config), computing only missing chunks.
     - `workers`: start a local cluster of this many worker processes (default 1), or
@@ -219,7 +209,7 @@ def run_sweep_distributed(config, out: str, *, resume: bool = False,
     the rate any number of workers can reach.
     """
     from jaxdamper.sweep import storage as _storage
-    from jaxdamper.sweep.engine import _progress_bar
+    from jaxdamper.sweep.pool import progress_bar
 
     distributed = _import_distributed()
     if stop_after_chunks is not None and stop_after_chunks < 1:
@@ -246,7 +236,7 @@ def run_sweep_distributed(config, out: str, *, resume: bool = False,
     try:
         if not existed:  # only once the cluster is there: a failed start leaves no store
             _storage.create_store(out, config, resume=resume)
-        bar = _progress_bar(config, len(todo), progress)
+        bar = progress_bar(config, len(todo), progress)
         # Workers parse the config once per process (cached by its text); the text is a few
         # bytes per grid value, small next to a chunk's values.
         text = json.dumps(config.to_dict(), sort_keys=True)

@@ -223,7 +223,7 @@ def finalize(path: str, config) -> int:
     import xarray as xr
 
     from jaxdamper.metrics import UNITS
-    from jaxdamper.sweep.engine import LONG_NAMES, PARAM_UNITS
+    from jaxdamper.sweep.config import LONG_NAMES, PARAM_UNITS
 
     zarr = _zarr()
     meta = read_meta(path)

@@ -1,7 +1,7 @@
 """`model = "quarter-car"` for sweeps (and the batch evaluator sensitivities, design and
 figures use): the damper in the quarter-car over a grid of vehicle *and* damper parameters.
 
-The sweep engine (`jaxdamper.sweep.engine`) hands a config whose `model` is `"quarter-car"` to
+The sweep engine (`jaxdamper.sweep`) hands a config whose `model` is `"quarter-car"` to
 `VehicleSweepConfig.from_dict`, and a chunk of such a config to `run_vehicle_chunk`; everything
 else (chunking, cost order, worker processes, zarr store, resume, Dask) is the engine's. Config
 keys beyond the damper sweep's: `damper_model` (default `full`, any of `DAMPER_MODELS`),
@@ -18,7 +18,7 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-from jaxdamper.sweep.engine import SweepConfig
+from jaxdamper.sweep.config import SweepConfig
 from jaxdamper.vehicle.metrics import DEFAULT_T_END, DEFAULT_T_START, VEHICLE_METRICS
 from jaxdamper.vehicle.quarter_car import DAMPER_MODELS, VEHICLE_FIELDS, VEHICLE_UNITS
 
@@ -82,7 +82,7 @@ class VehicleSweepConfig(SweepConfig):
     @staticmethod
     def from_dict(d: Mapping[str, Any]) -> "VehicleSweepConfig":
         from jaxdamper.solve import _check_tolerances
-        from jaxdamper.sweep.engine import _grid_axis, _number
+        from jaxdamper.sweep.config import _grid_axis, _number
         from jaxdamper.vehicle.roads import parse_road
 
         if not isinstance(d, Mapping):
@@ -237,7 +237,7 @@ def vehicle_kernel(damper_model: str, separate: bool, road_spec: str, metrics: t
     import jax.numpy as jnp
 
     from jaxdamper.solve import solver_by_name
-    from jaxdamper.sweep.engine import point_outputs
+    from jaxdamper.sweep.chunk import point_outputs
     from jaxdamper.vehicle.metrics import vehicle_metrics
     from jaxdamper.vehicle.quarter_car import quarter_car
     from jaxdamper.vehicle.roads import parse_road
@@ -359,9 +359,9 @@ UNITS = dict(VEHICLE_UNITS)
 def _register():
     """Make `model = "quarter-car"` known to the sweep engine (which cannot import this later
     layer): its configs and chunks are handed here."""
-    from jaxdamper.sweep import engine
+    from jaxdamper.sweep.config import EXTRA_MODELS
 
-    engine.EXTRA_MODELS["quarter-car"] = (VehicleSweepConfig.from_dict, run_vehicle_chunk)
+    EXTRA_MODELS["quarter-car"] = (VehicleSweepConfig.from_dict, run_vehicle_chunk)
 
 
 _register()

@@ -1,0 +1,161 @@
+"""The jitted chunk kernel: chunk `i` of a sweep, solved by one vmapped, jitted call.
+
+`run_chunk(config, i)` solves the points `config.chunk_points(i)` with one vmapped, jitted call
+of `period_metrics` (compiled once per process and chunk shape/solver; every parameter is a
+traced argument). A chunk is an independent unit of work: a pure function of (config, chunk
+index) whose values go to one region of the store (`jaxdamper.sweep.storage`).
+`jaxdamper.sweep.pool` runs the chunks in local worker processes, `jaxdamper.sweep.distributed`
+on a Dask cluster; both point JAX's persistent compilation cache at `default_cache_dir()`.
+"""
+
+from __future__ import annotations
+
+import functools
+import os
+from typing import Optional
+
+import numpy as np
+
+from jaxdamper.solve import solver_by_name
+from jaxdamper.sweep.config import EXTRA_MODELS, STATUS_NONFINITE, SweepConfig, sens_name
+
+CACHE_ENV = "JAXDAMPER_JAX_CACHE"
+
+
+def default_cache_dir() -> Optional[str]:
+    """The persistent compilation cache directory workers use (None: disabled)."""
+    if CACHE_ENV in os.environ:
+        return os.environ[CACHE_ENV] or None
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return os.path.join(base, "jaxdamper", "jax")
+
+
+def enable_compile_cache(cache_dir: Optional[str]) -> None:
+    """Enable JAX's persistent compilation cache in this process, before its first compile
+    (None: leave it off)."""
+    if cache_dir is None:
+        return
+    import jax
+
+    os.makedirs(cache_dir, exist_ok=True)
+    jax.config.update("jax_compilation_cache_dir", cache_dir)
+    # The sweep's executables take seconds to compile; cache everything that took over 0.1 s.
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.1)
+
+
+@functools.lru_cache(maxsize=None)
+def _kernel(model_name: str, separate: bool, input_spec: str, metrics: tuple, sens: tuple,
+            solver: str, periods: float, max_steps: int):
+    """One jitted, vmapped function per static setting; parameters and tolerances are traced
+    arguments, so a worker compiles once per chunk shape and solver. The input is part of the
+    static setting (its period fixes the measured period [t_s, t_end]). The metrics are taken
+    by the integration itself (`jaxdamper.metrics`): nothing but the end state is saved."""
+    import diffrax
+    import jax
+    import jax.numpy as jnp
+
+    from jaxdamper.inputs import parse_input
+    from jaxdamper.metrics import period_metrics
+    from jaxdamper.params import replace_params
+    from jaxdamper.solve import ode_model
+
+    model = ode_model(model_name, separate_valves=separate)
+    solver_obj = solver_by_name(solver)
+    drive = parse_input(input_spec)
+    # forward-mode derivatives through the solve need diffrax's ForwardMode adjoint
+    adjoint = diffrax.ForwardMode() if sens else None
+
+    def point(base, grid_vals, rtol, atol):
+        def metrics_of(theta):
+            vals = dict(grid_vals)
+            vals.update(zip(sens, theta))
+            p = replace_params(base, vals)
+            r = period_metrics(model, p, drive, periods=periods, solver=solver_obj,
+                               rtol=rtol, atol=atol, max_steps=max_steps, adjoint=adjoint)
+            main = {m: r[m] for m in metrics}
+            return main, (r["n_steps"], r["status"])
+
+        theta0 = None
+        if sens:
+            theta0 = jnp.stack([grid_vals[s] if s in grid_vals
+                                else jnp.asarray(getattr(base, s), float) for s in sens])
+        return point_outputs(metrics_of, metrics, sens, theta0)
+
+    batched = jax.vmap(point, in_axes=(None, 0, None, None))
+    return jax.jit(batched)
+
+
+def point_outputs(metrics_of, metrics: tuple, sens: tuple, theta0) -> dict:
+    """One point's store variables from `metrics_of(theta) -> ({metric: value}, (n_steps,
+    status))`: the metrics, their forward-mode derivatives `d_<metric>_d_<param>` at `theta0`
+    when `sens` is given (values from the same pass), `n_steps` and `status`; a point whose
+    solver succeeded but whose values are not finite gets `STATUS_NONFINITE`, and every value of
+    a failed point is NaN. Shared by the damper and the quarter-car chunk kernels."""
+    import jax.numpy as jnp
+
+    if sens:
+        jac, (main, (n_steps, status)) = _jac_with_value(metrics_of, theta0)
+        out = dict(main)
+        for i, s in enumerate(sens):
+            for m in metrics:
+                out[sens_name(m, s)] = jac[m][i]
+    else:
+        main, (n_steps, status) = metrics_of(())
+        out = dict(main)
+    finite = jnp.all(jnp.stack([jnp.isfinite(v) for v in out.values()]))
+    status = jnp.where((status == 0) & ~finite, STATUS_NONFINITE, status)
+    ok = status == 0
+    out = {k: jnp.where(ok, v, jnp.nan) for k, v in out.items()}
+    out["n_steps"] = n_steps
+    out["status"] = status
+    return out
+
+
+def _jac_with_value(f, theta0):
+    """Jacobian of f's first output by forward mode (one jvp per parameter, vmapped), plus the
+    primal outputs, in one traced pass."""
+    import jax
+    import jax.numpy as jnp
+
+    n = theta0.shape[0]
+    basis = jnp.eye(n, dtype=theta0.dtype)
+
+    def one_dir(v):
+        primal, tangent, aux = jax.jvp(lambda th: f(th), (theta0,), (v,), has_aux=True)
+        return primal, tangent, aux
+
+    primal, tangents, aux = jax.vmap(one_dir, out_axes=(None, 0, None))(basis)
+    return tangents, (primal, aux)
+
+
+def run_chunk(config: SweepConfig, chunk_index: int) -> dict:
+    """Compute the points of chunk `chunk_index` (order: `config.chunk_points(chunk_index)`).
+
+    A pure, deterministic function of (config, chunk_index): the chunk is padded to
+    `chunk_size` points (repeating its last point) so every chunk has the same compiled shape.
+
+    **Returns:** {variable: np.ndarray of the chunk's point count}, variables as
+    `config.variables` (metrics float64 with NaN at failed points, `n_steps`/`status` int).
+    """
+    import jax.numpy as jnp
+
+    if config.model in EXTRA_MODELS:
+        return EXTRA_MODELS[config.model][1](config, chunk_index)
+    flat = config.chunk_points(chunk_index)
+    n = len(flat)
+    padded = np.concatenate([flat, np.repeat(flat[-1:], config.chunk_size - n)])
+    cols = {k: jnp.asarray(v, dtype=jnp.float64) for k, v in config.flat_columns(padded).items()}
+    base = config.base_params()
+    separate = base.rebound is not None or any(d.startswith("reb_") for d in config.dims)
+    if separate:
+        # a rebound valve swept from the grid starts from the compression valve's values
+        base = base.with_rebound_valve()
+    fn = _kernel(config.model, separate, config.input, config.metrics, config.sensitivities,
+                 config.chunk_solver(chunk_index), config.periods, config.max_steps)
+    out = fn(base, cols, jnp.asarray(config.rtol), jnp.asarray(config.atol))
+    res = {}
+    for k in config.variables:
+        v = np.asarray(out[k])[:n]
+        res[k] = v.astype(np.int64) if k in ("n_steps", "status") else v.astype(np.float64)
+    return res
+

@@ -1,0 +1,62 @@
+"""Heatmaps of a finished sweep: one PNG per data variable (`jaxdamper sweep --plot DIR`)."""
+
+from __future__ import annotations
+
+import os
+from typing import Optional
+
+import numpy as np
+
+from jaxdamper.sweep.config import SweepConfig
+
+
+def heatmaps(ds, out_dir: str, config: Optional[SweepConfig] = None) -> list:
+    """One PNG per data variable in `out_dir`: a heatmap over the first two grid dimensions
+    (log axes for geometric grids; other dimensions at their first value), or a line plot for
+    a one-dimensional grid. Failed points (NaN) are left blank. **Returns:** the paths."""
+    from jaxdamper._mpl import pyplot
+
+    plt = pyplot()
+
+    os.makedirs(out_dir, exist_ok=True)
+    dims = list(ds.sizes) if config is None else list(config.dims)
+    paths = []
+    for var in ds.data_vars:
+        da = ds[var]
+        extra = {d: 0 for d in dims[2:]}
+        da = da.isel(extra) if extra else da
+        fig, ax = plt.subplots(figsize=(6.4, 4.8))
+        units = da.attrs.get("units", "")
+        if len(dims) == 1:
+            x = ds[dims[0]].values
+            ax.plot(x, da.values, ".-")
+            ax.set(xlabel=f"{dims[0]} [{ds[dims[0]].attrs.get('units', '')}]",
+                   ylabel=f"{var} [{units}]")
+            _maybe_log(ax, "x", x)
+        else:
+            y, x = ds[dims[0]].values, ds[dims[1]].values
+            mesh = ax.pcolormesh(x, y, np.asarray(da.transpose(dims[0], dims[1]).values,
+                                                  dtype=float), shading="nearest")
+            fig.colorbar(mesh, ax=ax, label=f"{var} [{units}]")
+            ax.set(xlabel=f"{dims[1]} [{ds[dims[1]].attrs.get('units', '')}]",
+                   ylabel=f"{dims[0]} [{ds[dims[0]].attrs.get('units', '')}]")
+            _maybe_log(ax, "x", x)
+            _maybe_log(ax, "y", y)
+        title = var + ("" if not extra else " at " + ", ".join(
+            f"{d}={float(ds[d].values[0]):.3g}" for d in extra))
+        ax.set_title(title)
+        fig.tight_layout()
+        path = os.path.join(out_dir, f"{var}.png")
+        fig.savefig(path, dpi=110)
+        plt.close(fig)
+        paths.append(path)
+    return paths
+
+
+def _maybe_log(ax, which, v):
+    v = np.asarray(v, dtype=float)
+    if len(v) > 2 and np.all(v > 0):
+        r = v[1:] / v[:-1]
+        if np.allclose(r, r[0], rtol=1e-6) and not np.isclose(r[0], 1.0):
+            (ax.set_xscale if which == "x" else ax.set_yscale)("log")
+

@@ -1,0 +1,324 @@
+"""The local process pool: `run_sweep` runs a sweep's chunks in worker processes on this
+machine (one per CPU core) and streams every finished chunk into the zarr store.
+
+Each chunk is `jaxdamper.sweep.chunk.run_chunk(config, i)` (looked up on that module at call
+time), written by this process alone with `jaxdamper.sweep.storage.write_chunk`; the store is
+finalised into a labelled xarray dataset once every chunk is in. The workers are spawn-started,
+ignore Ctrl-C (the sweep handles it and stops them) and die with the sweep, SIGKILL included
+(`_die_with_parent`, `_PoolGuard`). `jaxdamper.sweep.distributed` runs the same chunks on a
+Dask cluster.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures as cf
+import json
+import multiprocessing
+import os
+import sys
+import time
+from typing import Optional, Sequence
+
+import jaxdamper.sweep.chunk as _chunk
+from jaxdamper.sweep.config import SweepConfig, config_from_json
+
+
+def _die_with_parent(parent_pid: int) -> None:
+    """Make this worker die when the sweep that started it dies, even by SIGKILL.
+
+    Linux: the kernel sends SIGKILL to this process when its parent goes (prctl
+    PR_SET_PDEATHSIG). Everywhere: a daemon thread polls the parent pid once a second and kills
+    this process when it changes (the worker was re-parented: its sweep is gone).
+    """
+    import signal
+    import threading
+
+    if sys.platform.startswith("linux"):
+        try:
+            import ctypes
+
+            libc = ctypes.CDLL(None, use_errno=True)
+            libc.prctl(1, int(signal.SIGKILL), 0, 0, 0)  # 1 = PR_SET_PDEATHSIG
+        except (OSError, AttributeError):  # pragma: no cover - no libc: the watchdog remains
+            pass
+    if os.getppid() != parent_pid:  # the parent died before the line above ran
+        os._exit(1)
+
+    def watchdog():
+        while True:
+            time.sleep(1.0)
+            if os.getppid() != parent_pid:
+                os.kill(os.getpid(), signal.SIGKILL)
+
+    threading.Thread(target=watchdog, name="jaxdamper-parent-watchdog", daemon=True).start()
+
+
+def _worker_init(parent_pid: Optional[int] = None):
+    import signal
+
+    # Ctrl-C reaches every process of the terminal's group; the sweep (the parent) handles it
+    # and stops the workers, so a worker never prints its own KeyboardInterrupt traceback.
+    # (The workers are started with SIGINT ignored as well, which covers their start-up.)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    if parent_pid is not None:
+        _die_with_parent(parent_pid)
+    # One worker process per core. OMP_NUM_THREADS only caps OpenMP/BLAS threads; restricting
+    # XLA's own CPU thread pool as well was measured not to matter (10⁴-point sweep 76.9 s vs
+    # 78.3 s), so it is left at its default.
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    # JAX's persistent compilation cache, as on the Dask workers: a worker that finds the
+    # kernel there skips its compile (2-9 s; benchmarks/results/sweep.md).
+    _chunk.enable_compile_cache(_chunk.default_cache_dir())
+
+
+class _SigintIgnored:
+    """SIGINT ignored while worker processes are spawned: a spawned interpreter keeps an
+    ignored SIGINT, so a Ctrl-C while the workers import JAX cannot raise in them (the parent
+    turns its own SIGINT back on at once and handles the Ctrl-C)."""
+
+    def __enter__(self):
+        import signal
+        import threading
+
+        self.old = None
+        if threading.current_thread() is threading.main_thread():
+            self.old = signal.signal(signal.SIGINT, signal.SIG_IGN)
+        return self
+
+    def __exit__(self, *exc):
+        import signal
+
+        if self.old is not None:
+            signal.signal(signal.SIGINT, self.old)
+        return False
+
+
+# The guard of a local pool: a tiny interpreter (no JAX, starts in milliseconds) that reads the
+# workers' pids on its stdin. Its stdin reaches end-of-file when the sweep ends in any way,
+# SIGKILL included (only the sweep holds the write end); unless the sweep said "done" first,
+# it then kills the workers that are still there. This covers workers still starting up
+# (importing JAX takes seconds), before their own parent-death signal is set.
+_GUARD = r"""
+import os, signal, sys
+pids = set()
+for line in sys.stdin:
+    line = line.strip()
+    if line == "done":
+        sys.exit(0)
+    if line.isdigit():
+        pids.add(int(line))
+for pid in pids:
+    try:
+        with open("/proc/%d/cmdline" % pid, "rb") as fh:
+            if b"multiprocessing" not in fh.read():
+                continue  # gone, and the pid reused by an unrelated process
+    except OSError:
+        if os.path.isdir("/proc"):
+            continue
+    try:
+        os.kill(pid, signal.SIGKILL)
+    except OSError:
+        pass
+"""
+
+
+class _PoolGuard:
+    """Kill the pool's workers if this process dies without stopping them (see `_GUARD`)."""
+
+    def __init__(self):
+        import subprocess
+
+        self.sent = set()
+        try:
+            # own session: a Ctrl-C at the terminal does not reach it
+            self.proc = subprocess.Popen([sys.executable, "-S", "-c", _GUARD],
+                                         stdin=subprocess.PIPE, stdout=subprocess.DEVNULL,
+                                         stderr=subprocess.DEVNULL, text=True,
+                                         start_new_session=True)
+        except OSError:  # pragma: no cover - the workers' own parent-death watch remains
+            self.proc = None
+
+    def register(self, pool) -> None:
+        if self.proc is None:
+            return
+        new = set(getattr(pool, "_processes", {}) or {}) - self.sent
+        if new:
+            try:
+                self.proc.stdin.write("".join(f"{p}\n" for p in new))
+                self.proc.stdin.flush()
+                self.sent |= new
+            except OSError:
+                pass
+
+    def close(self) -> None:
+        if self.proc is None:
+            return
+        try:
+            self.proc.stdin.write("done\n")
+            self.proc.stdin.close()
+        except OSError:
+            pass
+        try:
+            self.proc.wait(5.0)
+        except Exception:
+            self.proc.kill()
+
+
+def _stop_pool(pool) -> None:
+    """Stop a process pool now: cancel what is queued, terminate the workers (a chunk being
+    computed is lost; it was not marked done, so `--resume` recomputes it)."""
+    procs = list(getattr(pool, "_processes", {}).values())
+    pool.shutdown(wait=False, cancel_futures=True)
+    for p in procs:
+        try:
+            p.terminate()
+        except (OSError, ValueError):
+            pass
+    deadline = time.monotonic() + 5.0
+    for p in procs:
+        try:
+            p.join(max(0.0, deadline - time.monotonic()))
+            if p.is_alive():
+                p.kill()
+                p.join(1.0)
+        except (OSError, ValueError, AssertionError):
+            pass
+
+
+def _worker_run(config_dict: dict, chunk_index: int):
+    config = config_from_json(json.dumps(config_dict, sort_keys=True))
+    t = time.perf_counter()
+    values = _chunk.run_chunk(config, chunk_index)
+    return chunk_index, values, time.perf_counter() - t
+
+
+def default_jobs() -> int:
+    """Local worker processes: one per CPU core available to this process (at least 1)."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # pragma: no cover - non-Linux
+        return max(1, os.cpu_count() or 1)
+
+
+def run_sweep(config: SweepConfig, out: str, resume: bool = False, progress: bool = True,
+              stop_after_chunks: Optional[int] = None, jobs: Optional[int] = None) -> dict:
+    """Run a sweep into the zarr store `out`, streaming every finished chunk to disk.
+
+    **Arguments:**
+    - `config`: a `SweepConfig` (`load_config(path)`).
+    - `out`: zarr store path; must not exist unless `resume`.
+    - `resume`: continue an interrupted store (same config), computing only missing chunks.
+    - `progress`: tqdm progress bar with ETA on stderr (only when stderr is a terminal).
+    - `stop_after_chunks`: stop (without finalising) after this many chunks were written in
+      this call (deterministic interruption, for tests).
+    - `jobs`: worker processes (default: one per core; 1 = compute in this process).
+
+    **Returns:** summary dict: `points`, `chunks`, `chunks_computed`, `chunks_skipped`,
+    `seconds`, `points_per_s` (points computed in this call / wall time), `failures`
+    (points with status != 0 in the whole store, after finalising), `complete`.
+    """
+    from jaxdamper.sweep import storage as _storage
+    t0 = time.perf_counter()
+    _storage.create_store(out, config, resume=resume)
+    done = _storage.done_chunks(out)
+    todo = [i for i in range(config.n_chunks) if i not in done]
+    if stop_after_chunks is not None:
+        todo = todo[:max(0, int(stop_after_chunks))]
+    jobs = default_jobs() if jobs is None else max(1, int(jobs))
+    jobs = min(jobs, max(1, len(todo)))
+    bar = progress_bar(config, len(todo), progress)
+    n_pts = 0
+    chunks = _compute(config, todo, jobs)
+    try:
+        for i, values in chunks:
+            _storage.write_chunk(out, config, i, values)
+            n = len(values["status"])
+            n_pts += n
+            if bar is not None:
+                bar.update(n)
+    finally:
+        chunks.close()  # on an interruption: stops the workers now
+        if bar is not None:
+            bar.close()
+    complete = len(_storage.done_chunks(out)) == config.n_chunks
+    failures = None
+    if complete:
+        # a store finalised earlier is left exactly as it is (resume of a finished sweep)
+        failures = _storage.finalize(out, config)
+    dt = time.perf_counter() - t0
+    return dict(points=config.n_points, chunks=config.n_chunks, chunks_computed=len(todo),
+                chunks_skipped=len(done), points_computed=n_pts, seconds=dt,
+                points_per_s=n_pts / dt if dt > 0 else float("nan"), failures=failures,
+                complete=complete, out=out)
+
+
+def _compute(config: SweepConfig, todo: Sequence[int], jobs: int):
+    """Yield (chunk_index, values) as chunks finish; at most 2·jobs chunks in flight.
+
+    The workers die with this process (see `_die_with_parent`); on an exception here
+    (Ctrl-C, SIGTERM turned into `KeyboardInterrupt` by the command line, a failed write) they
+    are terminated at once instead of finishing their chunks."""
+    if jobs == 1 or len(todo) <= 1:
+        for i in todo:
+            yield i, _chunk.run_chunk(config, i)
+        return
+    ctx = multiprocessing.get_context("spawn")
+    cdict = config.to_dict()
+    guard = _PoolGuard()
+    pool = cf.ProcessPoolExecutor(max_workers=jobs, mp_context=ctx, initializer=_worker_init,
+                                  initargs=(os.getpid(),))
+    finished_ok = False
+    pending = {}
+    try:
+        it = iter(todo)
+        with _SigintIgnored():  # the first `jobs` submissions spawn the workers
+            for i in it:
+                pending[pool.submit(_worker_run, cdict, i)] = i
+                guard.register(pool)
+                if len(pending) >= 2 * jobs:
+                    break
+        while pending:
+            finished, _ = cf.wait(pending, return_when=cf.FIRST_COMPLETED)
+            for fut in sorted(finished, key=lambda f: pending[f]):
+                pending.pop(fut)
+                try:
+                    i, values, _ = fut.result()
+                except cf.process.BrokenProcessPool:
+                    # a SIGTERM to the whole job (SLURM, PBS) kills the workers too: give this
+                    # process's own handler the moment it needs to report the signal instead
+                    time.sleep(0.3)
+                    raise RuntimeError("a sweep worker process died (killed from outside, or "
+                                       "out of memory): the chunks written so far are kept; "
+                                       "run again with --resume") from None
+                yield i, values
+                nxt = next(it, None)
+                if nxt is not None:
+                    pending[pool.submit(_worker_run, cdict, nxt)] = nxt
+        finished_ok = True
+    finally:
+        try:
+            if finished_ok:
+                pool.shutdown(wait=True)
+            else:
+                _stop_pool(pool)
+        finally:
+            guard.close()
+
+
+def progress_bar(config, n_chunks_todo, progress):
+    if not progress or not sys.stderr.isatty() or n_chunks_todo == 0:
+        return None
+    from tqdm import tqdm
+
+    total = min(config.n_points, n_chunks_todo * config.chunk_size)
+    return tqdm(total=total, unit="pt", desc="sweep", file=sys.stderr, smoothing=0.1)
+
+
+def summary_line(s: dict) -> str:
+    """One-line summary of `run_sweep`'s result."""
+    fail = "?" if s["failures"] is None else s["failures"]
+    state = "complete" if s["complete"] else "incomplete (run again with --resume)"
+    return (f"sweep {state}: {s['points']} points in {s['chunks']} chunks "
+            f"({s['chunks_computed']} computed, {s['chunks_skipped']} resumed), "
+            f"{s['seconds']:.1f} s, {s['points_per_s']:.1f} points/s, failures {fail}")
+
