@@ -25,6 +25,7 @@ from jaxdamper.models import algebraic as alg
 from jaxdamper.models.compressible import CompressibleModel
 from jaxdamper.models.full import DimensionlessFullModel, FullModel
 from jaxdamper.models.seat import PeriodMonitor, SeatedSolver
+from jaxdamper.models.tsit5 import Tsit5Unrolled
 from jaxdamper.models.valve_flow import ValveFlowModel
 from jaxdamper.params import Params
 
@@ -60,8 +61,9 @@ def solver_by_name(name: str) -> diffrax.AbstractSolver:
 
 
 def default_solver(stiff: bool = False) -> diffrax.AbstractSolver:
-    """Tsit5 (explicit, 5th order) or, for stiff points, Kvaerno5 (L-stable ESDIRK)."""
-    return diffrax.Kvaerno5() if stiff else diffrax.Tsit5()
+    """Tsit5 (explicit, 5th order; `models.tsit5.Tsit5Unrolled`, diffrax's method with its
+    stage loop written out) or, for stiff points, Kvaerno5 (L-stable ESDIRK)."""
+    return diffrax.Kvaerno5() if stiff else Tsit5Unrolled()
 
 
 def solve_ode(model, args, ts, solver, rtol, atol, max_steps: int = DEFAULT_MAX_STEPS,

@@ -89,10 +89,10 @@ def model_by_name(name: str, separate_valves: bool = False):
 
 def _forces(model, p: Params, drive, ts, rtol, atol, max_steps, adjoint):
     """Model force [N] at `ts` and the diffrax result code (0 = success)."""
-    from jaxdamper.solve import _solve_ode
+    from jaxdamper.solve import _solve_ode, default_solver
 
     args = model.make_args(p, drive)
-    _, out, stats = _solve_ode(model, args, ts, diffrax.Tsit5(), rtol, atol, max_steps, adjoint)
+    _, out, stats = _solve_ode(model, args, ts, default_solver(), rtol, atol, max_steps, adjoint)
     return out["force"], out, stats["result"]
 
 

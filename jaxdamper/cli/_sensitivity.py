@@ -60,9 +60,9 @@ def _check_plot(path):
 
 
 def _solver(name):
-    import diffrax
+    from jaxdamper.solve import solver_by_name
 
-    return diffrax.Kvaerno5() if name == "kvaerno5" else diffrax.Tsit5()
+    return solver_by_name(name)
 
 
 def run(args) -> int:

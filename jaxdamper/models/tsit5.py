@@ -1,0 +1,58 @@
+"""Tsit5 with its stages written out: the same method as `diffrax.Tsit5`, cheaper per step.
+
+diffrax runs a Runge–Kutta method's stages in a loop (`lax.scan`/fori over the Butcher
+tableau's rows), with each stage's derivative written into a `[7, n_state]` buffer. For a
+right-hand side as small as the damper's (4–9 states, tens of flops), that loop's bookkeeping
+costs more than the right-hand side itself: profiled on a 128-point BD-10k chunk
+(benchmarks/results/sweep_profile_after.md) the stage loop ran ~14 XLA kernels per stage, six
+stages per step. `Tsit5Unrolled` computes the same seven stages, in the same order, with the
+same coefficients (read from `diffrax.Tsit5.tableau`), as straight-line code that XLA fuses;
+it is a drop-in `diffrax.Tsit5` (same interpolation class, same first-same-as-last solver state
+`(first_step, f0)`, so `SeatedSolver` and diffrax's step-size control see no difference).
+Results agree with `diffrax.Tsit5` to rounding (tests/test_metrics_exact.py).
+
+It applies to a single term over an array state, which is what every jaxdamper model is; any
+other structure falls back to diffrax's own step.
+"""
+
+from __future__ import annotations
+
+import diffrax
+import equinox.internal as eqxi
+import jax
+import jax.numpy as jnp
+
+_TAB = diffrax.Tsit5.tableau
+# stage i (1..6) starts from y0 + Σ_j A[i][j]·k_j at t0 + C[i]·h; the 7th stage's input is the
+# 5th-order solution y1 (Tsit5 is "same stage as last"), its derivative the next step's first
+_A = [tuple(float(a) for a in row) for row in _TAB.a_lower]
+_C = tuple(float(c) for c in _TAB.c)
+_B_ERR = tuple(float(b) for b in _TAB.b_error)
+
+
+class Tsit5Unrolled(diffrax.Tsit5):
+    """`diffrax.Tsit5` with the stage loop unrolled (see module docstring)."""
+
+    def step(self, terms, t0, t1, y0, args, solver_state, made_jump):
+        if isinstance(terms, diffrax.MultiTerm) or not isinstance(y0, jax.Array):
+            return super().step(terms, t0, t1, y0, args, solver_state, made_jump)
+        h = t1 - t0
+        control = terms.contr(t0, t1)  # = h for an ODE term (diffeqsolve wraps it)
+        first_step, f0 = solver_state
+        # first step, after a jump or after a seat projection (`SeatedSolver`): the stored
+        # derivative is stale. Evaluated for the whole batch when any point needs it, as
+        # diffrax does (`unvmap_any` keeps the branch a real branch under vmap).
+        fresh = eqxi.unvmap_any(first_step | made_jump)
+        f0 = jax.lax.cond(fresh, lambda: terms.vf(t0, y0, args), lambda: f0)
+        ks = [terms.prod(f0, control)]
+        y1 = y0
+        for row, c in zip(_A, _C):
+            yi = y0 + sum(a * k for a, k in zip(row, ks) if a != 0.0)
+            fi = terms.vf(t0 + c * h, yi, args)
+            ks.append(terms.prod(fi, control))
+            y1 = yi
+        # the last row of A is the solution weights: y1 is the 7th stage's input
+        y_error = sum(b * k for b, k in zip(_B_ERR, ks) if b != 0.0)
+        dense_info = dict(y0=y0, y1=y1, k=jnp.stack(ks))
+        return y1, y_error, dense_info, (jnp.zeros_like(first_step), fi), \
+            diffrax.RESULTS.successful
