@@ -8,7 +8,7 @@ not read off an output grid, so they do not depend on any sampling density:
 
 * `energy` [J]: work dissipated over the last period, W = ∫F·ẏ dt (docs/models.md §5), the
   difference of the work state the ODE models carry (integrated by the solver to its
-  tolerance) between t_end and t_s (t_s from the solver's interpolant).
+  tolerance) between t_end and t_s (the solve is split at t_s, `solve.solve_period`).
 * `force_max`, `force_min` [N]: extremes of F over every accepted step of the last period,
   at the step's ends and inside it from the solver's own interpolant, parabola-refined.
 * `valve_open_fraction` [–]: share of the last period with a valve off its seat (X > 0).

@@ -67,15 +67,16 @@ def default_solver(stiff: bool = False) -> diffrax.AbstractSolver:
 
 
 def solve_ode(model, args, ts, solver, rtol, atol, max_steps: int = DEFAULT_MAX_STEPS,
-              adjoint: Optional[diffrax.AbstractAdjoint] = None, t0=None):
-    """Integrate `model` with `args` from `t0` (default `ts[0]`) and save at `ts`.
+              adjoint: Optional[diffrax.AbstractAdjoint] = None, t0=None, y0=None):
+    """Integrate `model` with `args` from `t0` (default `ts[0]`) and save at `ts`, starting
+    from the state `y0` (default: the model's initial state, at rest).
 
     Python numbers inside `args` (a `Params` built from floats) are turned into float64
     arrays first: `eqx.filter_jit` would treat them as static and recompile for every new
     parameter value. See `_solve_ode` for the returned values.
     """
     args = as_traced(args)
-    return _solve_ode(model, args, ts, solver, rtol, atol, max_steps, adjoint, t0)
+    return _solve_ode(model, args, ts, solver, rtol, atol, max_steps, adjoint, t0, y0)
 
 
 def as_traced(tree):
@@ -87,9 +88,9 @@ def as_traced(tree):
 
 @eqx.filter_jit
 def _solve_ode(model, args, ts, solver, rtol, atol, max_steps: int = DEFAULT_MAX_STEPS,
-               adjoint: Optional[diffrax.AbstractAdjoint] = None, t0=None):
-    """Integrate `model` with `args` from `t0` (default `ts[0]`) and save at `ts` (shape `[n]`,
-    increasing, within [t0, ts[-1]]).
+               adjoint: Optional[diffrax.AbstractAdjoint] = None, t0=None, y0=None):
+    """Integrate `model` with `args` from `t0` (default `ts[0]`) and state `y0` (default the
+    model's initial state) and save at `ts` (shape `[n]`, increasing, within [t0, ts[-1]]).
 
     **Returns:** `(states [n, n_state], outputs dict of [n] arrays, stats dict)` where stats
     has `n_steps` (accepted), `n_rejected` and `result` (0 = success, else diffrax's code).
@@ -100,7 +101,8 @@ def _solve_ode(model, args, ts, solver, rtol, atol, max_steps: int = DEFAULT_MAX
     adjoint = adjoint if adjoint is not None else diffrax.RecursiveCheckpointAdjoint()
     sol = diffrax.diffeqsolve(
         diffrax.ODETerm(model.rhs), solver, t0=ts[0] if t0 is None else t0, t1=ts[-1], dt0=None,
-        y0=model.initial_state(args), args=args, saveat=diffrax.SaveAt(ts=ts),
+        y0=model.initial_state(args) if y0 is None else y0, args=args,
+        saveat=diffrax.SaveAt(ts=ts),
         stepsize_controller=controller, max_steps=max_steps, throw=False, adjoint=adjoint,
     )
     states = sol.ys
@@ -115,32 +117,59 @@ def solve_period(model, args, t_s, t_end, solver, rtol, atol,
                  max_steps: int = DEFAULT_MAX_STEPS,
                  adjoint: Optional[diffrax.AbstractAdjoint] = None, samples: int = 1):
     """Integrate `model` from 0 to `t_end` and measure [t_s, t_end] during the solve
-    (`models.seat.PeriodMonitor`): nothing is saved but the end state.
+    (`models.seat.PeriodMonitor`): nothing is saved but the state at t_s and t_end.
 
-    **Returns:** `(end state, monitor values dict, stats dict)` (stats as `_solve_ode`).
+    Two solves: 0 → t_s without the monitor (the start-up transient, at the bare solver's
+    cost; skipped when t_s = 0), then t_s → t_end with it, so the monitor's work is paid only
+    in the measured period and the work state at t_s is the solver's own value there.
+    `max_steps` bounds each of the two.
+
+    **Returns:** `(end state, monitor values dict, stats dict)`; the values include `y_start`
+    (the state at t_s) and `w_start` (its work state), stats as `_solve_ode` (steps of both solves; the first failure's
+    code).
     """
     args = as_traced(args)
     return _solve_period(model, args, jnp.asarray(t_s, float), jnp.asarray(t_end, float),
-                         solver, rtol, atol, max_steps, adjoint, samples)
+                         solver, rtol, atol, max_steps, adjoint, samples,
+                         not (isinstance(t_s, (int, float)) and t_s == 0))
 
 
 @eqx.filter_jit
 def _solve_period(model, args, t_s, t_end, solver, rtol, atol, max_steps, adjoint,
-                  samples):
-    monitor = PeriodMonitor(model, t_s, atol, samples)
-    solver = SeatedSolver(solver, seats=model.seats, monitor=monitor)
+                  samples, transient: bool = True):
     controller = diffrax.PIDController(rtol=rtol, atol=atol)
     adjoint = adjoint if adjoint is not None else diffrax.RecursiveCheckpointAdjoint()
+    term = diffrax.ODETerm(model.rhs)
+    y0 = model.initial_state(args)
+    n_steps = n_rejected = 0
+    result = jnp.zeros((), jnp.int32)
+    if transient:
+        first = SeatedSolver(solver, seats=model.seats) if model.seats else solver
+        sol = diffrax.diffeqsolve(
+            term, first, t0=jnp.zeros_like(t_end), t1=t_s, dt0=None, y0=y0, args=args,
+            saveat=diffrax.SaveAt(t1=True), stepsize_controller=controller,
+            max_steps=max_steps, throw=False, adjoint=adjoint,
+        )
+        y0 = sol.ys[-1]
+        n_steps, n_rejected = sol.stats["num_accepted_steps"], sol.stats["num_rejected_steps"]
+        result = _result_code(sol.result)
+    # each valve's lift at the solver's resolution (atol on its scaled travel)
+    tol_state = jnp.zeros_like(y0[:-1])
+    for xi, _ in model.seats:
+        tol_state = tol_state.at[xi].set(atol)
+    lift_thr = tuple(model.valve_lifts(tol_state, args)) if model.seats else ()
+    monitor = PeriodMonitor(model, lift_thr, samples)
     sol = diffrax.diffeqsolve(
-        diffrax.ODETerm(model.rhs), solver, t0=jnp.zeros_like(t_end), t1=t_end, dt0=None,
-        y0=model.initial_state(args), args=args,
-        saveat=diffrax.SaveAt(t1=True, solver_state=True), stepsize_controller=controller,
-        max_steps=max_steps, throw=False, adjoint=adjoint,
+        term, SeatedSolver(solver, seats=model.seats, monitor=monitor), t0=t_s, t1=t_end,
+        dt0=None, y0=y0, args=args, saveat=diffrax.SaveAt(t1=True, solver_state=True),
+        stepsize_controller=controller, max_steps=max_steps, throw=False, adjoint=adjoint,
     )
     _, values = sol.solver_state
-    stats = dict(n_steps=sol.stats["num_accepted_steps"],
-                 n_rejected=sol.stats["num_rejected_steps"],
-                 result=_result_code(sol.result))
+    values = dict(values, w_start=y0[-1], y_start=y0)
+    code = _result_code(sol.result)
+    stats = dict(n_steps=n_steps + sol.stats["num_accepted_steps"],
+                 n_rejected=n_rejected + sol.stats["num_rejected_steps"],
+                 result=jnp.where(result != 0, result, code))
     return sol.ys[-1], values, stats
 
 

@@ -136,21 +136,31 @@ def test_metrics_against_event_located_reference_slow(name):
 
 def test_monitor_equals_dense_sampling_of_the_same_solve():
     """At a chatter point, the metrics taken inside the solve against 200 000 samples a period
-    of the very same trajectory (`simulate` takes the same steps; its saves come from the same
-    interpolant): the monitor misses nothing the solver resolved."""
+    of the very same trajectory (`solve_ode` in the same two parts as `solve_period`, 0 → t_s
+    and t_s → t_end, takes the same steps; its saves come from the same interpolant): the
+    monitor misses nothing the solver resolved. Inside a step the monitor sees the ends and
+    one (`samples=1`) or three interior points and a parabola through them: the peak force
+    within 5e-4 (1 sample) and 5e-5 (3 samples) of the dense maximum."""
+    from jaxdamper.solve import default_solver, solve_ode, solve_period
+
     p = jd.Params(beta=3e-10, d=4e-4)
-    r = {k: float(v) for k, v in period_metrics(jd.FullModel(), p, jd.eq41(), rtol=RTOL,
-                                                 atol=ATOL).items()}
-    n_per = 200_000
-    tr = jd.simulate(p, jd.eq41(), periods=2, n_save=2 * n_per + 1, rtol=RTOL, atol=ATOL)
-    assert tr.n_steps == r["n_steps"]  # the same steps
-    f, x = tr["force"][n_per:], tr["x"][n_per:]
-    assert f.max() * (1 - 1e-6) <= r["force_max"] <= f.max() * (1 + 5e-4)
-    assert f.min() * (1 - 5e-4) <= r["force_min"] <= f.min() * (1 - 1e-6) + 1e-9 or \
-        abs(r["force_min"] / f.min() - 1) <= 5e-4
-    assert r["valve_travel_max"] == pytest.approx(x.max(), rel=1e-4)
-    assert r["energy"] == pytest.approx(tr["work"][-1] - tr["work"][n_per], rel=1e-4)
-    assert r["valve_open_fraction"] == pytest.approx(np.mean(x[:-1] > 0), abs=2e-3)
+    model, drive = jd.FullModel(), jd.eq41()
+    P = drive.period
+    args = model.make_args(p, drive)
+    _, values, _ = solve_period(model, args, P, 2 * P, default_solver(), RTOL, ATOL)
+    ts = jnp.linspace(P, 2 * P, 200_001)
+    _, out, st = solve_ode(model, args, ts, default_solver(), RTOL, ATOL, y0=values["y_start"])
+    _, _, st1 = solve_ode(model, args, jnp.array([0.0, P]), default_solver(), RTOL, ATOL)
+    f, x, w = (np.asarray(out[k]) for k in ("force", "x", "work"))
+    for samples, tol in ((1, 5e-4), (3, 5e-5)):
+        r = {k: float(v) for k, v in period_metrics(model, p, drive, rtol=RTOL, atol=ATOL,
+                                                     samples=samples).items()}
+        assert int(st1["n_steps"]) + int(st["n_steps"]) == r["n_steps"]  # the same steps
+        assert f.max() * (1 - tol) <= r["force_max"] <= f.max() * (1 + tol)
+        assert abs(r["force_min"] / f.min() - 1) <= tol
+        assert r["valve_travel_max"] == pytest.approx(x.max(), rel=tol)
+        assert r["energy"] == pytest.approx(w[-1] - w[0], rel=1e-10)
+        assert r["valve_open_fraction"] == pytest.approx(np.mean(x[:-1] > 0), abs=2e-3)
 
 
 def test_harmonic_recurrence_equals_direct_evaluation():

@@ -33,6 +33,7 @@ the model's states.
 
 from __future__ import annotations
 
+import functools
 from typing import Any, Optional
 
 import diffrax
@@ -48,23 +49,31 @@ def seat_acceleration(x, v, acc):
     return jnp.where(on_seat, jnp.maximum(acc, 0.0), acc)
 
 
+def _reduce(op, xs):
+    return functools.reduce(op, xs)
+
+
 def refined_max(f):
-    """Largest of equally spaced samples `f` (shape `[K]`, K >= 3), refined by parabolas.
+    """Largest of equally spaced samples `f` (a sequence of K >= 3 arrays of one shape),
+    refined by parabolas.
 
     Through every three consecutive samples a parabola is fitted; where it is concave and its
     vertex lies within those samples' span, the vertex value estimates a local maximum between
-    the samples. Returns the largest sample or vertex (differentiable almost everywhere, like
-    `jnp.max`; double-`where` guarded so a straight line gives no NaN gradient).
+    the samples. Returns the largest sample or vertex, elementwise (differentiable almost
+    everywhere, like `jnp.max`; the division is guarded so a straight line gives no NaN
+    gradient). Written as elementwise operations only, so that XLA fuses it with the rest of
+    the monitor's update into a few kernels per solver step.
     """
-    fl, fc, fr = f[:-2], f[1:-1], f[2:]
-    a = 0.5 * (fl - 2.0 * fc + fr)
-    b = 0.5 * (fr - fl)
-    concave = a < 0.0
-    a_safe = jnp.where(concave, a, -1.0)
-    u = -b / (2.0 * a_safe)
-    ok = concave & (jnp.abs(u) <= 1.0)
-    vertex = jnp.where(ok, fc - b * b / (4.0 * a_safe), -jnp.inf)
-    return jnp.maximum(jnp.max(f), jnp.max(vertex))
+    f = list(f)
+    best = _reduce(jnp.maximum, f)
+    for fl, fc, fr in zip(f[:-2], f[1:-1], f[2:]):
+        a = 0.5 * (fl - 2.0 * fc + fr)
+        b = 0.5 * (fr - fl)
+        a_safe = jnp.where(a < 0.0, a, -1.0)
+        # concave, and the vertex u = -b/(2a) within [-1, 1]
+        ok = (a < 0.0) & (jnp.abs(b) <= -2.0 * a_safe)
+        best = jnp.where(ok, jnp.maximum(best, fc - b * b / (4.0 * a_safe)), best)
+    return best
 
 
 # interior points of a step at which the monitor evaluates the dense interpolant, by
@@ -92,13 +101,15 @@ def _interior_states(interp, dense_info, t0, h, thetas):
     return [interp.evaluate(t0 + th * h) for th in thetas]
 
 
-MONITOR_KEYS = ("f_max", "f_min", "openings", "open_time", "x_max", "f_now", "w_start",
-                "landed", "armed")
+MONITOR_KEYS = ("f_max", "f_min", "openings", "open_time", "x_max", "f_now", "landed",
+                "armed")
 _BIG = 1e300
 
 
 class PeriodMonitor(eqx.Module):
-    """Metrics of the measured period [t_s, t_end], updated after every solver step.
+    """Metrics of the measured period, updated after every solver step of a solve that covers
+    exactly that period (`solve.solve_period` integrates up to its start t_s without a
+    monitor and from t_s to t_end with one).
 
     Per step [t0, t1] the monitor looks at the end points and at t0 + θ·(t1 − t0) for θ = 1/2
     (`samples` = 1, the default) or 1/4, 1/2, 3/4 (`samples` = 3) from the solver's own
@@ -111,98 +122,74 @@ class PeriodMonitor(eqx.Module):
     * `openings`: lift-offs after a rest, once per valve: a valve is *armed* when it rests on
       its seat (lift == 0 exactly, which the right-hand side keeps, `seat_acceleration`) at
       the start of a step without having landed there (it sat on the seat for at least the
-      whole previous step), and an armed valve counts one opening when its lift first exceeds
-      the solver's resolution (`lift_tol` on the scaled travel, i.e. atol). A landing followed
-      at once by a new lift (a bounce: the valve lands under a pressure above the preload,
-      the reference's "open mode again at once") is not a new opening, nor is a lift below
-      the resolution (a pressure grazing the preload); a rest shorter than the step after a
-      landing is missed (docs/metrics.md measures the counts);
+      whole previous step; a valve resting on its seat at t_s is armed), and an armed valve
+      counts one opening when its lift first exceeds the solver's resolution (`lift_thr`, the
+      lift of each valve at atol on its scaled travel). A landing followed at once by a new
+      lift (a bounce: the valve lands under a pressure above the preload, the reference's
+      "open mode again at once") is not a new opening, nor is a lift below the resolution (a
+      pressure grazing the preload); a rest shorter than the step after a landing is missed
+      (docs/metrics.md measures the counts);
     * `open_time`: time with any valve off its seat (trapezoid of the indicator over the
       samples; an error of at most a fraction of the step at each lift-off and landing);
-    * `x_max`: largest valve lift (samples + parabola);
-    * `w_start`: the work state at t_s, from the interpolant of the step that reaches t_s.
+    * `x_max`: largest valve lift (samples + parabola).
 
-    A step counts when it starts at or after `t_s`; the one step that straddles t_s counts
-    with its samples at or after t_s.
+    Every update is elementwise (no stacking, no reductions over arrays), so that under vmap it
+    fuses into a few XLA kernels per step (benchmarks/results/sweep_profile_after.md).
     """
 
     model: Any = eqx.field(static=True)
-    t_s: Any
-    lift_tol: Any = 0.0
+    lift_thr: tuple = ()
     samples: int = eqx.field(static=True, default=1)
 
     def _force(self, t, y, args):
         return self.model.damper_force(t, y[:-1], args, args.drive(t))
 
-    def _lifts(self, y, args):
-        lifts = self.model.valve_lifts(y[:-1], args)
-        return jnp.stack(lifts) if len(lifts) else jnp.zeros((0,), y.dtype)
-
     def init(self, t0, y0, args) -> dict:
         z = jnp.zeros((), y0.dtype)
+        n = len(self.model.seats)
         return dict(f_max=z - _BIG, f_min=z + _BIG, openings=z, open_time=z, x_max=z,
-                    f_now=self._force(t0, y0, args), w_start=z,
-                    landed=jnp.zeros((len(self.model.seats),), y0.dtype),
-                    armed=jnp.zeros((len(self.model.seats),), y0.dtype))
+                    f_now=self._force(t0, y0, args), landed=(z,) * n, armed=(z,) * n)
 
-    def update(self, m: dict, t0, t1, y0, y1_raw, y1, interior, landed, work_interp,
-               args) -> dict:
-        """New running values after the accepted-or-not step [t0, t1] (y1 projected, y1_raw
-        before the seat projection, `interior` the interpolated states at `THETAS`, `landed`
-        1.0 for each valve projected onto its seat at t1, else 0.0, `work_interp` the
-        interpolant of the work state alone)."""
+    def update(self, m: dict, t0, t1, y0, y1, interior, landed, args) -> dict:
+        """New running values after the accepted-or-not step [t0, t1] (y1 after the seat
+        projection, `interior` the interpolated states at `THETAS`, `landed` a tuple with
+        1.0 for each valve projected onto its seat at t1, else 0.0)."""
         h = t1 - t0
-        ys = [y0] + list(interior) + [y1]
-        ts = [t0] + [t0 + th * h for th in THETAS[self.samples]] + [t1]
-        t_s = self.t_s
-        whole = t0 >= t_s  # the step lies in the measured period
-        # the one step that straddles t_s counts with its samples at or after t_s (and no
-        # parabola); stepping exactly to t_s (`step_ts`) was measured to cost ~2x at chatter
-        mask = jnp.stack([tt >= t_s for tt in ts])
-        any_in = t1 >= t_s
-
-        def step_max(f):
-            masked = jnp.max(jnp.where(mask, f, -_BIG))
-            return jnp.where(whole, refined_max(f), masked)
-
+        thetas = THETAS[self.samples]
+        ys = [y0, *interior, y1]
+        ts = [t0] + [t0 + th * h for th in thetas] + [t1]
         # force: carried value at t0, interior samples, end
         f1 = self._force(t1, y1, args)
-        fs = jnp.stack([m["f_now"]] + [self._force(ts[i], ys[i], args)
-                                       for i in range(1, len(ys) - 1)] + [f1])
-        f_max = jnp.where(any_in, jnp.maximum(m["f_max"], step_max(fs)), m["f_max"])
-        f_min = jnp.where(any_in, jnp.minimum(m["f_min"], -step_max(-fs)), m["f_min"])
-        out = dict(m, f_max=f_max, f_min=f_min, f_now=f1, landed=landed)
-        lifts = jnp.stack([self._lifts(y, args) for y in ys])  # [samples + 2, n_valves]
-        if lifts.shape[1]:
-            seated0 = lifts[0] == 0.0
-            # the solver's resolution of each valve's lift (lift_tol on the scaled travel)
-            sd_tol = jnp.zeros_like(y1[:-1])
-            for xi, _ in self.model.seats:
-                sd_tol = sd_tol.at[xi].set(self.lift_tol)
-            thr = self._lifts(jnp.concatenate([sd_tol, y1[-1:]]), args)
-            up_mid = jnp.any(lifts[1:-1] > thr[None], axis=0)
-            up = up_mid | (lifts[-1] > thr)
+        fs = [m["f_now"]] + [self._force(ts[i], ys[i], args)
+                             for i in range(1, len(ys) - 1)] + [f1]
+        out = dict(m, f_max=jnp.maximum(m["f_max"], refined_max(fs)),
+                   f_min=jnp.minimum(m["f_min"], -refined_max([-f for f in fs])), f_now=f1)
+        if not self.model.seats:
+            return out
+        lifts = [self.model.valve_lifts(y[:-1], args) for y in ys]  # [sample][valve]
+        one = jnp.ones((), h.dtype)
+        zero = jnp.zeros((), h.dtype)
+        new_landed, new_armed, lifted, off = [], [], zero, [False] * len(ys)
+        for i, thr in enumerate(self.lift_thr):
+            xs = [lift[i] for lift in lifts]
+            up = _reduce(jnp.logical_or, [x > thr for x in xs[1:]])
             # a landing of a valve that was off its seat in this step (a seated valve whose
             # unprojected end state dips below the seat without any positive sample is a
             # rounding blip at a pressure grazing the preload: no landing)
-            out["landed"] = landed * jnp.any(lifts[:-1] > 0.0, axis=0).astype(h.dtype)
-            armed = (m["armed"] > 0.0) | (seated0 & (m["landed"] == 0.0))
-            # above the resolution at t0 + h/2 at the latest, or by t1
-            t_lift = jnp.where(up_mid, ts[1], t1)
-            lifted = jnp.sum((armed & up & (t_lift >= t_s)).astype(h.dtype))
-            out["armed"] = (armed & ~up).astype(h.dtype)
-            off = jnp.any(lifts > 0.0, axis=1).astype(h.dtype)
-            # trapezoid of the indicator over the sub-intervals, clipped to [t_s, t1]
-            spans = [jnp.maximum(ts[i + 1] - jnp.maximum(ts[i], t_s), 0.0)
-                     for i in range(len(ts) - 1)]
-            t_off = sum(sp * 0.5 * (off[i] + off[i + 1]) for i, sp in enumerate(spans))
-            x_step = step_max(jnp.max(lifts, axis=1))
-            out.update(openings=m["openings"] + lifted, open_time=m["open_time"] + t_off,
-                       x_max=jnp.where(any_in, jnp.maximum(m["x_max"], x_step), m["x_max"]))
-        # work at t_s from the solver's interpolant of the step that reaches it
-        reaches = (t0 < t_s) & (t1 >= t_s)
-        w_s = work_interp.evaluate(jnp.clip(t_s, t0, t1))
-        out["w_start"] = jnp.where(reaches, w_s, m["w_start"])
+            was_off = _reduce(jnp.logical_or, [x > 0.0 for x in xs[:-1]])
+            new_landed.append(jnp.where(was_off, landed[i], zero))
+            armed = (m["armed"][i] > 0.0) | ((xs[0] == 0.0) & (m["landed"][i] == 0.0))
+            lifted = lifted + jnp.where(armed & up, one, zero)
+            new_armed.append(jnp.where(armed & ~up, one, zero))
+            off = [o | (x > 0.0) for o, x in zip(off, xs)]
+        # trapezoid of the "any valve off its seat" indicator over the sub-intervals
+        offs = [jnp.where(o, one, zero) for o in off]
+        widths = np.diff((0.0,) + thetas + (1.0,))
+        t_off = h * sum(float(w) * 0.5 * (offs[j] + offs[j + 1]) for j, w in enumerate(widths))
+        x_step = refined_max([_reduce(jnp.maximum, lift) for lift in lifts])
+        out.update(openings=m["openings"] + lifted, open_time=m["open_time"] + t_off,
+                   x_max=jnp.maximum(m["x_max"], x_step), landed=tuple(new_landed),
+                   armed=tuple(new_armed))
         return out
 
 
@@ -277,61 +264,37 @@ class SeatedSolver(diffrax.AbstractAdaptiveSolver, diffrax.AbstractWrappedSolver
         y1, y_error, dense_info, solver_state, result = self._inner().step(
             terms, t0, t1, y0, args, solver_state, made_jump
         )
-        landed = jnp.zeros((), dtype=bool)
-        y1p = y1
+        # elementwise over the state vector (masks of the seats' components, no scatter), so
+        # the projection fuses with the step's other operations
+        n = y1.shape[-1]
+        hits = [y1[xi] < 0.0 for xi, _ in self.seats]
+        landed = _reduce(jnp.logical_or, hits) if hits else jnp.zeros((), dtype=bool)
+        reset = jnp.zeros(y1.shape, dtype=bool)
         err = y_error
-        hits = []
-        for xi, vi in self.seats:
-            x1 = y1[xi]
-            hit = x1 < 0.0
-            hits.append(hit)
-            landed = landed | hit
-            y1p = y1p.at[xi].set(jnp.where(hit, 0.0, x1))
-            y1p = y1p.at[vi].set(jnp.where(hit, 0.0, y1[vi]))
+        for (xi, vi), hit in zip(self.seats, hits):
+            reset = reset | (jnp.asarray(_onehot(n, xi, vi)) & hit)
             if err is not None:
-                over = jnp.where(hit, -x1 * self.overshoot_weight, 0.0)
-                err = err.at[xi].set(jnp.maximum(jnp.abs(err[xi]), over))
+                over = jnp.where(hit, -y1[xi] * self.overshoot_weight, 0.0)
+                err = jnp.where(jnp.asarray(_onehot(n, xi)), jnp.maximum(jnp.abs(err), over),
+                                err)
+        y1p = jnp.where(reset, 0.0, y1) if self.seats else y1
         dense_info = _replace_y1(dense_info, y1p)
         solver_state = _invalidate_fsal(solver_state, landed)
         if self.monitor is not None:
             interp = self.interpolation_cls(t0=t0, t1=t1, **dense_info)
             interior = _interior_states(interp, dense_info, t0, t1 - t0,
                                         THETAS[self.monitor.samples])
-            hits = jnp.stack(hits).astype(y1.dtype) if hits else jnp.zeros((0,), y1.dtype)
-            # the work state's interpolant: for Tsit5 the cubic Hermite through its end values
-            # and slopes (first and last, FSAL, stage; elementwise, O(h^4)), else the solver's
-            if type(interp).__name__ == "_Tsit5Interpolation":
-                k = dense_info["k"]
-                work_interp = _Hermite(t0, t1, y0[-1], y1[-1], k[0][-1], k[-1][-1])
-            else:
-                work_interp = _Last(interp)
-            values = self.monitor.update(values, t0, t1, y0, y1, y1p, interior, hits,
-                                         work_interp, args)
+            hit_f = tuple(jnp.where(hit, 1.0, 0.0).astype(y1.dtype) for hit in hits)
+            values = self.monitor.update(values, t0, t1, y0, y1p, interior, hit_f, args)
             solver_state = (solver_state, values)
         return y1p, err, dense_info, solver_state, result
 
 
-class _Hermite(eqx.Module):
-    t0: Any
-    t1: Any
-    w0: Any
-    w1: Any
-    k0: Any  # h·dW/dt at t0
-    k1: Any  # h·dW/dt at t1
-
-    def evaluate(self, t):
-        h = self.t1 - self.t0
-        s = (t - self.t0) / jnp.where(h > 0, h, 1.0)
-        h00, h10 = (1 + 2 * s) * (1 - s) ** 2, s * (1 - s) ** 2
-        h01, h11 = s * s * (3 - 2 * s), s * s * (s - 1)
-        return h00 * self.w0 + h10 * self.k0 + h01 * self.w1 + h11 * self.k1
-
-
-class _Last(eqx.Module):
-    interp: Any
-
-    def evaluate(self, t):
-        return self.interp.evaluate(t)[-1]
+@functools.lru_cache(maxsize=None)
+def _onehot(n: int, *idx: int) -> np.ndarray:
+    m = np.zeros(n, dtype=bool)
+    m[list(idx)] = True
+    return m
 
 
 def _replace_y1(dense_info: Any, y1):
