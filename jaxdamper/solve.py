@@ -125,8 +125,8 @@ def solve_period(model, args, t_s, t_end, solver, rtol, atol,
     `max_steps` bounds each of the two.
 
     **Returns:** `(end state, monitor values dict, stats dict)`; the values include `y_start`
-    (the state at t_s) and `w_start` (its work state), stats as `_solve_ode` (steps of both solves; the first failure's
-    code).
+    (the state at t_s) and `w_start` (its work state); stats as `_solve_ode` (the steps of
+    both solves; the first failure's code).
     """
     args = as_traced(args)
     return _solve_period(model, args, jnp.asarray(t_s, float), jnp.asarray(t_end, float),
