@@ -86,6 +86,163 @@ def cpu_seconds(workers: int):
     return cpu
 
 
+# ---- profile of the map's kernel (issue 13: measure before optimising) ----------------------
+def _indexed_road():
+    """The ISO 8608 road as it was evaluated before: plain indexing of the spline table
+    (XLA's bounds handling in every gather)."""
+    import jax.numpy as jnp
+
+    from jaxdamper.vehicle.roads import ProfileRoad
+
+    class IndexedRoad(ProfileRoad):
+        def __call__(self, t):
+            x = self.speed * t
+            n = self.coef.shape[1]
+            i = jnp.clip(jnp.floor(x / self.dx).astype(jnp.int32), 0, n - 1)
+            s = x - i * self.dx
+            c3, c2, c1, c0 = self.coef[0, i], self.coef[1, i], self.coef[2, i], self.coef[3, i]
+            h = ((c3 * s + c2) * s + c1) * s + c0
+            dh = (3.0 * c3 * s + 2.0 * c2) * s + c1
+            return h, self.speed * dh
+
+    return IndexedRoad
+
+
+def _map_points(n, seed=1):
+    """n points of the map's d × k plane around its median cost (d 1.8–2.2 mm, k ~1e5 N/m)."""
+    rng = np.random.default_rng(seed)
+    return rng.uniform(1.8e-3, 2.2e-3, n), 10 ** rng.uniform(4.9, 5.1, n)
+
+
+def _solve_cost(lanes, solver, road, t_end=3.0, repeats=2):
+    """CPU seconds of the map's solve over `lanes` points (vmapped, best of `repeats` after
+    the compile), accepted and rejected steps and the Wk RMS of each point."""
+    import jax
+    import jax.numpy as jnp
+
+    from jaxdamper.vehicle.metrics import metrics_from_run
+    from jaxdamper.vehicle.quarter_car import quarter_car
+    from jaxdamper.vehicle.solve import solve_vehicle
+    from jaxdamper.vehicle.sweep import build
+
+    model = quarter_car("full")
+
+    def one(d, k):
+        v, p = build({"d": d, "k": k})
+        args = model.make_args(v, p, road, t_meas=2.0)
+        ys, out, st = solve_vehicle(model, args, jnp.array([2.0, t_end]), solver,
+                                    jnp.asarray(1e-4), jnp.asarray(1e-6), 200_000,
+                                    t0=jnp.zeros(()))
+        wk = metrics_from_run(model, ys, out)["rms_body_acc_wk"]
+        return st["n_steps"], st["n_rejected"], wk
+
+    d, k = (jnp.asarray(x) for x in _map_points(lanes))
+    f = jax.jit(jax.vmap(one))
+    jax.block_until_ready(f(d, k))
+    best = float("inf")
+    for _ in range(repeats):
+        c0 = time.process_time()
+        n, nr, wk = jax.block_until_ready(f(d, k))
+        best = min(best, time.process_time() - c0)
+    n, nr = np.asarray(n), np.asarray(nr)
+    return best, n, nr, np.asarray(wk)
+
+
+def _rhs_cost(road, lanes=250, n_iter=4000, no_wk=False):
+    """CPU nanoseconds per lane and right-hand-side call of the full quarter-car (best of 5)."""
+    import sys as _sys
+
+    import equinox as eqx
+    import jax
+    import jax.numpy as jnp
+
+    from jaxdamper.vehicle.quarter_car import quarter_car
+    from jaxdamper.vehicle.sweep import build
+
+    qc = _sys.modules["jaxdamper.vehicle.quarter_car"]
+    model = quarter_car("full")
+    d, k = (jnp.asarray(x) for x in _map_points(lanes))
+
+    def mk(d, k):
+        v, p = build({"d": d, "k": k})
+        a = model.make_args(v, p, road, t_meas=2.0)
+        return eqx.tree_at(lambda a: a.road, a, 0.0 * d)   # the road stays unbatched
+
+    args = jax.vmap(mk)(d, k)
+    s0 = 1e-4 * jnp.asarray(np.random.default_rng(0).standard_normal((lanes, model.n_state)))
+    t0 = 2.0 + 0.37 * jnp.arange(lanes) / lanes
+
+    def one(t, s, a):
+        return model.rhs(t, s, eqx.tree_at(lambda a: a.road, a, road))
+
+    def loop(s, t):
+        def it(i, c):
+            s, t = c
+            return s + 1e-9 * jax.vmap(one)(t, s, args), t + 1e-4
+        return jax.lax.fori_loop(0, n_iter, it, (s, t))[0]
+
+    orig = qc.wk_rhs
+    if no_wk:
+        qc.wk_rhs = lambda x, u: (jnp.zeros_like(x), u)
+    try:
+        g = jax.jit(loop)
+        jax.block_until_ready(g(s0, t0))
+        best = float("inf")
+        for _ in range(5):
+            c0 = time.process_time()
+            jax.block_until_ready(g(s0, t0))
+            best = min(best, time.process_time() - c0)
+    finally:
+        qc.wk_rhs = orig
+    return best / (n_iter * lanes) * 1e9
+
+
+def profile():
+    """Where the map's time goes (written to the report's profile section)."""
+    import diffrax
+    import equinox as eqx
+
+    from jaxdamper.solve import default_solver
+    from jaxdamper.vehicle.roads import SineRoad, parse_road
+
+    road, _ = parse_road("iso8608:C:20:0", t_end=7.0)
+    indexed = _indexed_road()(coef=road.coef, dx=road.dx, speed=road.speed)
+
+    class ZeroRoad(eqx.Module):
+        def __call__(self, t):
+            return 0.0 * t, 0.0 * t
+
+    out = dict(load_before=os.getloadavg(), solver_now=type(default_solver()).__name__)
+    rows = []
+    for label, solver, rd in (("diffrax.Tsit5, indexed road (before)", diffrax.Tsit5(), indexed),
+                              ("unrolled Tsit5, indexed road", default_solver(), indexed),
+                              ("unrolled Tsit5, in-bounds gathers (now)", default_solver(), road)):
+        for lanes in (25, 100, 250):
+            cpu, n, nr, wk = _solve_cost(lanes, solver, rd)
+            attempts = int(np.max(n + nr))
+            rows.append(dict(label=label, lanes=lanes, cpu_s=cpu,
+                             accepted_median=float(np.median(n)),
+                             rejected_median=float(np.median(nr)), attempts_max=attempts,
+                             us_per_lane_step=cpu / (lanes * attempts) * 1e6,
+                             wk_median=float(np.median(wk))))
+            print(rows[-1], flush=True)
+    out["solve"] = rows
+    out["rhs_ns"] = {lab: _rhs_cost(rd, no_wk=nw) for lab, rd, nw in (
+        ("full right-hand side, road as now", road, False),
+        ("road as before (indexed)", indexed, False),
+        ("road as a sine (2 transcendentals)", SineRoad(0.01, 1.0), False),
+        ("no road (h = 0)", ZeroRoad(), False),
+        ("no Wk filter (8 states frozen)", road, True))}
+    print(out["rhs_ns"], flush=True)
+    # the metric change of the unrolled solver: the map's 7 s, 25 points, both solvers
+    a = _solve_cost(25, diffrax.Tsit5(), road, t_end=7.0, repeats=1)
+    b = _solve_cost(25, default_solver(), road, t_end=7.0, repeats=1)
+    out["wk_rel_change_max"] = float(np.max(np.abs(b[3] / a[3] - 1.0)))
+    out["steps_7s"] = [float(np.median(a[1])), float(np.median(b[1]))]
+    out["load_after"] = os.getloadavg()
+    return out
+
+
 def map_figure(cfg, flat, path):
     import matplotlib
 
@@ -203,12 +360,22 @@ def write_markdown(r, path):
          "wall times are upper bounds for an idle machine).", ""]
     if "map" in r:
         m = r["map"]
+        met = m["median_s"] <= 60.0
+        loads = m.get("loads") or []
         L += ["## 1000-point comfort map (sweeps/quarter_car_map.toml)", "",
+              f"**Target ≤ 60 s on the 2-core machine: {'met' if met else 'not met'}** "
+              f"(median of {len(m['wall_s'])} runs: {m['median_s']:.1f} s"
+              + ("; 1-minute load average before/after each run: "
+                 + ", ".join(f"{a:.1f}/{b:.1f}" for a, b in loads) if loads else "")
+              + "). Other jobs share the two cores; a load above 2 means the sweep's two "
+              "workers did not have them to themselves.", "",
               "Full model (M7) in the default truck corner, ISO 8608 class C at 20 m/s, 7 s "
-              "simulated (5 s measured), d (40) × k (25), Tsit5 rtol 1e-4, chunks of 25 in "
-              f"cost order, `run_sweep` with {m['workers']} spawned worker processes (what "
-              "`jaxdamper sweep` does), wall time of the whole call: worker start, compile, "
-              "solve, zarr store, finalise.", "",
+              "simulated (5 s measured), d (40) × k (25), Tsit5 rtol 1e-4, chunks of "
+              f"{m.get('chunk_size', 25)} in cost order, `run_sweep` with {m['workers']} spawned "
+              "worker processes (what `jaxdamper sweep` does), wall time of the whole call: "
+              "worker start, compile, solve, zarr store, finalise"
+              + (f"; EQX_ON_ERROR={m['eqx_on_error']} in the environment" if m.get(
+                  "eqx_on_error") else "") + ".", "",
               "| points | chunks | wall [s] (runs) | median [s] | target | points/s "
               "| steps median / max | failed | lift-off points |",
               "|---|---|---|---|---|---|---|---|---|",
@@ -218,12 +385,69 @@ def write_markdown(r, path):
               f"{m['lift_off_points']} |", "",
               *([f"CPU time of the map's chunks, each measured inside its worker process "
                  f"(`time.process_time`, compile included): {m['cpu_s_total']:.1f} s in all, "
-                 f"median {m['cpu_s_chunk_median']:.2f} s per chunk of 25 points; on "
+                 f"median {m['cpu_s_chunk_median']:.2f} s per chunk; on "
                  f"{m['workers']} otherwise idle cores that is ≈ {m['idle_estimate_s']:.0f} s "
                  "of wall time (CPU seconds / cores, ignoring process start and the tail).",
                  ""] if "cpu_s_total" in m else []),
               f"Wk-weighted RMS body acceleration over the map: {m['wk_range'][0]:.3f} … "
               f"{m['wk_range'][1]:.3f} m/s². Picture: docs/figures/vehicle_map.png.", ""]
+    if "profile" in r:
+        pr = r["profile"]
+        L += ["## Profile of the map's kernel", "",
+              "CPU time (`time.process_time`, best of 2 after the compile; robust to the other "
+              "jobs on the cores, unlike wall time) of the map's solve on points around its "
+              "median cost (d 1.8–2.2 mm, k ≈ 1e5 N/m), 3 s simulated, vmapped over a chunk of "
+              "`lanes` points. A vmapped solve runs until its slowest lane is done, so the cost "
+              "per lane-step is CPU time / (lanes × the largest number of attempted, i.e. "
+              "accepted + rejected, steps). Load average before/after: "
+              f"{pr['load_before'][0]:.1f} / {pr['load_after'][0]:.1f}.", "",
+              "| solver and road | lanes | accepted / rejected steps (median) | CPU [s] | "
+              "µs per lane-step |", "|---|---|---|---|---|"]
+        for row in pr["solve"]:
+            L.append(f"| {row['label']} | {row['lanes']} | {row['accepted_median']:.0f} / "
+                     f"{row['rejected_median']:.0f} | {row['cpu_s']:.2f} | "
+                     f"{row['us_per_lane_step']:.2f} |")
+        rn = pr["rhs_ns"]
+        base = rn["full right-hand side, road as now"]
+        L += ["", "One right-hand-side call of the coupled model (full damper, 25 states), 250 "
+              "lanes, CPU ns per lane and call (Tsit5 calls it 6 times per step):", "",
+              "| variant | ns per lane-call | vs now |", "|---|---|---|"]
+        for lab, v in rn.items():
+            L.append(f"| {lab} | {v:.0f} | {v - base:+.0f} |")
+        L += ["", "What bought what:", "",
+              "* **Unrolled Tsit5** (`jaxdamper.models.tsit5.Tsit5Unrolled`, the lead's "
+              "drop-in for `diffrax.Tsit5`, now `default_solver()`): diffrax runs the seven "
+              "stages in an inner loop and forms each stage's argument as a small dot product "
+              "with a dynamically indexed tableau row; written out as straight-line sums the "
+              "step costs a third to a half of diffrax's (rows 1 vs 2). Same method: "
+              f"on the map's 7 s over 25 points the median accepted steps are "
+              f"{pr['steps_7s'][0]:.0f} (diffrax) vs {pr['steps_7s'][1]:.0f} (unrolled) and "
+              f"the Wk RMS changes by at most {pr['wk_rel_change_max']:.1e} (relative; the "
+              "solver tolerance is 1e-4).",
+              "* **Road gathers without bounds handling** (`ProfileRoad.__call__`): the ISO "
+              "8608 profile was already O(1) per call (a uniform grid: the interval is "
+              "floor(x/dx), no searchsorted), but XLA's default gather clamps/fills out-of-range "
+              "indices, and four such gathers cost more than the rest of the right-hand side. "
+              "The index is clipped already, so `mode=\"promise_in_bounds\"` is exact (the "
+              "same values bit for bit) and the right-hand side gets ~3x cheaper (rows 2 vs 3; "
+              "road table above). A sum of sines would be dearer still: each sin/cos costs "
+              "~50 ns per lane.",
+              "* **Chunks of 100 instead of 25**: per-op overhead amortises over the lanes "
+              "(µs per lane-step falls from 25 to 100 lanes; little more from 100 to 250, "
+              "while a bigger chunk waits longer for its slowest lane and balances worse over "
+              "two workers).",
+              "* Not a lever: the Wk filter (its 8 states cost tens of ns per call), the "
+              "saving (two saved times; the metrics are integrals carried by the solver) and "
+              "the step-size controller (PI coefficients trade rejected for accepted steps: "
+              "total attempts within ±6 %). The solve is stability-limited, not "
+              "accuracy-limited: with the valve off its seat the valve's damping δ/m_v = "
+              "5000 1/s caps Tsit5's step near 0.6 ms, and ~40 % of the attempted steps are "
+              "rejected (about a third of those locate valve landings, `SeatedSolver`). "
+              "Window, tolerance and model are as before.",
+              "* Compile: JAX's persistent cache never stores this kernel when run through "
+              "`jaxdamper sweep`'s local pool, because equinox's runtime checks inside diffrax "
+              "are host callbacks unless `EQX_ON_ERROR=nan` (the Dask path sets it, the local "
+              "pool does not), so every worker compiles (~9 CPU-s) on every run.", ""]
     if "tradeoff" in r:
         t = r["tradeoff"]
         o1, o2 = t["opt1"], t["opt2"]
@@ -270,6 +494,8 @@ def main(argv=None):
     ap.add_argument("--repeats", type=int, default=1)
     ap.add_argument("--skip-map", action="store_true")
     ap.add_argument("--skip-figures", action="store_true")
+    ap.add_argument("--profile", action="store_true",
+                    help="profile the map's kernel (chunk size, road, Wk filter, solver)")
     ap.add_argument("--cpu", action="store_true",
                     help="also measure the CPU seconds of every chunk (a load-free estimate)")
     a = ap.parse_args(argv)
@@ -278,15 +504,21 @@ def main(argv=None):
     os.makedirs(FIG, exist_ok=True)
     report = dict(machine=dict(cpus=os.cpu_count(), python=platform.python_version(),
                                load_before=os.getloadavg()))
+    if a.profile:
+        report["profile"] = profile()
     if not a.skip_map:
-        walls = []
+        walls, loads = [], []
         for _ in range(a.repeats):
+            load0 = os.getloadavg()
             cfg, flat, wall, summary = comfort_map(a.workers)
             walls.append(wall)
-            print(f"map: {cfg.n_points} points in {wall:.1f} s", flush=True)
+            loads.append([load0[0], os.getloadavg()[0]])
+            print(f"map: {cfg.n_points} points in {wall:.1f} s (load {loads[-1]})", flush=True)
         steps = flat["n_steps"]
         report["map"] = dict(points=cfg.n_points, chunks=cfg.n_chunks, workers=a.workers,
-                             wall_s=walls, median_s=statistics.median(walls),
+                             wall_s=walls, loads=loads, chunk_size=cfg.chunk_size,
+                             eqx_on_error=os.environ.get("EQX_ON_ERROR", ""),
+                             median_s=statistics.median(walls),
                              points_per_s=cfg.n_points / statistics.median(walls),
                              steps_median=float(np.median(steps)), steps_max=float(steps.max()),
                              failed=int(np.sum(flat["status"] != 0)),
@@ -307,7 +539,7 @@ def main(argv=None):
         try:
             with open(os.path.join(HERE, "results", "vehicle.json")) as fh:
                 old = json.load(fh)
-            for k in ("map", "tradeoff", "psd"):
+            for k in ("profile", "map", "tradeoff", "psd"):
                 if k in old and k not in report:
                     report[k] = old[k]
         except (OSError, ValueError):

@@ -62,7 +62,11 @@ class ProfileRoad(eqx.Module):
         n = self.coef.shape[1]
         i = jnp.clip(jnp.floor(x / self.dx).astype(jnp.int32), 0, n - 1)
         s = x - i * self.dx
-        c3, c2, c1, c0 = self.coef[0, i], self.coef[1, i], self.coef[2, i], self.coef[3, i]
+        # O(1) interval on the uniform grid; `i` is clipped, so the gathers may skip XLA's
+        # out-of-bounds handling: 3x cheaper per right-hand side under vmap than plain
+        # indexing, which cost more than the rest of the quarter-car's right-hand side
+        # (benchmarks/results/vehicle.md, profile)
+        c3, c2, c1, c0 = (self.coef[r].at[i].get(mode="promise_in_bounds") for r in range(4))
         h = ((c3 * s + c2) * s + c1) * s + c0
         dh = (3.0 * c3 * s + 2.0 * c2) * s + c1
         return h, self.speed * dh
