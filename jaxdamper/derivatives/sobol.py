@@ -99,7 +99,8 @@ def sobol_indices(func: Callable[[np.ndarray], Mapping[str, np.ndarray]], names:
     bounds = [[math.log(a), math.log(b)] if lg else [a, b] for a, b, lg in zip(lo, hi, log)]
     problem = dict(num_vars=d, names=list(names), bounds=bounds)
     u = sample.sample(problem, n, calc_second_order=False, seed=seed)
-    x = np.where(log, np.exp(u), u)
+    x = np.array(u, dtype=float)
+    x[:, log] = np.exp(u[:, log])   # only the log columns (exp of a linear one may overflow)
     outputs = func(x)
     indices = {}
     for key, y in outputs.items():
@@ -148,6 +149,11 @@ def damper_sobol(ranges: Mapping, metrics: Sequence[str] = ("energy", "force_max
     return out
 
 
+# Models that later layers provide, registered on import (imports point backwards): name ->
+# function(path, config tables, base Params) returning `damper_sobol`'s dict.
+# jaxdamper.vehicle registers "quarter-car" (jaxdamper/vehicle/sobol.py).
+EXTRA_MODELS: dict = {}
+
 _CONFIG_KEYS = {"n_base", "metrics", "model", "input", "periods", "seed", "rtol", "atol",
                 "max_steps", "solver", "chunk", "ranges"}
 
@@ -165,6 +171,8 @@ def sobol_from_config(path: str, base: Optional[Params] = None) -> dict:
     s = cfg.get("sobol")
     if not isinstance(s, dict):
         raise ValueError(f"{path}: missing [sobol] table")
+    if s.get("model") in EXTRA_MODELS:
+        return EXTRA_MODELS[s["model"]](path, cfg, base)
     reject_unknown(path, s, sorted(_CONFIG_KEYS), "key", " in [sobol]")
     params = params_from_mapping(cfg.get("params", {}), base=base)
     try:

@@ -8,6 +8,7 @@ roads, the ISO 2631-1 Wk weighting and ride/road-holding metrics (docs/vehicle.m
 - `simulate`: `simulate_vehicle`, one run with columns and metrics.
 - `sweep`: `model = "quarter-car"` sweep configs, `vehicle_batch` (a batch of points).
 - `sensitivity`: `vehicle_sensitivity` (forward mode + finite-difference check).
+- `sobol`: `vehicle_sobol`, Sobol indices (`model = "quarter-car"` in Sobol configs).
 - `design`: gradient design for comfort under road-holding and travel limits.
 """
 
@@ -27,6 +28,7 @@ from jaxdamper.vehicle.roads import parse_road as parse_road
 from jaxdamper.vehicle.sensitivity import vehicle_sensitivity as vehicle_sensitivity
 from jaxdamper.vehicle.simulate import VehicleRun as VehicleRun
 from jaxdamper.vehicle.simulate import simulate_vehicle as simulate_vehicle
+from jaxdamper.vehicle.sobol import vehicle_sobol as vehicle_sobol
 
 # importing the sweep module registers `model = "quarter-car"` with the sweep engine
 from jaxdamper.vehicle.sweep import VehicleSweepConfig as VehicleSweepConfig
@@ -35,4 +37,5 @@ from jaxdamper.vehicle.sweep import vehicle_batch as vehicle_batch
 __all__ = ["WK_TABLE", "wk_gain", "VEHICLE_METRICS", "vehicle_metrics", "DAMPER_MODELS",
            "VEHICLE_FIELDS", "QuarterCar", "VehicleParams", "quarter_car", "iso8608_road",
            "parse_road", "VehicleRun", "simulate_vehicle", "VehicleSweepConfig", "vehicle_batch",
-           "vehicle_sensitivity", "VehicleDesignProblem", "optimise_vehicle_design"]
+           "vehicle_sensitivity", "vehicle_sobol", "VehicleDesignProblem",
+           "optimise_vehicle_design"]
