@@ -51,7 +51,7 @@ def test_config_file_and_algebraic_damper(tmp_path, capsys):
     (["--set", "wheelbase=3"], "unknown parameter 'wheelbase'"),
     (["--set", "m_s=-5"], "m_s=-5.0 is invalid"),
     (["--set", "k_t=nan"], "finite"),
-    (["--model", "backlash"], "invalid choice"),
+    (["--model", "hysteresis"], "invalid choice"),
     (["--t-end", "-1"], "t_end"),
     (["--t-start", "5", "--t-end", "3"], "t_start"),
     (["--out", "run.txt"], "must be a .csv path"),

@@ -32,7 +32,7 @@ def test_example_map_config_loads():
     (dict(metrics=["energy"]), "unknown quarter-car metric 'energy'"),
     (dict(grid={"wheelbase": {"values": [1.0]}}), "unknown parameter 'wheelbase'"),
     (dict(input="eq41"), "unknown road 'eq41'"),
-    (dict(damper_model="backlash"), "damper_model='backlash'"),
+    (dict(damper_model="hysteresis"), "damper_model='hysteresis'"),
     (dict(t_start=3.0), "t_start=3.0"),
     (dict(grid={"m_s": {"values": [-1.0]}}), "m_s=-1.0 is invalid"),
     (dict(periodz=2), "unknown quarter-car sweep key 'periodz'"),

@@ -43,8 +43,8 @@ from jaxdamper.params import Params
 from jaxdamper.vehicle.iso2631 import N_WK, wk_rhs
 
 __all__ = ["VehicleParams", "VEHICLE_FIELDS", "VEHICLE_UNITS", "GRAVITY", "DAMPER_MODELS",
-           "AlgebraicDamper", "QuarterCar", "quarter_car", "INTEGRALS", "split_changes",
-           "replace_vehicle"]
+           "AlgebraicDamper", "BacklashDamper", "QuarterCar", "quarter_car", "INTEGRALS",
+           "split_changes", "replace_vehicle"]
 
 GRAVITY = 9.80665  # m/s^2 (standard gravity)
 
@@ -102,7 +102,7 @@ def split_changes(changes):
 # ---- damper models as force laws of the vehicle's kinematics -------------------------------
 class AlgebraicDamper(eqx.Module):
     """An algebraic damper law (M1 eq 7, M2 eq 9/10, M3 section 3.2) in the coupled model:
-    no states, F(ẏ, ÿ). M4 (backlash) needs a play state and is not offered here."""
+    no states, F(ẏ, ÿ). M4 (backlash) has memory: `BacklashDamper` carries the piston."""
 
     law: str = eqx.field(static=True, default="algebraic")
     n_state = 1          # the (absent) work state of the ODE models' convention
@@ -133,18 +133,63 @@ class AlgebraicDamper(eqx.Module):
         return ()
 
 
+class BacklashDamper(eqx.Module):
+    """M4 (section 4.1, eq 12; docs/models.md) in the coupled model: M1 behind a free play of
+    half-width δ_b = `backlash` between the damper's input y and its piston x.
+
+    The play operator is rate independent and has memory, so the piston position is a state
+    (`damper_rhs` gives its rate), not an algebraic function of y, ẏ:
+
+        ẋ = ẏ  while the play is taken up and y moves on outward
+               ((y − x ≥ δ_b and ẏ > 0) or (y − x ≤ −δ_b and ẏ < 0)),  else ẋ = 0
+        F  = m·ÿ + [d1·ẋ + d2·ẋ|ẋ| + d3·sign(ẋ)]     (the bracket only while engaged)
+
+    as `jaxdamper.models.algebraic.backlash_force` for a prescribed stroke (the piston starts
+    centred: x = y = 0 at rest). While engaged, x and y advance with the same stage rates, so the
+    Runge–Kutta update keeps y − x exactly at its value; a release (ẏ through 0) is continuous;
+    an engagement is a jump of ẋ and F (the knock of the play) that the step-size control
+    locates by rejecting steps whose error estimate it spoils, as it does a valve landing.
+    """
+
+    n_state = 2          # the play state, plus the (absent) work state of the ODE convention
+    seats = ()
+    name = "backlash"
+
+    def make_args(self, p: Params, drive=None):
+        return p
+
+    def _engaged(self, sd, p, kin):
+        y, v, _ = kin
+        gap = y - sd[0]
+        return ((gap >= p.backlash) & (v > 0)) | ((gap <= -p.backlash) & (v < 0))
+
+    def damper_rhs(self, t, sd, p, kin):
+        v = kin[1]
+        return jnp.stack([jnp.where(self._engaged(sd, p, kin), v, 0.0)])
+
+    def damper_force(self, t, sd, p, kin):
+        _, v, a = kin
+        c = alg.m1_coefficients(p)
+        xd = jnp.where(self._engaged(sd, p, kin), v, 0.0)
+        return alg.algebraic_force(xd, a, **c)
+
+    def valve_lifts(self, sd, p):
+        return ()
+
+
 DAMPER_MODELS = ("full", "compressible", "valve-flow", "algebraic", "constant-pressure",
-                 "equivalent-velocity")
+                 "equivalent-velocity", "backlash")
 
 
 def damper_model(name: str, separate_valves: bool = False):
     """The damper object for a model name (`DAMPER_MODELS`)."""
     if name in ("algebraic", "constant-pressure", "equivalent-velocity"):
         return AlgebraicDamper(law=name)
+    if name == "backlash":
+        return BacklashDamper()
     if name not in DAMPER_MODELS:
         raise ValueError(f"damper model {name!r} is invalid: allowed are "
-                         f"{', '.join(DAMPER_MODELS)} (backlash needs a play state the vehicle "
-                         "does not carry)")
+                         f"{', '.join(DAMPER_MODELS)}")
     from jaxdamper.solve import ode_model
 
     return ode_model(name, separate_valves=separate_valves)
