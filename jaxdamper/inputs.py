@@ -26,6 +26,34 @@ class Drive(eqx.Module):
         raise NotImplementedError
 
 
+# sin/cos as polynomials (fdlibm's kernels, Cody–Waite reduction by π/2): XLA's f64 cos and
+# sin cost ~27 ns an element on this machine's CPU, these ~2.5 (one fused loop of multiply-adds,
+# benchmarks/results/sweep_profile_after.md), within 2.3e-16 of NumPy's for |x| < 1e6
+# (tests/test_inputs_sincos.py); beyond, the reduction loses ~ε·|x|, the order of the
+# argument's own rounding.
+_PIO2_1, _PIO2_1T = 1.57079632673412561417e+00, 6.07710050650619224932e-11
+_SIN = (-1.66666666666666324348e-01, 8.33333333332248946124e-03, -1.98412698298579493134e-04,
+        2.75573137070700676789e-06, -2.50507602534068634195e-08, 1.58969099521155010221e-10)
+_COS = (4.16666666666666019037e-02, -1.38888888888741095749e-03, 2.48015872894767294178e-05,
+        -2.75573143513906633035e-07, 2.08757232129817482790e-09, -1.13596475577881948265e-11)
+
+
+def sincos(x):
+    """`(cos x, sin x)` for float64 `x` from polynomials (see the comment above)."""
+    k = jnp.round(x * (2.0 / np.pi))
+    r = (x - k * _PIO2_1) - k * _PIO2_1T  # |r| <= π/4
+    z = r * r
+    ps, pc = _SIN[-1], _COS[-1]
+    for a, b in zip(_SIN[-2::-1], _COS[-2::-1]):
+        ps, pc = ps * z + a, pc * z + b
+    sin_r = r + r * z * ps
+    cos_r = 1.0 - 0.5 * z + z * z * pc
+    q = jnp.mod(k, 4.0)  # quadrant
+    s = jnp.where(q == 0, sin_r, jnp.where(q == 1, cos_r, jnp.where(q == 2, -sin_r, -cos_r)))
+    c = jnp.where(q == 0, cos_r, jnp.where(q == 1, -sin_r, jnp.where(q == 2, -cos_r, sin_r)))
+    return c, s
+
+
 class Harmonic(Drive):
     """y(t) = Σₙ aₙ cos(nωt) + bₙ sin(nωt), n = 1…N.
 
@@ -41,9 +69,9 @@ class Harmonic(Drive):
         # gives them all by angle addition: cos((n+1)θ) = cos nθ·cos θ − sin nθ·sin θ,
         # sin((n+1)θ) = sin nθ·cos θ + cos nθ·sin θ. Agrees with direct evaluation to ~1e-15
         # relative (tests/test_metrics_exact.py); the transcendentals were ~97 % of the full model's
-        # right-hand side with 2N of them (benchmarks/results/sweep_profile_before.md).
-        th = self.omega * t
-        c1, s1 = jnp.cos(th), jnp.sin(th)
+        # right-hand side with 2N of them (benchmarks/results/sweep_profile_before.md). The
+        # pair itself comes from polynomials (`sincos`).
+        c1, s1 = sincos(self.omega * t)
         c, s = c1, s1
         y = ydot = yddot = jnp.zeros_like(c1 * self.a[0])
         for i in range(jnp.shape(self.a)[0]):

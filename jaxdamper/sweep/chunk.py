@@ -1,8 +1,11 @@
 """The jitted chunk kernel: chunk `i` of a sweep, solved by one vmapped, jitted call.
 
 `run_chunk(config, i)` solves the points `config.chunk_points(i)` with one vmapped, jitted call
-of `period_metrics` (compiled once per process and chunk shape/solver; every parameter is a
-traced argument). A chunk is an independent unit of work: a pure function of (config, chunk
+of `period_metrics` (compiled once per process and chunk shape/solver). The grid's parameters,
+the sensitivities' parameters and the tolerances are traced arguments; the sweep's fixed
+parameters (`[base]` over the reference set) are compiled in as constants, which XLA folds into
+the right-hand side: measured 2.1x less CPU per chunk than passing them traced
+(benchmarks/results/sweep.md), at the price of one compile per base set (one per sweep). A chunk is an independent unit of work: a pure function of (config, chunk
 index) whose values go to one region of the store (`jaxdamper.sweep.storage`).
 `jaxdamper.sweep.pool` runs the chunks in local worker processes, `jaxdamper.sweep.distributed`
 on a Dask cluster; both point JAX's persistent compilation cache at `default_cache_dir()`.
@@ -43,9 +46,27 @@ def enable_compile_cache(cache_dir: Optional[str]) -> None:
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.1)
 
 
+def _frozen(base) -> tuple:
+    """A hashable, exact image of a `Params` pytree (its structure and the bytes of its leaves),
+    so that the fixed parameters can key the kernel cache; `_thawed` inverts it."""
+    import jax
+
+    leaves, treedef = jax.tree_util.tree_flatten(base)
+    return treedef, tuple((np.asarray(x).dtype.str, np.asarray(x).shape, np.asarray(x).tobytes())
+                          for x in leaves)
+
+
+def _thawed(frozen):
+    import jax
+
+    treedef, leaves = frozen
+    return jax.tree_util.tree_unflatten(
+        treedef, [np.frombuffer(b, dtype=dt).reshape(shape)[()] for dt, shape, b in leaves])
+
+
 @functools.lru_cache(maxsize=None)
 def _kernel(model_name: str, separate: bool, input_spec: str, metrics: tuple, sens: tuple,
-            solver: str, periods: float, max_steps: int):
+            solver: str, periods: float, max_steps: int, frozen_base: Optional[tuple] = None):
     """One jitted, vmapped function per static setting; parameters and tolerances are traced
     arguments, so a worker compiles once per chunk shape and solver. The input is part of the
     static setting (its period fixes the measured period [t_s, t_end]). The metrics are taken
@@ -65,7 +86,12 @@ def _kernel(model_name: str, separate: bool, input_spec: str, metrics: tuple, se
     # forward-mode derivatives through the solve need diffrax's ForwardMode adjoint
     adjoint = diffrax.ForwardMode() if sens else None
 
+    const_base = None if frozen_base is None else _thawed(frozen_base)
+
     def point(base, grid_vals, rtol, atol):
+        if const_base is not None:
+            base = const_base  # compiled in (module docstring)
+
         def metrics_of(theta):
             vals = dict(grid_vals)
             vals.update(zip(sens, theta))
@@ -151,8 +177,9 @@ def run_chunk(config: SweepConfig, chunk_index: int) -> dict:
         # a rebound valve swept from the grid starts from the compression valve's values
         base = base.with_rebound_valve()
     fn = _kernel(config.model, separate, config.input, config.metrics, config.sensitivities,
-                 config.chunk_solver(chunk_index), config.periods, config.max_steps)
-    out = fn(base, cols, jnp.asarray(config.rtol), jnp.asarray(config.atol))
+                 config.chunk_solver(chunk_index), config.periods, config.max_steps,
+                 _frozen(base))
+    out = fn(None, cols, jnp.asarray(config.rtol), jnp.asarray(config.atol))
     res = {}
     for k in config.variables:
         v = np.asarray(out[k])[:n]
