@@ -160,6 +160,24 @@ def optimise_design(problem: DesignProblem, params: Optional[Params] = None, dri
     return res
 
 
+def factorial_neighbours(x, lower, upper, steps: Sequence[float]) -> np.ndarray:
+    """The neighbours of the point `x` (D positive values) that the optimum checks sweep: for
+    each relative step h in `steps`, every corner, edge and face point x·exp(±h or 0, …) of
+    the 3^D factorial in log space except x itself, clipped to [lower, upper]; sorted,
+    duplicates removed. **Returns:** `[M, D]`."""
+    import itertools
+
+    lx = np.log(np.asarray(x, dtype=float))
+    lo, hi = np.log(lower), np.log(upper)
+    pts = set()
+    for h in steps:
+        for offs in itertools.product((-h, 0.0, h), repeat=len(lx)):
+            if any(offs):
+                pts.add(tuple(np.clip(lx + np.array(offs), lo, hi)))
+    pts.discard(tuple(lx))
+    return np.exp(np.array(sorted(pts)))
+
+
 def check_design(problem: DesignProblem, result: dict, drive=None, *, model: str = "full",
                  options: Optional[SolveOptions] = None, steps: Sequence[float] = (0.01, 0.05),
                  tolerance: float = 1e-3, constraint_tol: float = 2e-3) -> dict:
@@ -170,23 +188,14 @@ def check_design(problem: DesignProblem, result: dict, drive=None, *, model: str
     `tolerance`, relative), `resim_energy` [J], `resim_force_max`, `resim_force_min` [N],
     `constraint_holds`, `no_better_neighbour`, `passed`.
     """
-    import itertools
-
     from jaxdamper.solve import simulate
 
     opts = options or SolveOptions()
     drive = drive if drive is not None else eq41()
     names = problem.names
     base = result["base"]
-    x = np.log([result["params"][n] for n in names])
-    lo, hi = np.log(problem.lower), np.log(problem.upper)
-    pts = set()
-    for h in steps:
-        for offs in itertools.product((-h, 0.0, h), repeat=len(names)):
-            if any(offs):
-                pts.add(tuple(np.clip(x + np.array(offs), lo, hi)))
-    pts.discard(tuple(x))
-    vals = np.exp(np.array(sorted(pts)))
+    vals = factorial_neighbours([result["params"][n] for n in names], problem.lower,
+                                problem.upper, steps)
     sw = batch_metrics(names, vals, base, drive, model=model, options=opts, chunk=len(vals))
     e_opt = result["energy"]
     feas = (sw["status"] == 0)

@@ -16,7 +16,6 @@ re-simulation with `simulate_vehicle` at tighter tolerances (the limits must hol
 from __future__ import annotations
 
 import dataclasses
-import itertools
 import math
 from typing import Mapping, Optional, Sequence
 
@@ -149,19 +148,13 @@ def check_vehicle_design(problem: VehicleDesignProblem, result: dict, *,
     """Verify an optimum (module doc). **Returns:** `sweep_points`, `sweep_feasible`,
     `sweep_better`, `sweep_best`, `resim` metrics, `constraint_holds`, `no_better_neighbour`,
     `passed`."""
+    from jaxdamper.design.optimize import factorial_neighbours
     from jaxdamper.vehicle.simulate import simulate_vehicle
     from jaxdamper.vehicle.sweep import build, vehicle_batch
 
     names = problem.names
-    x = np.log([result["params"][n] for n in names])
-    lo, hi = np.log(problem.lower), np.log(problem.upper)
-    pts = set()
-    for h in steps:
-        for offs in itertools.product((-h, 0.0, h), repeat=len(names)):
-            if any(offs):
-                pts.add(tuple(np.clip(x + np.array(offs), lo, hi)))
-    pts.discard(tuple(x))
-    vals = np.exp(np.array(sorted(pts)))
+    vals = factorial_neighbours([result["params"][n] for n in names], problem.lower,
+                                problem.upper, steps)
     sw = vehicle_batch({n: vals[:, i] for i, n in enumerate(names)}, dict(problem.base),
                        road=problem.road, damper_model=problem.damper_model,
                        t_end=problem.t_end, t_start=problem.t_start, rtol=problem.rtol,
