@@ -5,8 +5,9 @@ of `period_metrics` (compiled once per process and chunk shape/solver). The grid
 the sensitivities' parameters and the tolerances are traced arguments; the sweep's fixed
 parameters (`[base]` over the reference set) are compiled in as constants, which XLA folds into
 the right-hand side: measured 2.1x less CPU per chunk than passing them traced
-(benchmarks/results/sweep.md), at the price of one compile per base set (one per sweep). A chunk is an independent unit of work: a pure function of (config, chunk
-index) whose values go to one region of the store (`jaxdamper.sweep.storage`).
+(benchmarks/results/sweep.md), at the price of one compile per base set (one per sweep).
+A chunk is an independent unit of work: a pure function of (config, chunk index) whose
+values go to one region of the store (`jaxdamper.sweep.storage`).
 `jaxdamper.sweep.pool` runs the chunks in local worker processes, `jaxdamper.sweep.distributed`
 on a Dask cluster; both point JAX's persistent compilation cache at `default_cache_dir()`.
 """
