@@ -238,7 +238,7 @@ def part_chunk(res, args):
 
 
 def _config(nb=100, nd=100, **kw):
-    from jaxdamper.sweep.engine import SweepConfig, load_config
+    from jaxdamper.sweep.config import SweepConfig, load_config
 
     d = load_config(BETA_D).to_dict()
     d["grid"] = {"beta": {"logspace": [1e-10, 1e-8, nb]}, "d": {"linspace": [1e-4, 2.5e-3, nd]}}
@@ -253,7 +253,8 @@ def part_order(res, args):
     all beta values), both in one process."""
     from scipy.stats import spearmanr
 
-    from jaxdamper.sweep.engine import SweepConfig, run_chunk
+    from jaxdamper.sweep.chunk import run_chunk
+    from jaxdamper.sweep.config import SweepConfig
 
     c = _config(100, 100)
     # step counts of every point (one in-process run of the 10^4 grid would be the e2e part;
@@ -302,7 +303,8 @@ def part_order(res, args):
 def part_solver(res, args):
     """Tsit5 vs Kvaerno5 per bucket: the stiffest chunk (largest t_end/T), the costliest chunk
     (lowest beta) and a cheap chunk, 32 points each, at the sweep tolerance."""
-    from jaxdamper.sweep.engine import run_chunk, stiffness_ratio
+    from jaxdamper.sweep.chunk import run_chunk
+    from jaxdamper.sweep.cost import stiffness_ratio
 
     out = {}
     for rtol in (1e-5, 1e-6):
@@ -336,7 +338,7 @@ def part_perpoint(res, args):
     import jax
     import jax.numpy as jnp
 
-    from jaxdamper.sweep.engine import _kernel
+    from jaxdamper.sweep.chunk import _kernel
 
     c = _config(100, 100)
     rng = np.random.default_rng(1)
@@ -516,7 +518,7 @@ def part_stiff(res, args):
 
     import jaxdamper as jd
     from jaxdamper.metrics import period_metrics
-    from jaxdamper.sweep.engine import stiffness_ratio
+    from jaxdamper.sweep.cost import stiffness_ratio
 
     c = _config(100, 100)
     cols = c.flat_columns(np.arange(c.n_points))
@@ -630,7 +632,8 @@ def part_profile(res, args):
 
     import jaxdamper as jd
     from jaxdamper.solve import solve_ode
-    from jaxdamper.sweep.engine import load_config, run_chunk
+    from jaxdamper.sweep.chunk import run_chunk
+    from jaxdamper.sweep.config import load_config
 
     label = args.label
     out = dict(label=label, load_start=round(os.getloadavg()[0], 1),

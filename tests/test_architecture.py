@@ -36,10 +36,9 @@ LEVEL = {name: i for i, layer in enumerate(LAYERS) for name in layer}
 # ones (and never the package itself, whose `__init__` re-exports them all). The sweep: the
 # cost model → the config (orders its points by cost) → the chunk kernel → the zarr store → the
 # local pool (runs chunks, writes the store) → Dask (the same chunks; the pool's progress bar)
-# → the heatmaps; `engine` is a compatibility alias for code outside the package (no code;
-# nothing in jaxdamper imports it).
+# → the heatmaps.
 SUBLAYERS = {
-    "sweep": ["cost", "config", "chunk", "storage", "pool", "distributed", "plots", "engine"],
+    "sweep": ["cost", "config", "chunk", "storage", "pool", "distributed", "plots"],
 }
 
 
@@ -92,9 +91,6 @@ def test_modules_of_a_package_import_backwards_along_its_pipeline(package):
     rank = {name: i for i, name in enumerate(order)}
     bad = []
     for mod, target, line in _imports():
-        if target == f"jaxdamper.{package}.engine":
-            bad.append(f"{mod}:{line} imports the compatibility alias {target}")
-            continue
         src, dst = mod.split("."), target.split(".")
         if len(src) < 3 or src[1] != package or dst[1] != package:
             continue  # not between two modules of this package
