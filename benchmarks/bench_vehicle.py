@@ -197,6 +197,31 @@ def _rhs_cost(road, lanes=250, n_iter=4000, no_wk=False):
     return best / (n_iter * lanes) * 1e9
 
 
+def chunk_cpu(sizes):
+    """CPU seconds of the whole map computed in this one process, chunk by chunk, for each
+    chunk size (the compile excluded: one chunk is run first), and the mean ratio of the
+    slowest lane's steps to the median lane's in a chunk (lanes that wait for the slowest)."""
+    import dataclasses
+
+    from jaxdamper.sweep import load_config, run_chunk
+
+    cfg0 = load_config(MAP_TOML)
+    out = []
+    for cs in sizes:
+        cfg = dataclasses.replace(cfg0, chunk_size=int(cs))
+        run_chunk(cfg, cfg.n_chunks - 1)
+        tot, waste = 0.0, []
+        for i in range(cfg.n_chunks):
+            c0 = time.process_time()
+            r = run_chunk(cfg, i)
+            tot += time.process_time() - c0
+            waste.append(float(np.max(r["n_steps"]) / np.median(r["n_steps"])))
+        out.append(dict(chunk_size=int(cs), chunks=cfg.n_chunks, cpu_s=tot,
+                        slowest_over_median=float(np.mean(waste)), load=os.getloadavg()[0]))
+        print(out[-1], flush=True)
+    return out
+
+
 def profile():
     """Where the map's time goes (written to the report's profile section)."""
     import diffrax
@@ -407,6 +432,15 @@ def write_markdown(r, path):
             L.append(f"| {row['label']} | {row['lanes']} | {row['accepted_median']:.0f} / "
                      f"{row['rejected_median']:.0f} | {row['cpu_s']:.2f} | "
                      f"{row['us_per_lane_step']:.2f} |")
+        if "chunk_cpu" in pr:
+            L += ["", "The whole map in one process, chunk by chunk (compile excluded), by chunk "
+                  "size: a vmapped chunk runs until its slowest lane is done, so bigger chunks "
+                  "amortise per-op overhead but wait longer:", "",
+                  "| chunk size | chunks | CPU [s] | slowest / median lane steps | load |",
+                  "|---|---|---|---|---|"]
+            for c in pr["chunk_cpu"]:
+                L.append(f"| {c['chunk_size']} | {c['chunks']} | {c['cpu_s']:.1f} | "
+                         f"{c['slowest_over_median']:.3f} | {c['load']:.1f} |")
         rn = pr["rhs_ns"]
         base = rn["full right-hand side, road as now"]
         L += ["", "One right-hand-side call of the coupled model (full damper, 25 states), 250 "
@@ -432,10 +466,11 @@ def write_markdown(r, path):
               "same values bit for bit) and the right-hand side gets ~3x cheaper (rows 2 vs 3; "
               "road table above). A sum of sines would be dearer still: each sin/cos costs "
               "~50 ns per lane.",
-              "* **Chunks of 100 instead of 25**: per-op overhead amortises over the lanes "
-              "(µs per lane-step falls from 25 to 100 lanes; little more from 100 to 250, "
-              "while a bigger chunk waits longer for its slowest lane and balances worse over "
-              "two workers).",
+              "* **Chunks of 250 instead of 25**: per-op overhead amortises over the lanes "
+              "(µs per lane-step falls steeply from 25 to 100 lanes and a little more to 250; "
+              "over the whole map 250 beat 100 despite waiting longer for the slowest lane, "
+              "table above). The map's 4 chunks, costliest first, share out evenly over 2 "
+              "workers.",
               "* Not a lever: the Wk filter (its 8 states cost tens of ns per call), the "
               "saving (two saved times; the metrics are integrals carried by the solver) and "
               "the step-size controller (PI coefficients trade rejected for accepted steps: "
@@ -496,6 +531,8 @@ def main(argv=None):
     ap.add_argument("--skip-figures", action="store_true")
     ap.add_argument("--profile", action="store_true",
                     help="profile the map's kernel (chunk size, road, Wk filter, solver)")
+    ap.add_argument("--chunk-cpu", default="",
+                    help="comma-separated chunk sizes: CPU seconds of the whole map for each")
     ap.add_argument("--cpu", action="store_true",
                     help="also measure the CPU seconds of every chunk (a load-free estimate)")
     a = ap.parse_args(argv)
@@ -506,6 +543,9 @@ def main(argv=None):
                                load_before=os.getloadavg()))
     if a.profile:
         report["profile"] = profile()
+    if a.chunk_cpu:
+        report.setdefault("profile", {})["chunk_cpu"] = chunk_cpu(
+            [int(x) for x in a.chunk_cpu.split(",")])
     if not a.skip_map:
         walls, loads = [], []
         for _ in range(a.repeats):
