@@ -741,9 +741,91 @@ def write_profile_md(p):
         fh.write("\n".join(L) + "\n")
 
 
+# The speed changes of issue 9, one commit each, measured side by side on the same chunks.
+LEVERS = (
+    ("5d33ce7", "before (exact metrics in one solve, diffrax Tsit5, traced base parameters)"),
+    ("10b593e", "+ Tsit5 with its stage loop written out (`Tsit5Unrolled`)"),
+    ("e7dd1e8", "+ solve split at t_s (monitor only in the measured period), elementwise monitor"),
+    ("495df0a", "+ fixed parameters compiled in as constants, eq 41's sin/cos from polynomials"),
+)
+_LEVER_CHILD = r"""
+import sys, time, json
+import jaxdamper
+assert jaxdamper.__file__.startswith(sys.argv[2]), jaxdamper.__file__
+try:
+    from jaxdamper.sweep.chunk import run_chunk
+    from jaxdamper.sweep.config import load_config
+except ImportError:
+    from jaxdamper.sweep.engine import load_config, run_chunk
+c = load_config(sys.argv[1])
+chunks = [int(c.n_chunks * f) for f in (0.1, 0.5, 0.9)]
+t0 = time.process_time(); run_chunk(c, chunks[0]); first = time.process_time() - t0
+cpu, steps = 0.0, 0
+for ci in chunks:
+    best = None
+    for _ in range(2):
+        t0 = time.process_time(); r = run_chunk(c, ci); dt = time.process_time() - t0
+        best = dt if best is None else min(best, dt)
+    cpu += best; steps += int(r["n_steps"].sum())
+print(json.dumps(dict(first_call_cpu=first, chunks_cpu=cpu, steps=steps, chunks=chunks)))
+"""
+
+
+def part_levers(res, args):
+    """Which change bought what: for each commit of `LEVERS`, a fresh process (code from a
+    `git archive` of that commit, compilation cache off) runs three BD-10k chunks (10 %, 50 %,
+    90 % of the cost order): CPU time of its first call (trace + compile + one chunk) and the
+    best of two calls per chunk after that. Rounds alternate the commits (`--repeat`)."""
+    tmp = tempfile.mkdtemp(prefix="levers_")
+    trees = {}
+    for commit, _ in LEVERS:
+        d = os.path.join(tmp, commit)
+        os.makedirs(d)
+        arch = subprocess.run(["git", "-C", ROOT, "archive", commit, "jaxdamper"],
+                              check=True, capture_output=True).stdout
+        subprocess.run(["tar", "-x", "-C", d], input=arch, check=True)
+        trees[commit] = d
+    runs = {c: [] for c, _ in LEVERS}
+    for rnd in range(max(args.repeat, 2)):
+        for commit, _ in LEVERS:
+            env = dict(os.environ, PYTHONPATH=trees[commit], JAXDAMPER_JAX_CACHE="")
+            # cwd = the tree: `python -c` puts the working directory first on sys.path
+            out = subprocess.run([sys.executable, "-c", _LEVER_CHILD, BETA_D, trees[commit]],
+                                 env=env,
+                                 cwd=trees[commit], check=True, capture_output=True,
+                                 text=True).stdout
+            r = json.loads(out.strip().splitlines()[-1])
+            runs[commit].append(r)
+            print(f"levers round {rnd} {commit}: {r}", flush=True)
+    shutil.rmtree(tmp, ignore_errors=True)
+    res["levers"] = dict(load=round(os.getloadavg()[0], 1), runs=runs)
+
+
+def _levers_md(lv):
+    L = ["## Which change bought what (issue 9)", "",
+         "Three BD-10k chunks (10 %, 50 %, 90 % of the cost order, 128 points each), each commit "
+         "in a fresh process from a `git archive` of it, compilation cache off, rounds "
+         f"alternating (`--parts levers`; load average {lv['load']} at the end). CPU seconds of "
+         "the process (`time.process_time`): the shared machine's load moves wall times more "
+         "than CPU times. Medians over the rounds.", "",
+         "| commit | change | chunks CPU [s] | vs previous | vs before | first call CPU [s] "
+         "(trace + compile + chunk) | accepted steps |", "|---|---|---:|---:|---:|---:|---:|"]
+    prev = first = None
+    for commit, what in LEVERS:
+        rs = lv["runs"][commit]
+        cpu = float(np.median([r["chunks_cpu"] for r in rs]))
+        fc = float(np.median([r["first_call_cpu"] for r in rs]))
+        first = cpu if first is None else first
+        vs_prev = "–" if prev is None else f"{prev / cpu:.2f}x"
+        L.append(f"| `{commit}` | {what} | {cpu:.2f} | {vs_prev} | {first / cpu:.2f}x | "
+                 f"{fc:.1f} | {rs[0]['steps']:,} |")
+        prev = cpu
+    return L + [""]
+
+
 PARTS = dict(e2e=part_e2e, perpoint=part_perpoint, overhead=part_overhead, order=part_order,
              solver=part_solver, chunk=part_chunk, mem=part_mem, profile=part_profile,
-             stiff=part_stiff)
+             stiff=part_stiff, levers=part_levers)
 
 
 # ---- report -----------------------------------------------------------------------------------
@@ -819,6 +901,8 @@ def write_md(res):
             L.append(f"| {int(k):,} | {r['wall']:.1f} | {int(k) / r['wall']:.0f} | {cpu} | "
                      f"{r['steps_total']:,} | {r['peak_rss_mb']:.0f} | {r['failures']} |")
         L.append("")
+    if res.get("levers"):
+        L += _levers_md(res["levers"])
     pp = res.get("perpoint")
     if pp and e2e and "10000" in e2e:
         sweep_pp = e2e["10000"]["wall"] / 10000

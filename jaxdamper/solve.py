@@ -66,6 +66,22 @@ def default_solver(stiff: bool = False) -> diffrax.AbstractSolver:
     return diffrax.Kvaerno5() if stiff else Tsit5Unrolled()
 
 
+def solver_for_adjoint(solver, adjoint):
+    """The solver and adjoint a solve uses. `Tsit5Unrolled` serves the primal solve and
+    forward mode (`diffrax.ForwardMode`; also the default adjoint, which makes `jax.grad`
+    through it fail loudly instead of silently). Reverse mode (`RecursiveCheckpointAdjoint`)
+    recomputes steps from checkpoints and needs them to reproduce the forward pass bit for bit;
+    the unrolled stages, fused differently by XLA in the two passes, did not (a 7e-4 error in
+    dW/dβ at the reference set, tests/test_gradients.py), so reverse mode gets diffrax's own
+    Tsit5 (the same method)."""
+    if isinstance(solver, Tsit5Unrolled):
+        if adjoint is None:
+            return solver, diffrax.ForwardMode()
+        if isinstance(adjoint, diffrax.RecursiveCheckpointAdjoint):
+            return diffrax.Tsit5(), adjoint
+    return solver, adjoint if adjoint is not None else diffrax.RecursiveCheckpointAdjoint()
+
+
 def solve_ode(model, args, ts, solver, rtol, atol, max_steps: int = DEFAULT_MAX_STEPS,
               adjoint: Optional[diffrax.AbstractAdjoint] = None, t0=None, y0=None):
     """Integrate `model` with `args` from `t0` (default `ts[0]`) and save at `ts`, starting
@@ -98,7 +114,7 @@ def _solve_ode(model, args, ts, solver, rtol, atol, max_steps: int = DEFAULT_MAX
     """
     solver = SeatedSolver(solver, seats=model.seats) if model.seats else solver
     controller = diffrax.PIDController(rtol=rtol, atol=atol)
-    adjoint = adjoint if adjoint is not None else diffrax.RecursiveCheckpointAdjoint()
+    solver, adjoint = solver_for_adjoint(solver, adjoint)
     sol = diffrax.diffeqsolve(
         diffrax.ODETerm(model.rhs), solver, t0=ts[0] if t0 is None else t0, t1=ts[-1], dt0=None,
         y0=model.initial_state(args) if y0 is None else y0, args=args,
@@ -138,7 +154,7 @@ def solve_period(model, args, t_s, t_end, solver, rtol, atol,
 def _solve_period(model, args, t_s, t_end, solver, rtol, atol, max_steps, adjoint,
                   samples, transient: bool = True):
     controller = diffrax.PIDController(rtol=rtol, atol=atol)
-    adjoint = adjoint if adjoint is not None else diffrax.RecursiveCheckpointAdjoint()
+    solver, adjoint = solver_for_adjoint(solver, adjoint)
     term = diffrax.ODETerm(model.rhs)
     y0 = model.initial_state(args)
     n_steps = n_rejected = 0

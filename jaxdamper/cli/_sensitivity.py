@@ -62,7 +62,8 @@ def _check_plot(path):
 def _solver(name):
     from jaxdamper.solve import solver_by_name
 
-    return solver_by_name(name)
+    # tsit5: the library's default for sensitivities (diffrax's Tsit5, both modes)
+    return None if name == "tsit5" else solver_by_name(name)
 
 
 def run(args) -> int:

@@ -60,7 +60,6 @@ from jaxdamper.batch import (  # noqa: F401  (re-exported)
 from jaxdamper.inputs import eq41
 from jaxdamper.metrics import METRICS, UNITS
 from jaxdamper.params import PARAM_FIELDS, REBOUND_FIELDS, Params
-from jaxdamper.solve import default_solver
 
 SMOOTH_METRICS = ("energy", "force_max", "force_min", "valve_travel_max")
 PIECEWISE_CONSTANT_METRICS = ("valve_open_fraction", "valve_openings")
@@ -96,8 +95,10 @@ def effective_value(p: Params, name: str) -> float:
 
 
 def _tangent_solver(opts):
-    # ForwardMode needs a Runge–Kutta stage scan it can jvp through.
-    s = opts.solver if opts.solver is not None else default_solver()
+    # ForwardMode needs a Runge–Kutta stage scan it can jvp through. Both modes default to
+    # diffrax's own Tsit5: reverse mode needs it (`solve.solver_for_adjoint`), and forward and
+    # reverse then take the same steps and agree to rounding.
+    s = opts.solver if opts.solver is not None else diffrax.Tsit5()
     if getattr(s, "scan_kind", "lax") is None:
         s = eqx.tree_at(lambda x: x.scan_kind, s, "lax", is_leaf=lambda x: x is None)
     return dataclasses.replace(opts, solver=s)
