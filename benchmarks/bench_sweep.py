@@ -747,6 +747,7 @@ LEVERS = (
     ("10b593e", "+ Tsit5 with its stage loop written out (`Tsit5Unrolled`)"),
     ("e7dd1e8", "+ solve split at t_s (monitor only in the measured period), elementwise monitor"),
     ("495df0a", "+ fixed parameters compiled in as constants, eq 41's sin/cos from polynomials"),
+    ("832f4b4", "+ ForwardMode as the primal adjoint (a plain while loop, no checkpointing)"),
 )
 _LEVER_CHILD = r"""
 import sys, time, json
