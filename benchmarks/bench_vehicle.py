@@ -414,6 +414,12 @@ def write_markdown(r, path):
                  f"{m['workers']} otherwise idle cores that is ≈ {m['idle_estimate_s']:.0f} s "
                  "of wall time (CPU seconds / cores, ignoring process start and the tail).",
                  ""] if "cpu_s_total" in m else []),
+              "Before this work (the same map measured with chunks of 25, diffrax's Tsit5 and "
+              "the road gathered with bounds handling; this file's history, commit 7691f39): "
+              "165–286 s wall at load 4–11 and 263 CPU-s in the chunks. The CPU time is the "
+              "load-robust comparison: the work fell 4.3x (`Profile` below says where); the "
+              "remaining wall time over the CPU estimate is the other jobs' share of the "
+              "cores.", "",
               f"Wk-weighted RMS body acceleration over the map: {m['wk_range'][0]:.3f} … "
               f"{m['wk_range'][1]:.3f} m/s². Picture: docs/figures/vehicle_map.png.", ""]
     if "profile" in r:
@@ -453,7 +459,7 @@ def write_markdown(r, path):
               "drop-in for `diffrax.Tsit5`, now `default_solver()`): diffrax runs the seven "
               "stages in an inner loop and forms each stage's argument as a small dot product "
               "with a dynamically indexed tableau row; written out as straight-line sums the "
-              "step costs a third to a half of diffrax's (rows 1 vs 2). Same method: "
+              "step is 2–5x cheaper than diffrax's (rows 1 vs 2, most at few lanes). Same method: "
               f"on the map's 7 s over 25 points the median accepted steps are "
               f"{pr['steps_7s'][0]:.0f} (diffrax) vs {pr['steps_7s'][1]:.0f} (unrolled) and "
               f"the Wk RMS changes by at most {pr['wk_rel_change_max']:.1e} (relative; the "
@@ -463,15 +469,19 @@ def write_markdown(r, path):
               "floor(x/dx), no searchsorted), but XLA's default gather clamps/fills out-of-range "
               "indices, and four such gathers cost more than the rest of the right-hand side. "
               "The index is clipped already, so `mode=\"promise_in_bounds\"` is exact (the "
-              "same values bit for bit) and the right-hand side gets ~3x cheaper (rows 2 vs 3; "
-              "road table above). A sum of sines would be dearer still: each sin/cos costs "
+              "same values bit for bit) and the right-hand side gets 2.3x cheaper here (road "
+              "table above; 139 → 47 ns in an earlier profile; rows 2 vs 3 of the solve). "
+              "A sum of sines would be dearer still: each sin/cos costs "
               "~50 ns per lane.",
-              "* **Chunks of 250 instead of 25**: per-op overhead amortises over the lanes "
-              "(µs per lane-step falls steeply from 25 to 100 lanes and a little more to 250; "
-              "over the whole map 250 beat 100 despite waiting longer for the slowest lane, "
-              "table above). The map's 4 chunks, costliest first, share out evenly over 2 "
-              "workers.",
-              "* Not a lever: the Wk filter (its 8 states cost tens of ns per call), the "
+              "* **Chunks of 100 instead of 25**: per-op overhead amortises over the lanes "
+              "(µs per lane-step falls steeply from 25 to 100 lanes, little if at all from 100 "
+              "to 250). Over the whole map 100 and 250 cost the same CPU within the noise of "
+              "the shared cores (two measurements: 40.7 and 50.9 CPU-s at 100, 43.9 and 43.9 "
+              "at 250), a chunk of 250 waits longer for its slowest lane (table above), and "
+              "the map's 4 chunks of 250 balance badly over 2 workers when other jobs take "
+              "turns on the cores (82 s wall at load 5–8 against 60–66 s for chunks of 100 at "
+              "load 4–9), so the map keeps 100.",
+              "* Not a lever: the Wk filter (its 8 states cost a few ns per call), the "
               "saving (two saved times; the metrics are integrals carried by the solver) and "
               "the step-size controller (PI coefficients trade rejected for accepted steps: "
               "total attempts within ±6 %). The solve is stability-limited, not "
