@@ -63,6 +63,9 @@ def main():
           "## Chatter points against rtol", "",
           "Vmapped batch of the six chatter points, atol = rtol/100. Cells: openings (largest "
           "force-extreme error, energy error).", "",
+          "A failed cell: the seat's landing location by step rejection stalls (max_steps "
+          "reached, hundreds of thousands of rejected steps) at rtol 1e-8 / atol 1e-10 on that "
+          "trajectory; docs/metrics.md.", "",
           "| rtol | " + " | ".join(CHATTER) + " |", "|---|" + "---:|" * len(CHATTER),
           "| reference (rtol 1e-10) | " + " | ".join(f"{refs[n]['valve_openings']:.0f}"
                                                     for n in CHATTER) + " |"]
@@ -71,6 +74,10 @@ def main():
         cells = []
         for i, n in enumerate(CHATTER):
             gi = {k: float(v[i]) for k, v in g.items()}
+            if gi["status"] != 0:  # diffrax's code 1: max_steps reached (400 000)
+                cells.append(f"solver failed (code {gi['status']:.0f}, "
+                             f"{gi['n_steps']:.0f} accepted steps)")
+                continue
             fe = max(abs(err(gi, refs[n], "force_max")), abs(err(gi, refs[n], "force_min")))
             cells.append(f"{gi['valve_openings']:.0f} ({100 * fe:.2f} %, "
                          f"{abs(err(gi, refs[n], 'energy')):.0e})")
