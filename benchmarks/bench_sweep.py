@@ -832,46 +832,36 @@ PARTS = dict(e2e=part_e2e, perpoint=part_perpoint, overhead=part_overhead, order
 # ---- report -----------------------------------------------------------------------------------
 NOTES = """## Issue 9: metrics from the integration, and where BD-10k's time goes
 
-The metrics are now taken inside the solve (`PeriodMonitor`, docs/metrics.md); nothing but the
-end state is saved. Profiles: `sweep_profile_before.md` (the code before issue 9, run from a
-`git archive` of it) and `sweep_profile_after.md`. All numbers below were measured while other
-agents loaded the 2 cores (load average 5-12 throughout): wall times are 2-3x what an idle
-machine gives (the issue's 80-85 s before is this table's 165-216 s).
+The metrics are taken inside the solve (`PeriodMonitor`, docs/metrics.md); nothing but end
+states is saved. Profiles: `sweep_profile_before.md` (the code before issue 9) and
+`sweep_profile_after.md`. The end-to-end row above and the per-point table are the shipped code;
+"Which change bought what" measures each change as its own commit, side by side.
 
-**End to end, old and new alternating** (fresh `jaxdamper sweep sweeps/beta_d.toml` processes,
-same grid, 58.5 M accepted point-steps either way):
+Where the time went, found with `jax.profiler` traces of one 128-point chunk (XLA CPU thunks per
+solver step, the scripts' method is `--parts profile`):
 
-| run | code | wall [s] | CPU, all processes [s] | load at start |
-|---|---|---:|---:|---:|
-| 1 | new, cold compilation cache | 204.1 | 161 | 5.6 |
-| 2 | old | 215.7 | 168 | 8.8 |
-| 3 | new, warm cache | 190.0 | 166 | 6.2 |
-| 4-10 | earlier series, old / new with `step_ts` (since removed) | 171, 208, 165 / \
-176 (cold), 170, 188, 177 | 159-160 / 156-170 | 10-12 |
+1. **diffrax's Runge–Kutta stage loop.** Tsit5's six stages per step ran as an inner loop with
+   ~14 small XLA kernels per stage (dynamic slices of the `[7, n]` stage buffer, dot products
+   with a tableau row, copies): more time than the right-hand side itself. `Tsit5Unrolled`
+   (jaxdamper/models/tsit5.py) is the same method with the stages written out: XLA fuses each
+   stage into one kernel.
+2. **The monitor in the transient.** The monitor ran over both periods although only the last
+   is measured, with masks for the step that straddles t_s and an interpolated W(t_s). The
+   solve is now split at t_s (monitor only after it, W(t_s) is a state), and the monitor and
+   the seat projection are elementwise (no stack, scatter or reductions), so they fuse.
+3. **Traced fixed parameters.** The sweep kernel passed the `[base]` parameters as traced
+   arguments; compiled in as constants, XLA folds them into the right-hand side (2.1x less
+   CPU on the same chunk, measured alone).
+4. **libm sin/cos.** XLA's float64 cos+sin cost 27 ns an element, a polynomial pair 2.5 ns
+   (within 3e-16): eq 41's one sin/cos pair per right-hand side (`inputs.sincos`).
+5. **The checkpointed loop.** `RecursiveCheckpointAdjoint` wraps even a primal solve in its
+   checkpointing while loop; solves with `Tsit5Unrolled` default to `ForwardMode`, a plain
+   while loop. (Reverse mode keeps diffrax's own Tsit5: its recomputation from checkpoints
+   must reproduce the forward pass bit for bit, `solve.solver_for_adjoint`.)
 
-Last series (final monitor except the Hermite W(t_s), warm cache, load 3-10): new 224, 170 s;
-old 175, 139 s. Medians over all runs: old 173 s (6 runs), new 183 s (8 runs): **no
-end-to-end gain, if anything a loss, and the ≤ 40 s target is not met** under this load.
-
-**Chunk by chunk, old and new in one process** (the old package imported under another name,
-chunks run alternately, min of 2; `/tmp`-scripts in the PR description): costliest chunk (low
-beta, chatter) 1.39x, a mid-cost chunk 2.10x faster with the monitor before its last two
-changes (W(t_s) from an interpolant, the armed-opening threshold); with them 0.92x / 1.04x,
-and with the Hermite W(t_s) (shipped) 1.15x / 0.81x (noise ±30 %). What bought what, measured
-on those chunks with the monitor switched off or reduced in the same way (ratios old/new):
-
-* eq 41 by angle addition: the RHS costs 30 ns per point instead of 150 ns (profile), i.e.
-  0.18 instead of 0.90 µs of each 6-RHS Tsit5 step; with the monitor switched off the
-  chatter chunk runs 1.85x faster than the old code;
-* the metrics monitor costs back ~0.3-0.5 µs per step (one interior interpolant sample, two
-  force evaluations, the lift bookkeeping); stepping exactly to t_s (`step_ts`) was measured to
-  cost ~2x on chatter chunks (half their steps are rejected landings) and was removed;
-* dropping the 201-sample save grid: 2.34 vs 2.31 µs per point-step (profile): nothing;
-* the persistent compilation cache for the local workers: compile is 6.1 s per worker
-  (profile); cold 204 s vs warm 190 s above;
-* steps are unchanged (58 483 973 vs 58 471 198 accepted point-steps); in chatter half the
-  iterations are rejected landings (β = 1e-10: 16k rejected for 18k accepted), the per-step
-  machinery of diffrax under vmap is what remains.
+Steps are unchanged by all of this (58.5 M accepted point-steps before and after): the gain is
+cost per step. Stiff solvers never win here (table above); `solver = "auto"` keeps Tsit5 on
+BD-10k's grid.
 
 ## Findings kept from issue 3
 
