@@ -736,6 +736,11 @@ def write_profile_md(p):
           "| saved | solve [s] | µs per point-step |", "|---|---:|---:|"]
     for k, v in p["save"].items():
         L.append(f"| {k} | {v['s']:.2f} | {v['us_per_point_step']:.2f} |")
+    L += ["", "The chunk row is the shipped kernel. The right-hand-side and saving rows are "
+          "standalone loops kept from the first profile for comparison (diffrax's Tsit5, the "
+          "input variants of `_drive_variants`), not the shipped path. What the XLA kernel "
+          "traces of the chunk showed, and what each change bought, measured commit by "
+          "commit: `sweep.md` (\"Issue 9\", \"Which change bought what\")."]
     L.append("")
     with open(path, "w") as fh:
         fh.write("\n".join(L) + "\n")
