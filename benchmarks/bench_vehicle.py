@@ -386,6 +386,12 @@ def write_markdown(r, path):
     if "map" in r:
         m = r["map"]
         met = m["median_s"] <= 60.0
+        earlier = ""
+        if m.get("earlier_runs"):
+            earlier = ("Earlier runs of the same config (kept from previous reports, "
+                       "`earlier_runs`): " + "; ".join(
+                           f"{w:.1f} s at load {a:.1f}/{b:.1f}" for e in m["earlier_runs"]
+                           for w, (a, b) in zip(e["wall_s"], e["loads"])) + ".")
         loads = m.get("loads") or []
         L += ["## 1000-point comfort map (sweeps/quarter_car_map.toml)", "",
               f"**Target ≤ 60 s on the 2-core machine: {'met' if met else 'not met'}** "
@@ -417,9 +423,11 @@ def write_markdown(r, path):
               "Before this work (the same map measured with chunks of 25, diffrax's Tsit5 and "
               "the road gathered with bounds handling; this file's history, commit 7691f39): "
               "165–286 s wall at load 4–11 and 263 CPU-s in the chunks. The CPU time is the "
-              "load-robust comparison: the work fell 4.3x (`Profile` below says where); the "
-              "remaining wall time over the CPU estimate is the other jobs' share of the "
-              "cores.", "",
+              "load-robust comparison: the work fell "
+              + (f"{263.2 / m['cpu_s_total']:.1f}x" if "cpu_s_total" in m else "")
+              + " (`Profile` below says where); the remaining wall time over the CPU estimate "
+              "is the other jobs' share of the cores.", "",
+              *([earlier, ""] if earlier else []),
               f"Wk-weighted RMS body acceleration over the map: {m['wk_range'][0]:.3f} … "
               f"{m['wk_range'][1]:.3f} m/s². Picture: docs/figures/vehicle_map.png.", ""]
     if "profile" in r:
@@ -575,6 +583,15 @@ def main(argv=None):
                              wk_range=[float(np.nanmin(flat["rms_body_acc_wk"])),
                                        float(np.nanmax(flat["rms_body_acc_wk"]))],
                              lift_off_points=int(np.nansum(flat["tyre_lift_off"])))
+        try:   # earlier runs of the same config and chunking, kept for the record
+            with open(os.path.join(HERE, "results", "vehicle.json")) as fh:
+                old_map = json.load(fh).get("map", {})
+            if old_map.get("chunk_size") == cfg.chunk_size and "loads" in old_map:
+                report["map"]["earlier_runs"] = (
+                    [dict(wall_s=old_map["wall_s"], loads=old_map["loads"])]
+                    + old_map.get("earlier_runs", []))[:3]
+        except (OSError, ValueError):
+            pass
         map_figure(cfg, flat, os.path.join(FIG, "vehicle_map.png"))
         if a.cpu:
             cpu = cpu_seconds(a.workers)
