@@ -112,9 +112,9 @@ def _solve_ode(model, args, ts, solver, rtol, atol, max_steps: int = DEFAULT_MAX
     has `n_steps` (accepted), `n_rejected` and `result` (0 = success, else diffrax's code).
     Never raises on solver failure (`throw=False`): check `stats["result"]`.
     """
+    solver, adjoint = solver_for_adjoint(solver, adjoint)
     solver = SeatedSolver(solver, seats=model.seats) if model.seats else solver
     controller = diffrax.PIDController(rtol=rtol, atol=atol)
-    solver, adjoint = solver_for_adjoint(solver, adjoint)
     sol = diffrax.diffeqsolve(
         diffrax.ODETerm(model.rhs), solver, t0=ts[0] if t0 is None else t0, t1=ts[-1], dt0=None,
         y0=model.initial_state(args) if y0 is None else y0, args=args,

@@ -252,6 +252,21 @@ def run_sweep(config: SweepConfig, out: str, resume: bool = False, progress: boo
                 complete=complete, out=out)
 
 
+class _env_default:
+    """Set an environment variable, unless it is set, for the duration of a `with` block."""
+
+    def __init__(self, name: str, value: str):
+        self.name, self.value, self.set = name, value, False
+
+    def __enter__(self):
+        if self.name not in os.environ:
+            os.environ[self.name], self.set = self.value, True
+
+    def __exit__(self, *exc):
+        if self.set:
+            os.environ.pop(self.name, None)
+
+
 def _compute(config: SweepConfig, todo: Sequence[int], jobs: int):
     """Yield (chunk_index, values) as chunks finish; at most 2·jobs chunks in flight.
 
@@ -271,7 +286,9 @@ def _compute(config: SweepConfig, todo: Sequence[int], jobs: int):
     pending = {}
     try:
         it = iter(todo)
-        with _SigintIgnored():  # the first `jobs` submissions spawn the workers
+        # the first `jobs` submissions spawn the workers; they inherit EQX_ON_ERROR=nan (unless
+        # set), which makes the kernel cacheable on disk (`jaxdamper.sweep.distributed`)
+        with _SigintIgnored(), _env_default("EQX_ON_ERROR", "nan"):
             for i in it:
                 pending[pool.submit(_worker_run, cdict, i)] = i
                 guard.register(pool)

@@ -18,7 +18,7 @@ import jax
 import jax.numpy as jnp
 
 from jaxdamper.models.seat import SeatedSolver
-from jaxdamper.solve import DEFAULT_MAX_STEPS, _result_code, as_traced
+from jaxdamper.solve import DEFAULT_MAX_STEPS, _result_code, as_traced, solver_for_adjoint
 
 __all__ = ["DEFAULT_DTMAX", "solve_vehicle"]
 
@@ -40,9 +40,9 @@ def solve_vehicle(model, args, ts, solver, rtol, atol, max_steps: int = DEFAULT_
 
 @eqx.filter_jit
 def _solve(model, args, ts, solver, rtol, atol, max_steps, adjoint, t0, dtmax):
+    solver, adjoint = solver_for_adjoint(solver, adjoint)
     solver = SeatedSolver(solver, seats=model.seats) if model.seats else solver
     controller = diffrax.PIDController(rtol=rtol, atol=atol, dtmax=dtmax)
-    adjoint = adjoint if adjoint is not None else diffrax.RecursiveCheckpointAdjoint()
     t_start = ts[0] if t0 is None else t0
     sol = diffrax.diffeqsolve(
         diffrax.ODETerm(model.rhs), solver, t0=t_start, t1=ts[-1],
