@@ -83,16 +83,20 @@ def solver_for_adjoint(solver, adjoint):
 
 
 def solve_ode(model, args, ts, solver, rtol, atol, max_steps: int = DEFAULT_MAX_STEPS,
-              adjoint: Optional[diffrax.AbstractAdjoint] = None, t0=None, y0=None):
+              adjoint: Optional[diffrax.AbstractAdjoint] = None, t0=None, y0=None,
+              dtmax=None):
     """Integrate `model` with `args` from `t0` (default `ts[0]`) and save at `ts`, starting
-    from the state `y0` (default: the model's initial state, at rest).
+    from the state `y0` (default: the model's initial state, at rest). `dtmax`: a largest step
+    (None: unbounded), e.g. so that a vehicle at rest cannot step over a bump
+    (`jaxdamper.vehicle.solve`).
 
     Python numbers inside `args` (a `Params` built from floats) are turned into float64
     arrays first: `eqx.filter_jit` would treat them as static and recompile for every new
     parameter value. See `_solve_ode` for the returned values.
     """
     args = as_traced(args)
-    return _solve_ode(model, args, ts, solver, rtol, atol, max_steps, adjoint, t0, y0)
+    dtmax = None if dtmax is None else jnp.asarray(dtmax, dtype=jnp.float64)
+    return _solve_ode(model, args, ts, solver, rtol, atol, max_steps, adjoint, t0, y0, dtmax)
 
 
 def as_traced(tree):
@@ -104,7 +108,8 @@ def as_traced(tree):
 
 @eqx.filter_jit
 def _solve_ode(model, args, ts, solver, rtol, atol, max_steps: int = DEFAULT_MAX_STEPS,
-               adjoint: Optional[diffrax.AbstractAdjoint] = None, t0=None, y0=None):
+               adjoint: Optional[diffrax.AbstractAdjoint] = None, t0=None, y0=None,
+               dtmax=None):
     """Integrate `model` with `args` from `t0` (default `ts[0]`) and state `y0` (default the
     model's initial state) and save at `ts` (shape `[n]`, increasing, within [t0, ts[-1]]).
 
@@ -114,9 +119,10 @@ def _solve_ode(model, args, ts, solver, rtol, atol, max_steps: int = DEFAULT_MAX
     """
     solver, adjoint = solver_for_adjoint(solver, adjoint)
     solver = SeatedSolver(solver, seats=model.seats) if model.seats else solver
-    controller = diffrax.PIDController(rtol=rtol, atol=atol)
+    controller = diffrax.PIDController(rtol=rtol, atol=atol, dtmax=dtmax)
     sol = diffrax.diffeqsolve(
-        diffrax.ODETerm(model.rhs), solver, t0=ts[0] if t0 is None else t0, t1=ts[-1], dt0=None,
+        diffrax.ODETerm(model.rhs), solver, t0=ts[0] if t0 is None else t0, t1=ts[-1],
+        dt0=None if dtmax is None else jnp.minimum(dtmax, 1e-4),
         y0=model.initial_state(args) if y0 is None else y0, args=args,
         saveat=diffrax.SaveAt(ts=ts),
         stepsize_controller=controller, max_steps=max_steps, throw=False, adjoint=adjoint,

@@ -171,6 +171,9 @@ def sobol_from_config(path: str, base: Optional[Params] = None) -> dict:
     s = cfg.get("sobol")
     if not isinstance(s, dict):
         raise ValueError(f"{path}: missing [sobol] table")
+    if not isinstance(s.get("model", "full"), str):
+        raise ValueError(f"{path}: model={s['model']!r} in [sobol] is invalid: must be a model "
+                         "name such as full or quarter-car")
     if s.get("model") in EXTRA_MODELS:
         return EXTRA_MODELS[s["model"]](path, cfg, base)
     reject_unknown(path, s, sorted(_CONFIG_KEYS), "key", " in [sobol]")

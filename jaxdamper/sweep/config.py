@@ -147,8 +147,12 @@ class SweepConfig:
 
         if not isinstance(d, Mapping):
             raise _err("sweep config must be a TOML table")
-        if d.get("model") in EXTRA_MODELS:
-            return EXTRA_MODELS[d["model"]][0](d)
+        model = d.get("model", "full")
+        if not isinstance(model, str):
+            raise _err(f"model={model!r} is invalid: must be one of "
+                       f"{', '.join(SWEEP_MODELS + tuple(EXTRA_MODELS))}")
+        if model in EXTRA_MODELS:
+            return EXTRA_MODELS[model][0](d)
         unknown = [k for k in d if k not in CONFIG_KEYS]
         if unknown:
             raise _err(f"unknown sweep key {unknown[0]!r}: allowed keys are "
