@@ -66,7 +66,10 @@ def run_cli_sweep(config_text: str, extra=(), tag="run") -> dict:
                os.path.join(tmp, "o.zarr"), "--json", "--no-progress", *extra]
         ru0 = resource.getrusage(resource.RUSAGE_CHILDREN)
         t0 = time.perf_counter()
-        proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        # a cold persistent compilation cache: the wall time includes every compile
+        env = dict(os.environ, JAXDAMPER_JAX_CACHE=os.path.join(tmp, "jax_cache"))
+        proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                                env=env)
         ps = psutil.Process(proc.pid)
         peak = [0]
 
@@ -201,8 +204,18 @@ def part_e2e(res, args):
     sizes = ((10, 10), (32, 32), (100, 100)) if not args.only_10k else ((100, 100),)
     out = res.get("e2e", {}) if args.only_10k else out
     for nb, nd in sizes:
-        r = run_cli_sweep(beta_d_text(nb, nd), tag=f"e2e{nb * nd}")
+        runs = []
+        for rep in range(args.repeat if nb * nd == 10_000 else 1):
+            load = round(os.getloadavg()[0], 1)
+            runs.append(run_cli_sweep(beta_d_text(nb, nd), tag=f"e2e{nb * nd}"))
+            runs[-1]["load_start"] = load
+            print(f"e2e {nb * nd} run {rep}: {runs[-1]['wall']:.1f} s (load {load})", flush=True)
+        r = sorted(runs, key=lambda x: x["wall"])[len(runs) // 2]  # the median run
+        r["walls"] = [round(x["wall"], 1) for x in runs]
+        r["loads"] = [x["load_start"] for x in runs]
         steps = r.pop("_steps")
+        for x in runs:
+            x.pop("_steps", None)
         if nb * nd == 10_000:
             res["e2e_steps"] = steps
         out[str(nb * nd)] = r
@@ -897,6 +910,13 @@ def write_md(res):
             L.append(f"| {int(k):,} | {r['wall']:.1f} | {int(k) / r['wall']:.0f} | {cpu} | "
                      f"{r['steps_total']:,} | {r['peak_rss_mb']:.0f} | {r['failures']} |")
         L.append("")
+        r10 = e2e.get("10000", {})
+        if "walls" in r10:
+            L += [f"BD-10k: median of {len(r10['walls'])} fresh runs, cold compilation cache "
+                  f"each: {r10['wall']:.1f} s (runs {', '.join(map(str, r10['walls']))} s; load "
+                  f"average at their start {', '.join(map(str, r10['loads']))}). "
+                  f"**Target <= 40 s: {'met' if r10['wall'] <= 40 else 'not met'}** "
+                  "(aim 20 s).", ""]
     if res.get("levers"):
         L += _levers_md(res["levers"])
     pp = res.get("perpoint")
