@@ -106,6 +106,31 @@ def _grid_axis(name: str, spec) -> np.ndarray:
     return np.linspace(lo, hi, n)
 
 
+def parse_grid(grid, allowed, base, check, example: str):
+    """The `[grid]` table of a sweep config as `(dims, coords)`: every name in `allowed` and
+    not also in `[base]`, every axis parsed by `_grid_axis`, and both ends of it checked by
+    `check(name, value)` (which raises `ValueError` for a value out of its physical range).
+    Shared by the damper's and the quarter-car's sweep configs."""
+    if not isinstance(grid, Mapping) or not grid:
+        raise _err(f"[grid] is missing or empty: give at least one parameter, e.g. {example}")
+    dims, coords = [], []
+    for name, spec in grid.items():
+        if name not in allowed:
+            raise _err(f"unknown parameter {name!r} in [grid]: allowed names are "
+                       f"{', '.join(allowed)}")
+        if name in base:
+            raise _err(f"parameter {name!r} is both in [base] and [grid]: keep one")
+        vals = _grid_axis(name, spec)
+        for v in (vals.min(), vals.max()):
+            try:
+                check(name, float(v))
+            except ValueError as e:
+                raise _err(f"grid.{name}: {e}") from None
+        dims.append(name)
+        coords.append(vals)
+    return dims, coords
+
+
 @dataclasses.dataclass(frozen=True)
 class SweepConfig:
     """A validated sweep definition (see `sweeps/*.toml` and the README).
@@ -185,25 +210,9 @@ class SweepConfig:
             if isinstance(v, Mapping):
                 raise _err(f"base.{k} is a table: [base] must be flat name = value")
         base_params = params_from_mapping(base)  # validates names and values
-        grid = cfg.get("grid")
-        if not isinstance(grid, Mapping) or not grid:
-            raise _err("[grid] is missing or empty: give at least one parameter, e.g. "
-                       "beta = { logspace = [1e-10, 1e-8, 10] }")
-        dims, coords = [], []
-        for name, spec in grid.items():
-            if name not in ALL_NAMES:
-                raise _err(f"unknown parameter {name!r} in [grid]: allowed names are "
-                           f"{', '.join(ALL_NAMES)}")
-            if name in base:
-                raise _err(f"parameter {name!r} is both in [base] and [grid]: keep one")
-            vals = _grid_axis(name, spec)
-            for v in (vals.min(), vals.max()):
-                try:
-                    base_params.replace(**{name: float(v)})
-                except ValueError as e:
-                    raise _err(f"grid.{name}: {e}") from None
-            dims.append(name)
-            coords.append(vals)
+        dims, coords = parse_grid(cfg.get("grid"), ALL_NAMES, base,
+                                  lambda n, v: base_params.replace(**{n: v}),
+                                  "beta = { logspace = [1e-10, 1e-8, 10] }")
         sens = cfg["sensitivities"]
         if not isinstance(sens, list):
             raise _err(f"sensitivities={sens!r} is invalid: must be a list of parameter names")

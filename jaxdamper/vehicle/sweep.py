@@ -82,7 +82,7 @@ class VehicleSweepConfig(SweepConfig):
     @staticmethod
     def from_dict(d: Mapping[str, Any]) -> "VehicleSweepConfig":
         from jaxdamper.solve import _check_tolerances
-        from jaxdamper.sweep.config import _grid_axis, _number
+        from jaxdamper.sweep.config import _number, parse_grid
         from jaxdamper.vehicle.roads import parse_road
 
         if not isinstance(d, Mapping):
@@ -126,25 +126,9 @@ class VehicleSweepConfig(SweepConfig):
                            f"{', '.join(ALL_VEHICLE_NAMES)}")
             _number(f"base.{k}", v)
         veh0, p0 = build({k: float(v) for k, v in base.items()})
-        grid = cfg.get("grid")
-        if not isinstance(grid, Mapping) or not grid:
-            raise _err("[grid] is missing or empty: give at least one parameter, e.g. "
-                       "d = { linspace = [6e-4, 2e-3, 10] }")
-        dims, coords = [], []
-        for name, spec in grid.items():
-            if name not in ALL_VEHICLE_NAMES:
-                raise _err(f"unknown parameter {name!r} in [grid]: allowed names are "
-                           f"{', '.join(ALL_VEHICLE_NAMES)}")
-            if name in base:
-                raise _err(f"parameter {name!r} is both in [base] and [grid]: keep one")
-            vals = _grid_axis(name, spec)
-            for v in (vals.min(), vals.max()):
-                try:
-                    build({name: float(v)}, veh0, p0)
-                except ValueError as e:
-                    raise _err(f"grid.{name}: {e}") from None
-            dims.append(name)
-            coords.append(vals)
+        dims, coords = parse_grid(cfg.get("grid"), ALL_VEHICLE_NAMES, base,
+                                  lambda n, v: build({n: v}, veh0, p0),
+                                  "d = { linspace = [6e-4, 2e-3, 10] }")
         sens = cfg["sensitivities"]
         if not isinstance(sens, list):
             raise _err(f"sensitivities={sens!r} is invalid: must be a list of parameter names")
