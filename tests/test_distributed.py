@@ -104,23 +104,39 @@ def test_two_workers_give_the_single_process_dataset(config, reference, client, 
     assert s["failures"] == int(np.count_nonzero(reference["status"].values))
 
 
-def test_killing_a_worker_midway_loses_nothing(config, reference, client, cache_dir, tmp_path,
-                                               monkeypatch):
+# For the kill: more and costlier chunks (32 points in 16 chunks, four periods), so that work is
+# still in flight when the first chunks are in the store (TINY's chunks take ~0.1 s each: all
+# could be done before the first write returns).
+KILL = dict(TINY, periods=4, grid=dict(beta={"logspace": [1e-10, 1e-8, 16]},
+                                       d={"linspace": [5e-4, 1e-3, 2]}))
+
+
+def test_killing_a_worker_midway_loses_nothing(client, cache_dir, tmp_path, monkeypatch):
+    config = SweepConfig.from_dict(KILL)
+    ref_path = str(tmp_path / "single.zarr")
+    assert run_sweep(config, ref_path, progress=False, jobs=1)["complete"]
+    reference = _storage.open_dataset(ref_path).load()
     written = _spy_writes(monkeypatch)
     pids = client.run(os.getpid)  # worker address -> pid of its worker process
     killed = []
 
     def kill_a_busy_worker(index, info):
-        if not killed:  # the first chunk is in the store: kill a worker with chunks in progress
-            processing = client.processing()
-            busy = [addr for addr, keys in processing.items() if keys]
-            addr = next(a for a in busy if pids[a] != info["pid"]) if len(busy) > 1 else busy[0]
-            os.kill(pids[addr], signal.SIGKILL)
-            killed.append((pids[addr], processing[addr]))
+        if killed:
+            return
+        # a chunk is in the store: kill a worker with chunks in progress (at the next written
+        # chunk if none has any at this moment)
+        processing = client.processing()
+        busy = [addr for addr, keys in processing.items() if keys]
+        if not busy:
+            return
+        addr = next((a for a in busy if pids[a] != info["pid"]), busy[0])
+        os.kill(pids[addr], signal.SIGKILL)
+        killed.append((pids[addr], processing[addr]))
 
     out = str(tmp_path / "dist.zarr")
     s = run_sweep_distributed(config, out, client=client, progress=False, cache_dir=cache_dir,
                               on_chunk_written=kill_a_busy_worker)
+    assert killed, "no worker had chunks in progress when a chunk was written"
     victim, in_progress = killed[0]
     assert in_progress  # it was killed with chunks assigned to it ...
     assert victim not in client.run(os.getpid).values()  # ... and is gone
