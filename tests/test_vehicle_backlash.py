@@ -7,29 +7,23 @@
   in numpy, RK45 at tight tolerance with a small largest step) agrees.
 """
 
-import jax.numpy as jnp
 import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
+from test_vehicle import _run as _run_vehicle
 
 import jaxdamper  # noqa: F401  (float64)
 from jaxdamper.params import Params
-from jaxdamper.solve import default_solver
 from jaxdamper.vehicle.quarter_car import GRAVITY, VehicleParams, quarter_car
 from jaxdamper.vehicle.roads import BumpRoad, SineRoad
-from jaxdamper.vehicle.solve import solve_vehicle
 
 VEH = VehicleParams(r_m=0.8)
 
 
-def _run(model_name, p, road, t_end, n=801, rtol=1e-9, atol=1e-11, veh=VEH):
-    m = quarter_car(model_name)
-    args = m.make_args(veh, p, road)
-    ts = jnp.linspace(0.0, t_end, n)
-    st, out, stats = solve_vehicle(m, args, ts, default_solver(), jnp.asarray(rtol),
-                                   jnp.asarray(atol), 1_000_000, None, t0=jnp.zeros(()))
-    assert int(stats["result"]) == 0
-    return m, np.asarray(st), {k: np.asarray(v) for k, v in out.items()}
+def _run(model_name, p, road, t_end, n=801, **kw):
+    """`test_vehicle._run` (the quarter-car solved tightly, states and outputs) on this file's
+    vehicle (r_m = 0.8) with 801 samples by default."""
+    return _run_vehicle(model_name, p, road, t_end, veh=VEH, n=n, **kw)
 
 
 def test_no_play_is_m1():

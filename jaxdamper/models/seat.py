@@ -49,10 +49,6 @@ def seat_acceleration(x, v, acc):
     return jnp.where(on_seat, jnp.maximum(acc, 0.0), acc)
 
 
-def _reduce(op, xs):
-    return functools.reduce(op, xs)
-
-
 def refined_max(f):
     """Largest of equally spaced samples `f` (a sequence of K >= 3 arrays of one shape),
     refined by parabolas.
@@ -65,7 +61,7 @@ def refined_max(f):
     the monitor's update into a few kernels per solver step.
     """
     f = list(f)
-    best = _reduce(jnp.maximum, f)
+    best = functools.reduce(jnp.maximum, f)
     for fl, fc, fr in zip(f[:-2], f[1:-1], f[2:]):
         a = 0.5 * (fl - 2.0 * fc + fr)
         b = 0.5 * (fr - fl)
@@ -101,8 +97,6 @@ def _interior_states(interp, dense_info, t0, h, thetas):
     return [interp.evaluate(t0 + th * h) for th in thetas]
 
 
-MONITOR_KEYS = ("f_max", "f_min", "openings", "open_time", "x_max", "f_now", "landed",
-                "armed")
 _BIG = 1e300
 
 
@@ -172,11 +166,11 @@ class PeriodMonitor(eqx.Module):
         new_landed, new_armed, lifted, off = [], [], zero, [False] * len(ys)
         for i, thr in enumerate(self.lift_thr):
             xs = [lift[i] for lift in lifts]
-            up = _reduce(jnp.logical_or, [x > thr for x in xs[1:]])
+            up = functools.reduce(jnp.logical_or, [x > thr for x in xs[1:]])
             # a landing of a valve that was off its seat in this step (a seated valve whose
             # unprojected end state dips below the seat without any positive sample is a
             # rounding blip at a pressure grazing the preload: no landing)
-            was_off = _reduce(jnp.logical_or, [x > 0.0 for x in xs[:-1]])
+            was_off = functools.reduce(jnp.logical_or, [x > 0.0 for x in xs[:-1]])
             new_landed.append(jnp.where(was_off, landed[i], zero))
             armed = (m["armed"][i] > 0.0) | ((xs[0] == 0.0) & (m["landed"][i] == 0.0))
             lifted = lifted + jnp.where(armed & up, one, zero)
@@ -186,7 +180,7 @@ class PeriodMonitor(eqx.Module):
         offs = [jnp.where(o, one, zero) for o in off]
         widths = np.diff((0.0,) + thetas + (1.0,))
         t_off = h * sum(float(w) * 0.5 * (offs[j] + offs[j + 1]) for j, w in enumerate(widths))
-        x_step = refined_max([_reduce(jnp.maximum, lift) for lift in lifts])
+        x_step = refined_max([functools.reduce(jnp.maximum, lift) for lift in lifts])
         out.update(openings=m["openings"] + lifted, open_time=m["open_time"] + t_off,
                    x_max=jnp.maximum(m["x_max"], x_step), landed=tuple(new_landed),
                    armed=tuple(new_armed))
@@ -268,7 +262,7 @@ class SeatedSolver(diffrax.AbstractAdaptiveSolver, diffrax.AbstractWrappedSolver
         # the projection fuses with the step's other operations
         n = y1.shape[-1]
         hits = [y1[xi] < 0.0 for xi, _ in self.seats]
-        landed = _reduce(jnp.logical_or, hits) if hits else jnp.zeros((), dtype=bool)
+        landed = functools.reduce(jnp.logical_or, hits) if hits else jnp.zeros((), dtype=bool)
         reset = jnp.zeros(y1.shape, dtype=bool)
         err = y_error
         for (xi, vi), hit in zip(self.seats, hits):

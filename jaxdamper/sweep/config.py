@@ -106,6 +106,28 @@ def _grid_axis(name: str, spec) -> np.ndarray:
     return np.linspace(lo, hi, n)
 
 
+def check_metrics(metrics, allowed, what: str = "metric") -> None:
+    """`metrics` of a sweep config: a non-empty list of names in `allowed` (one-line error)."""
+    if not isinstance(metrics, list) or not metrics:
+        raise _err(f"metrics={metrics!r} is invalid: must be a non-empty list of "
+                   f"{', '.join(allowed)}")
+    for m in metrics:
+        if m not in allowed:
+            raise _err(f"unknown {what} {m!r}: allowed are {', '.join(allowed)}")
+
+
+def check_base(base, check_key=None) -> None:
+    """`[base]` of a sweep config: a flat table of name = value; `check_key(name, value)`
+    checks each entry further (raising the one-line error itself)."""
+    if not isinstance(base, Mapping):
+        raise _err("[base] must be a table of name = value")
+    for k, v in base.items():
+        if isinstance(v, Mapping):
+            raise _err(f"base.{k} is a table: [base] must be flat name = value")
+        if check_key is not None:
+            check_key(k, v)
+
+
 def parse_grid(grid, allowed, base, check, example: str):
     """The `[grid]` table of a sweep config as `(dims, coords)`: every name in `allowed` and
     not also in `[base]`, every axis parsed by `_grid_axis`, and both ends of it checked by
@@ -197,18 +219,9 @@ class SweepConfig:
 
         parse_input(cfg["input"])  # raises a one-line ValueError if malformed
         metrics = cfg["metrics"]
-        if not isinstance(metrics, list) or not metrics:
-            raise _err(f"metrics={metrics!r} is invalid: must be a non-empty list of "
-                       f"{', '.join(METRICS)}")
-        for m in metrics:
-            if m not in METRICS:
-                raise _err(f"unknown metric {m!r}: allowed are {', '.join(METRICS)}")
+        check_metrics(metrics, METRICS)
         base = cfg.get("base", {})
-        if not isinstance(base, Mapping):
-            raise _err("[base] must be a table of name = value")
-        for k, v in base.items():
-            if isinstance(v, Mapping):
-                raise _err(f"base.{k} is a table: [base] must be flat name = value")
+        check_base(base)
         base_params = params_from_mapping(base)  # validates names and values
         dims, coords = parse_grid(cfg.get("grid"), ALL_NAMES, base,
                                   lambda n, v: base_params.replace(**{n: v}),

@@ -82,7 +82,7 @@ class VehicleSweepConfig(SweepConfig):
     @staticmethod
     def from_dict(d: Mapping[str, Any]) -> "VehicleSweepConfig":
         from jaxdamper.solve import _check_tolerances
-        from jaxdamper.sweep.config import _number, parse_grid
+        from jaxdamper.sweep.config import _number, check_base, check_metrics, parse_grid
         from jaxdamper.vehicle.roads import parse_road
 
         if not isinstance(d, Mapping):
@@ -108,23 +108,16 @@ class VehicleSweepConfig(SweepConfig):
                        "iso8608:C:20")
         parse_road(cfg["input"], t_end=t_end)   # one-line ValueError if malformed
         metrics = cfg["metrics"]
-        if not isinstance(metrics, list) or not metrics:
-            raise _err(f"metrics={metrics!r} is invalid: must be a non-empty list of "
-                       f"{', '.join(VEHICLE_METRICS)}")
-        for m in metrics:
-            if m not in VEHICLE_METRICS:
-                raise _err(f"unknown quarter-car metric {m!r}: allowed are "
-                           f"{', '.join(VEHICLE_METRICS)}")
+        check_metrics(metrics, VEHICLE_METRICS, "quarter-car metric")
         base = cfg.get("base", {})
-        if not isinstance(base, Mapping):
-            raise _err("[base] must be a table of name = value")
-        for k, v in base.items():
-            if isinstance(v, Mapping):
-                raise _err(f"base.{k} is a table: [base] must be flat name = value")
+
+        def check_key(k, v):
             if k not in ALL_VEHICLE_NAMES:
                 raise _err(f"unknown parameter {k!r} in [base]: allowed names are "
                            f"{', '.join(ALL_VEHICLE_NAMES)}")
             _number(f"base.{k}", v)
+
+        check_base(base, check_key)
         veh0, p0 = build({k: float(v) for k, v in base.items()})
         dims, coords = parse_grid(cfg.get("grid"), ALL_VEHICLE_NAMES, base,
                                   lambda n, v: build({n: v}, veh0, p0),
