@@ -53,8 +53,8 @@ def _frozen(base) -> tuple:
     import jax
 
     leaves, treedef = jax.tree_util.tree_flatten(base)
-    return treedef, tuple((np.asarray(x).dtype.str, np.asarray(x).shape, np.asarray(x).tobytes())
-                          for x in leaves)
+    arrays = [np.asarray(x) for x in leaves]
+    return treedef, tuple((a.dtype.str, a.shape, a.tobytes()) for a in arrays)
 
 
 def _thawed(frozen):
