@@ -32,3 +32,29 @@ def test_config_digest_depends_on_the_config_only():
 
     assert config_digest({"a": 1, "b": [2, 3]}) == config_digest({"b": [2, 3], "a": 1})
     assert config_digest({"a": 1}) != config_digest({"a": 2})
+
+
+def test_constraints_pins_equal_the_declared_floors():
+    """ci/constraints-min.txt (the floors CI tests) pins every pyproject floor, at that floor."""
+    import pathlib
+    import re
+    import tomllib
+
+    root = pathlib.Path(__file__).resolve().parents[1]
+    project = tomllib.loads((root / "pyproject.toml").read_text())["project"]
+    reqs = list(project["dependencies"])
+    for extra in project["optional-dependencies"].values():
+        reqs += extra
+    floors = {}
+    for r in reqs:
+        m = re.match(r"([A-Za-z0-9_.-]+)(\[[^]]*\])?\s*>=\s*([0-9][^,;\s]*)", r)
+        if m:
+            floors[m.group(1).lower()] = m.group(3)
+    pins = {}
+    for line in (root / "ci" / "constraints-min.txt").read_text().splitlines():
+        line = line.split("#")[0].strip()
+        if line:
+            name, version = line.split("==")
+            pins[name.strip().lower()] = version.strip()
+    assert {n: pins.get(n) for n in floors} == floors
+    assert pins["dask"] == pins["distributed"] == floors["dask"]
