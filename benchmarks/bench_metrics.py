@@ -22,7 +22,8 @@ import test_metrics_exact as T  # noqa: E402  (the tests' points and batch runne
 
 OUT = os.path.join(HERE, "results", "metrics_accuracy.md")
 CHATTER = ("beta=1e-10 (issue)", "beta=3e-10,d=0.4mm (issue)", "beta=2e-10,d=1.5mm (issue)",
-           "beta=1e-10,d=0.1mm", "beta=3e-10,k=4e5,delta=60,x_pre=1.1mm", "beta=1e-10,d=2.5mm")
+           "beta=1e-10,d=0.1mm", "beta=3e-10,k=4e5,delta=60,x_pre=1.1mm", "beta=1e-10,d=2.5mm",
+           "beta=5e-10,d=1mm")
 RTOLS = (1e-4, 3e-5, 1e-5, 3e-6, 1e-6, 1e-7, 1e-8)
 
 
@@ -45,6 +46,7 @@ def main():
          "force_min ref [N] | err | energy ref [J] | err | steps |",
          "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
     worst = dict(force=0.0, energy=0.0)
+    conditioned = []
     for i, n in enumerate(names):
         g = {k: float(v[i]) for k, v in got.items()}
         r = refs[n]
@@ -54,18 +56,25 @@ def main():
                  f"{err(g, r, 'force_max'):+.1e} | {r['force_min']:.0f} | "
                  f"{err(g, r, 'force_min'):+.1e} | {r['energy']:.2f} | "
                  f"{err(g, r, 'energy'):+.1e} | {g['n_steps']:.0f} |")
-        if r["valve_openings"] < T.CHAOTIC_OPENINGS:
-            worst["force"] = max(worst["force"], abs(err(g, r, "force_max")),
-                                 abs(err(g, r, "force_min")))
-            worst["energy"] = max(worst["energy"], abs(err(g, r, "energy")))
-    L += ["", f"Points with fewer than {T.CHAOTIC_OPENINGS} openings: force extremes within "
-          f"{worst['force']:.1e}, energy within {worst['energy']:.1e}.", "",
+        fe = max(abs(err(g, r, "force_max")), abs(err(g, r, "force_min")))
+        worst["energy"] = max(worst["energy"], abs(err(g, r, "energy")))
+        if fe > 5e-3:
+            spread = max(T.reference_spread(n, m) / abs(r[m]) for m in ("force_max", "force_min"))
+            conditioned.append(f"- {n}: force extremes {100 * fe:.2f} % off; the reference's own "
+                               f"extremes move by {100 * spread:.2f} % when β changes by "
+                               f"{T.BETA_PERTURBATION:g} (relative).")
+            continue
+        worst["force"] = max(worst["force"], fe)
+    L += ["", f"Energy within {worst['energy']:.1e} at all {len(names)} points; force extremes "
+          f"within {worst['force']:.1e} at {len(names) - len(conditioned)} of them."]
+    if conditioned:
+        L += ["", "Ill-conditioned points (tested as 0.5 % beyond the reference's spread):", ""]
+        L += conditioned
+    L += ["",
           "## Chatter points against rtol", "",
-          "Vmapped batch of the six chatter points, atol = rtol/100. Cells: openings (largest "
+          "Vmapped batch of the chatter points, atol = rtol/100. Cells: openings (largest "
           "force-extreme error, energy error).", "",
-          "A failed cell: the seat's landing location by step rejection stalls (max_steps "
-          "reached, hundreds of thousands of rejected steps) at rtol 1e-8 / atol 1e-10 on that "
-          "trajectory; docs/metrics.md.", "",
+          "A failed cell would be a solver failure (max_steps reached).", "",
           "| rtol | " + " | ".join(CHATTER) + " |", "|---|" + "---:|" * len(CHATTER),
           "| reference (rtol 1e-10) | " + " | ".join(f"{refs[n]['valve_openings']:.0f}"
                                                     for n in CHATTER) + " |"]

@@ -13,9 +13,12 @@ to 0. jaxdamper treats the two halves of this differently:
   produce. `SeatedSolver` wraps any diffrax solver: after each step whose valve travel went
   below zero it projects the state back onto the seat (X = 0, Ẋ = 0), and it reports the overshoot
   |X| as a local error, so the step-size controller rejects and shrinks the step until the
-  landing is located to within the tolerance (`atol` on the scaled travel). This is event
+  landing is located to within the tolerance (`atol` on the scaled travel). The travel is
+  checked inside the step too (the interpolant at 1/4, 1/2, 3/4 of it, refined by parabolas):
+  a valve that lands under a pressure above the preload decelerates below the seat and would
+  come back up within one step, an elastic bounce the end state alone cannot see. This is event
   location by step rejection; its error against event-located references is measured in the
-  tests (tests/test_references.py) and quoted in the README.
+  tests (tests/test_references.py, tests/test_metrics_exact.py) and in docs/metrics.md.
 
 For derivatives this is benign: the post-impact state (0, 0) does not depend on the parameters,
 and the valve flow R(X) vanishes continuously at X = 0, so the solution is Lipschitz in the
@@ -263,12 +266,22 @@ class SeatedSolver(diffrax.AbstractAdaptiveSolver, diffrax.AbstractWrappedSolver
         n = y1.shape[-1]
         hits = [y1[xi] < 0.0 for xi, _ in self.seats]
         landed = functools.reduce(jnp.logical_or, hits) if hits else jnp.zeros((), dtype=bool)
+        # A valve that reaches its seat with a closing velocity and a pressure force above the
+        # preload would, under the right-hand side alone, pass through the seat and come back
+        # (seat_acceleration only holds a valve at rest): an elastic bounce where the seat is
+        # inelastic. A step that carries the whole excursion below the seat ends with X > 0,
+        # so the travel inside a step whose valve turned round (closing at t0, opening at t1)
+        # is checked too (`_dip`): a dip is reported as a local error, and the step shrinks
+        # until it ends below the seat, where it is projected.
+        ks = dense_info.get("k") if isinstance(dense_info, dict) else None
         reset = jnp.zeros(y1.shape, dtype=bool)
         err = y_error
         for (xi, vi), hit in zip(self.seats, hits):
             reset = reset | (jnp.asarray(_onehot(n, xi, vi)) & hit)
             if err is not None:
-                over = jnp.where(hit, -y1[xi] * self.overshoot_weight, 0.0)
+                low = y1[xi] if ks is None else jnp.minimum(y1[xi], _dip(y0[xi], y1[xi],
+                                                                          ks[0][xi], ks[-1][xi]))
+                over = jnp.where(low < 0.0, -low * self.overshoot_weight, 0.0)
                 err = jnp.where(jnp.asarray(_onehot(n, xi)), jnp.maximum(jnp.abs(err), over),
                                 err)
         y1p = jnp.where(reset, 0.0, y1) if self.seats else y1
@@ -282,6 +295,25 @@ class SeatedSolver(diffrax.AbstractAdaptiveSolver, diffrax.AbstractWrappedSolver
             values = self.monitor.update(values, t0, t1, y0, y1p, interior, hit_f, args)
             solver_state = (solver_state, values)
         return y1p, err, dense_info, solver_state, result
+
+
+def _dip(x0, x1, m0, m1):
+    """Lowest valve travel inside a step in which the valve turned round (m0 < 0 < m1), else
+    +inf: the cubic Hermite interpolant of the travel through its end values x0, x1 and end
+    slopes m0, m1 (per unit of step, h·dX/dt: a Runge-Kutta step's first and last stage
+    increments), at the root of the linear interpolant of its slope and at the step's
+    quarters. Exact for the parabola the travel follows near its turn (a constant
+    acceleration); elementwise and cheap (no interpolation of the other states)."""
+    turned = (m0 < 0.0) & (m1 > 0.0)
+    theta_root = m0 / jnp.where(turned, m0 - m1, -1.0)
+
+    def hermite(t):
+        t2, t3 = t * t, t * t * t
+        return ((2 * t3 - 3 * t2 + 1) * x0 + (t3 - 2 * t2 + t) * m0 + (3 * t2 - 2 * t3) * x1
+                + (t3 - t2) * m1)
+
+    low = functools.reduce(jnp.minimum, [hermite(t) for t in (theta_root, 0.25, 0.5, 0.75)])
+    return jnp.where(turned, low, jnp.inf)
 
 
 @functools.lru_cache(maxsize=None)
