@@ -126,10 +126,10 @@ ISSUE_TABLE = tuple(n for n in POINTS if n.endswith("(issue)"))
 
 def test_issue_table_at_the_default_tolerances():
     """The issue's three chatter points (30+ openings and 130+ bounces a period), one batch at
-    the sweep's defaults, against the plain targets (no widening by the reference's spread; it
-    is below 1e-6 of force_max there, benchmarks/results/metrics_accuracy.md). Before the seat's in-step check a landing under a pressure
-    above the preload could pass through the seat within one step, and force_max was 0.64 %
-    and 0.70 % off at the first two."""
+    the sweep's defaults, against the plain targets (no widening by the reference's spread: its
+    extremes do not move when β changes by 1e-6 there, docs/metrics.md). Before the seat's
+    in-step check a landing under a pressure above the preload could pass through the seat
+    within one step, and force_max was 0.64 % and 0.70 % off at the first two."""
     for name in ISSUE_TABLE:
         check(name, ISSUE_TABLE, widen=False)
 
