@@ -13,10 +13,11 @@ to 0. jaxdamper treats the two halves of this differently:
   produce. `SeatedSolver` wraps any diffrax solver: after each step whose valve travel went
   below zero it projects the state back onto the seat (X = 0, Ẋ = 0), and it reports the overshoot
   |X| as a local error, so the step-size controller rejects and shrinks the step until the
-  landing is located to within the tolerance (`atol` on the scaled travel). The travel is
-  checked inside the step too (the interpolant at 1/4, 1/2, 3/4 of it, refined by parabolas):
-  a valve that lands under a pressure above the preload decelerates below the seat and would
-  come back up within one step, an elastic bounce the end state alone cannot see. This is event
+  landing is located to within the tolerance (`atol` on the scaled travel). In a step in which
+  the valve turned round, the travel is checked inside the step too (`_dip`: the cubic Hermite
+  interpolant through the step's end travels and slopes): a valve that lands under a pressure
+  above the preload decelerates below the seat and would come back up within one step, an
+  elastic bounce the end state alone cannot see. This is event
   location by step rejection; its error against event-located references is measured in the
   tests (tests/test_references.py, tests/test_metrics_exact.py) and in docs/metrics.md.
 
