@@ -218,16 +218,13 @@ def run_sweep(config: SweepConfig, out: str, resume: bool = False, progress: boo
     (points with status != 0 in the whole store, after finalising), `complete`.
     """
     t0 = time.perf_counter()
-    fresh = not os.path.lexists(out)
-    if fresh:
-        # a new store: every chunk is to do, so the workers start (import, trace, compile:
-        # seconds each) while this process imports the storage layer and creates the store
-        done = set()
-    else:
-        from jaxdamper.sweep import storage as _storage
+    from jaxdamper.sweep import storage as _storage
 
-        _storage.create_store(out, config, resume=resume)  # checks the store (resume)
-        done = _storage.done_chunks(out)
+    # the store exists (complete in its layout) before any worker starts, so a sweep stopped
+    # at any moment after that (SIGTERM, Ctrl-C, a killed worker) can be resumed; creating it
+    # takes about 0.2 s, measured against the workers' 8-10 s start (import, trace, compile)
+    _storage.create_store(out, config, resume=resume)  # checks the store (resume)
+    done = _storage.done_chunks(out)
     todo = [i for i in range(config.n_chunks) if i not in done]
     if stop_after_chunks is not None:
         todo = todo[:max(0, int(stop_after_chunks))]
@@ -238,10 +235,6 @@ def run_sweep(config: SweepConfig, out: str, resume: bool = False, progress: boo
     chunks = _compute(config, todo, jobs)
     try:
         next(chunks)  # the workers are spawned and the first chunks submitted
-        if fresh:
-            from jaxdamper.sweep import storage as _storage
-
-            _storage.create_store(out, config, resume=resume)
         bar = progress_bar(config, len(todo), progress)
         for i, values in chunks:
             _storage.write_chunk(out, config, i, values)
@@ -309,7 +302,7 @@ def _compute(config: SweepConfig, todo: Sequence[int], jobs: int):
                 guard.register(pool)
                 if len(pending) >= 2 * jobs:
                     break
-        yield None  # started: the caller creates the store meanwhile
+        yield None  # started
         while pending:
             finished, _ = cf.wait(pending, return_when=cf.FIRST_COMPLETED)
             for fut in sorted(finished, key=lambda f: pending[f]):
