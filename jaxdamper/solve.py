@@ -24,7 +24,7 @@ from jaxdamper.inputs import Drive, eq41
 from jaxdamper.models import algebraic as alg
 from jaxdamper.models.compressible import CompressibleModel
 from jaxdamper.models.full import DimensionlessFullModel, FullModel
-from jaxdamper.models.seat import PeriodMonitor, SeatedSolver
+from jaxdamper.models.seat import LandingController, PeriodMonitor, SeatedSolver
 from jaxdamper.models.tsit5 import Tsit5Unrolled
 from jaxdamper.models.valve_flow import ValveFlowModel
 from jaxdamper.params import Params
@@ -82,6 +82,13 @@ def solver_for_adjoint(solver, adjoint):
     return solver, adjoint if adjoint is not None else diffrax.RecursiveCheckpointAdjoint()
 
 
+def step_controller(model, rtol, atol, dtmax=None):
+    """The step-size control of a solve: diffrax's PID controller on the scaled states, with
+    the valve landings located by secant where the model has seats (`LandingController`)."""
+    controller = diffrax.PIDController(rtol=rtol, atol=atol, dtmax=dtmax)
+    return LandingController(controller, model.seats) if model.seats else controller
+
+
 def solve_ode(model, args, ts, solver, rtol, atol, max_steps: int = DEFAULT_MAX_STEPS,
               adjoint: Optional[diffrax.AbstractAdjoint] = None, t0=None, y0=None,
               dtmax=None):
@@ -119,7 +126,7 @@ def _solve_ode(model, args, ts, solver, rtol, atol, max_steps: int = DEFAULT_MAX
     """
     solver, adjoint = solver_for_adjoint(solver, adjoint)
     solver = SeatedSolver(solver, seats=model.seats) if model.seats else solver
-    controller = diffrax.PIDController(rtol=rtol, atol=atol, dtmax=dtmax)
+    controller = step_controller(model, rtol, atol, dtmax)
     sol = diffrax.diffeqsolve(
         diffrax.ODETerm(model.rhs), solver, t0=ts[0] if t0 is None else t0, t1=ts[-1],
         dt0=None if dtmax is None else jnp.minimum(dtmax, 1e-4),
@@ -159,7 +166,7 @@ def solve_period(model, args, t_s, t_end, solver, rtol, atol,
 @eqx.filter_jit
 def _solve_period(model, args, t_s, t_end, solver, rtol, atol, max_steps, adjoint,
                   samples, transient: bool = True):
-    controller = diffrax.PIDController(rtol=rtol, atol=atol)
+    controller = step_controller(model, rtol, atol)
     solver, adjoint = solver_for_adjoint(solver, adjoint)
     term = diffrax.ODETerm(model.rhs)
     y0 = model.initial_state(args)

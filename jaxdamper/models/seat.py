@@ -13,7 +13,11 @@ to 0. jaxdamper treats the two halves of this differently:
   produce. `SeatedSolver` wraps any diffrax solver: after each step whose valve travel went
   below zero it projects the state back onto the seat (X = 0, Ẋ = 0), and it reports the overshoot
   |X| as a local error, so the step-size controller rejects and shrinks the step until the
-  landing is located to within the tolerance (`atol` on the scaled travel). In a step in which
+  landing is located to within the tolerance (`atol` on the scaled travel). `LandingController`
+  aims those tries: a rejected landing is retried at the secant estimate of the landing time,
+  and a step after which a closing valve would reach its seat within the next step is cut to
+  end just past it (both measured in benchmarks/results/sweep.md: half the step attempts at
+  chatter points). In a step in which
   the valve turned round, the travel is checked inside the step too (`_dip`: the cubic Hermite
   interpolant through the step's end travels and slopes): a valve that lands under a pressure
   above the preload decelerates below the seat and would come back up within one step, an
@@ -283,8 +287,12 @@ class SeatedSolver(diffrax.AbstractAdaptiveSolver, diffrax.AbstractWrappedSolver
                 low = y1[xi] if ks is None else jnp.minimum(y1[xi], _dip(y0[xi], y1[xi],
                                                                           ks[0][xi], ks[-1][xi]))
                 over = jnp.where(low < 0.0, -low * self.overshoot_weight, 0.0)
-                err = jnp.where(jnp.asarray(_onehot(n, xi)), jnp.maximum(jnp.abs(err), over),
-                                err)
+                # an overshoot is reported with a minus sign (the error norm squares it, so
+                # the step is accepted or rejected exactly as for +over): `LandingController`
+                # reads it as "the valve passed its seat by this much" and aims the next try
+                # at the landing
+                err = jnp.where(jnp.asarray(_onehot(n, xi)),
+                                jnp.where(over > jnp.abs(err), -over, jnp.abs(err)), err)
         y1p = jnp.where(reset, 0.0, y1) if self.seats else y1
         dense_info = _replace_y1(dense_info, y1p)
         solver_state = _invalidate_fsal(solver_state, landed)
@@ -296,6 +304,84 @@ class SeatedSolver(diffrax.AbstractAdaptiveSolver, diffrax.AbstractWrappedSolver
             values = self.monitor.update(values, t0, t1, y0, y1p, interior, hit_f, args)
             solver_state = (solver_state, values)
         return y1p, err, dense_info, solver_state, result
+
+
+class LandingController(diffrax.AbstractAdaptiveStepSizeController):
+    """diffrax's PID step-size control, with the landings of `SeatedSolver` located by secant
+    instead of by repeated step halving.
+
+    `SeatedSolver` reports a step in which a valve passed its seat by an overshoot o > 0 as a
+    local error -o on its travel. The PID rule alone shrinks a rejected step by
+    0.9·(1/err)^(1/5), at least ×0.2 per try: an overshoot of 1000 tolerances takes 4 tries to
+    come down and, as the step then ends short of the seat and grows again, a landing cost
+    about 27 rejected tries (benchmarks/results/sweep.md). Here a step rejected for an
+    overshoot is retried with the length at which the travel, interpolated linearly between
+    X(t0) = x0 > 0 and X(t1) = -o, is -tol/2 (tol = atol + rtol·x0, the travel's tolerance):
+
+        h' = h·(x0 + tol/2)/(x0 + o),
+
+    or the PID's proposal where that is shorter. The accept/reject test is the PID's,
+    unchanged (a landing is still located to within the tolerance on the scaled travel); only
+    where the next try starts differs. Not differentiated (like the PID's step sizes).
+
+    With `predict` (the default), a step is also cut before it is tried: after an accepted
+    step in which a valve closed throughout, its travel rate at t1 (from the step's own travel
+    and end velocities) says when it lands; a next step that would end later ends just past
+    the landing instead, so most landings need no rejected try at all.
+
+    **Arguments:** `controller` (a `diffrax.PIDController`), `seats` (the `(x_index,
+    v_index)` pairs of `SeatedSolver`).
+    """
+
+    controller: diffrax.PIDController
+    seats: tuple = eqx.field(static=True)
+    predict: bool = eqx.field(static=True, default=True)
+
+    @property
+    def rtol(self):
+        return self.controller.rtol
+
+    @property
+    def atol(self):
+        return self.controller.atol
+
+    @property
+    def norm(self):
+        return self.controller.norm
+
+    def wrap(self, direction):
+        return LandingController(self.controller.wrap(direction), self.seats, self.predict)
+
+    def init(self, terms, t0, t1, y0, dt0, args, func, error_order):
+        return self.controller.init(terms, t0, t1, y0, dt0, args, func, error_order)
+
+    def adapt_step_size(self, t0, t1, y0, y1_candidate, args, y_error, error_order,
+                        controller_state):
+        keep, next_t0, next_t1, jump, state, result = self.controller.adapt_step_size(
+            t0, t1, y0, y1_candidate, args, y_error, error_order, controller_state)
+        if y_error is None or not self.seats:
+            return keep, next_t0, next_t1, jump, state, result
+        h = t1 - t0
+        h_next = next_t1 - next_t0
+        for xi, vi in self.seats:
+            x0, over = y0[xi], -jnp.minimum(y_error[xi], 0.0)
+            tol = self.atol + self.rtol * jnp.abs(x0)
+            landing = (~keep) & (over > 0.0) & (x0 > 0.0)
+            h_land = h * (x0 + 0.5 * tol) / jnp.where(landing, x0 + over, 1.0)
+            h_next = jnp.where(landing, jnp.minimum(h_next, h_land), h_next)
+            if self.predict:
+                # after an accepted step in which the valve closed throughout (v0, v1 < 0),
+                # the travel's rate at t1, c·v1, with c from the step's own travel:
+                # x1 - x0 = c·h·(v0 + v1)/2 (trapezoid); if at that rate the valve lands
+                # before the PID's next step ends, end the step just past the landing
+                x1, v0, v1 = y1_candidate[xi], y0[vi], y1_candidate[vi]
+                closing = keep & (v0 < 0.0) & (v1 < 0.0) & (x1 > 0.0) & (x1 < x0)
+                rate = 2.0 * (x1 - x0) * v1 / jnp.where(closing, h * (v0 + v1), -1.0)
+                tol1 = self.atol + self.rtol * x1
+                h_pred = (x1 + 0.5 * tol1) / jnp.where(closing, -rate, 1.0)
+                h_next = jnp.where(closing, jnp.minimum(h_next, h_pred), h_next)
+        h_next = jax.lax.stop_gradient(h_next)
+        return keep, next_t0, next_t0 + h_next, jump, state, result
 
 
 def _dip(x0, x1, m0, m1):
