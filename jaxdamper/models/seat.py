@@ -316,13 +316,14 @@ class LandingController(diffrax.AbstractAdaptiveStepSizeController):
     come down and, as the step then ends short of the seat and grows again, a landing cost
     about 27 rejected tries (benchmarks/results/sweep.md). Here a step rejected for an
     overshoot is retried with the length at which the travel, interpolated linearly between
-    X(t0) = x0 > 0 and X(t1) = -o, is -tol/2 (tol = atol + rtol·x0, the travel's tolerance):
+    X(t0) = x0 > 0 and X(t1) = -o, is -tol/10 (tol = atol + rtol·x0, the travel's tolerance):
 
-        h' = h·(x0 + tol/2)/(x0 + o),
+        h' = max(h·(x0 + tol/10)/(x0 + o), h/100)
 
-    or the PID's proposal where that is shorter. The accept/reject test is the PID's,
-    unchanged (a landing is still located to within the tolerance on the scaled travel); only
-    where the next try starts differs. Not differentiated (like the PID's step sizes).
+    (the bound: an overshoot from diffrax's first step guess can be absurd), or the PID's
+    proposal where that is shorter. The accept/reject test is the PID's, unchanged (a landing
+    is still located to within the tolerance on the scaled travel); only where the next try
+    starts differs. Not differentiated (like the PID's step sizes).
 
     With `predict` (the default), a step is also cut before it is tried: after an accepted
     step in which a valve closed throughout, its travel rate at t1 (from the step's own travel
@@ -367,7 +368,10 @@ class LandingController(diffrax.AbstractAdaptiveStepSizeController):
             x0, over = y0[xi], -jnp.minimum(y_error[xi], 0.0)
             tol = self.atol + self.rtol * jnp.abs(x0)
             landing = (~keep) & (over > 0.0) & (x0 > 0.0)
-            h_land = h * (x0 + 0.5 * tol) / jnp.where(landing, x0 + over, 1.0)
+            # at most a factor 100 per try: an overshoot from a wild first step (diffrax's
+            # initial step guess) must not cut the step below the resolution of t
+            h_land = h * jnp.maximum((x0 + 0.1 * tol) / jnp.where(landing, x0 + over, 1.0),
+                                     0.01)
             h_next = jnp.where(landing, jnp.minimum(h_next, h_land), h_next)
             if self.predict:
                 # after an accepted step in which the valve closed throughout (v0, v1 < 0),
@@ -378,7 +382,10 @@ class LandingController(diffrax.AbstractAdaptiveStepSizeController):
                 closing = keep & (v0 < 0.0) & (v1 < 0.0) & (x1 > 0.0) & (x1 < x0)
                 rate = 2.0 * (x1 - x0) * v1 / jnp.where(closing, h * (v0 + v1), -1.0)
                 tol1 = self.atol + self.rtol * x1
-                h_pred = (x1 + 0.5 * tol1) / jnp.where(closing, -rate, 1.0)
+                # never below h/20: a valve that creeps onto its seat (slowing as it comes)
+                # is cut a few times, then left to the PID
+                h_pred = jnp.maximum((x1 + 0.1 * tol1) / jnp.where(closing, -rate, 1.0),
+                                     0.05 * h)
                 h_next = jnp.where(closing, jnp.minimum(h_next, h_pred), h_next)
         h_next = jax.lax.stop_gradient(h_next)
         return keep, next_t0, next_t0 + h_next, jump, state, result
