@@ -293,6 +293,10 @@ class SeatedSolver(diffrax.AbstractAdaptiveSolver, diffrax.AbstractWrappedSolver
                 # at the landing
                 err = jnp.where(jnp.asarray(_onehot(n, xi)),
                                 jnp.where(over > jnp.abs(err), -over, jnp.abs(err)), err)
+                # a valve that ends the step below its seat is put at rest on it: its end
+                # velocity is replaced, and the error estimate of that velocity (polluted by
+                # the seat's reaction switching on in the stages below the seat) has no say
+                err = jnp.where(jnp.asarray(_onehot(n, vi)) & hit, 0.0, err)
         y1p = jnp.where(reset, 0.0, y1) if self.seats else y1
         dense_info = _replace_y1(dense_info, y1p)
         solver_state = _invalidate_fsal(solver_state, landed)
@@ -304,6 +308,10 @@ class SeatedSolver(diffrax.AbstractAdaptiveSolver, diffrax.AbstractWrappedSolver
             values = self.monitor.update(values, t0, t1, y0, y1p, interior, hit_f, args)
             solver_state = (solver_state, values)
         return y1p, err, dense_info, solver_state, result
+
+
+# where a landing is aimed: this fraction of the travel's tolerance past the seat
+AIM = 0.1
 
 
 class LandingController(diffrax.AbstractAdaptiveStepSizeController):
@@ -364,29 +372,42 @@ class LandingController(diffrax.AbstractAdaptiveStepSizeController):
             return keep, next_t0, next_t1, jump, state, result
         h = t1 - t0
         h_next = next_t1 - next_t0
+        # the PID's proposal from the truncation error alone (overshoots cleared): a retry
+        # aimed at the landing must still satisfy it
+        n = y_error.shape[-1]
+        coded = jnp.asarray(_onehot(n, *[xi for xi, _ in self.seats])) & (y_error < 0.0)
+        _, t0_trunc, t1_trunc, _, _, _ = self.controller.adapt_step_size(
+            t0, t1, y0, y1_candidate, args, jnp.where(coded, 0.0, y_error), error_order,
+            controller_state)
+        h_trunc = t1_trunc - t0_trunc
         for xi, vi in self.seats:
             x0, over = y0[xi], -jnp.minimum(y_error[xi], 0.0)
             tol = self.atol + self.rtol * jnp.abs(x0)
             landing = (~keep) & (over > 0.0) & (x0 > 0.0)
-            # at most a factor 100 per try: an overshoot from a wild first step (diffrax's
+            # the secant, within [h/10⁴, h]: an overshoot from a wild first step (diffrax's
             # initial step guess) must not cut the step below the resolution of t
-            h_land = h * jnp.maximum((x0 + 0.1 * tol) / jnp.where(landing, x0 + over, 1.0),
-                                     0.01)
-            h_next = jnp.where(landing, jnp.minimum(h_next, h_land), h_next)
+            frac = (x0 + AIM * tol) / jnp.where(landing, x0 + over, 1.0)
+            h_land = h * jnp.clip(frac, 1e-4, 1.0)
+            h_next = jnp.where(landing, jnp.minimum(h_trunc, h_land), h_next)
             if self.predict:
-                # after an accepted step in which the valve closed throughout (v0, v1 < 0),
-                # the travel's rate at t1, c·v1, with c from the step's own travel:
-                # x1 - x0 = c·h·(v0 + v1)/2 (trapezoid); if at that rate the valve lands
-                # before the PID's next step ends, end the step just past the landing
+                # after an accepted step in which the valve closed throughout (v0, v1 < 0): its
+                # travel as a parabola through X(t1) with the rate and acceleration of the
+                # step (X' = c·V; c from the step's own travel, x1 - x0 = c·h·(v0 + v1)/2,
+                # exact for a constant acceleration); if it lands before the PID's next step
+                # ends, that step ends just past the landing instead
                 x1, v0, v1 = y1_candidate[xi], y0[vi], y1_candidate[vi]
                 closing = keep & (v0 < 0.0) & (v1 < 0.0) & (x1 > 0.0) & (x1 < x0)
-                rate = 2.0 * (x1 - x0) * v1 / jnp.where(closing, h * (v0 + v1), -1.0)
+                c = 2.0 * (x1 - x0) / jnp.where(closing, h * (v0 + v1), -1.0)
+                rate, curv = c * v1, c * (v1 - v0) / h  # X'(t1) < 0, X''
                 tol1 = self.atol + self.rtol * x1
-                # never below h/20: a valve that creeps onto its seat (slowing as it comes)
-                # is cut a few times, then left to the PID
-                h_pred = jnp.maximum((x1 + 0.1 * tol1) / jnp.where(closing, -rate, 1.0),
-                                     0.05 * h)
-                h_next = jnp.where(closing, jnp.minimum(h_next, h_pred), h_next)
+                reach = x1 + AIM * tol1
+                disc = rate * rate - 2.0 * curv * reach  # < 0: it turns round before the seat
+                lands = closing & (disc >= 0.0)
+                s_land = 2.0 * reach / jnp.where(lands, jnp.sqrt(jnp.maximum(disc, 0.0)) - rate,
+                                                 1.0)
+                # never below h/20 (no chain of ever shorter steps)
+                h_pred = jnp.maximum(s_land, 0.05 * h)
+                h_next = jnp.where(lands, jnp.minimum(h_next, h_pred), h_next)
         h_next = jax.lax.stop_gradient(h_next)
         return keep, next_t0, next_t0 + h_next, jump, state, result
 
