@@ -766,6 +766,10 @@ LEVERS = (
     ("e7dd1e8", "+ solve split at t_s (monitor only in the measured period), elementwise monitor"),
     ("495df0a", "+ fixed parameters compiled in as constants, eq 41's sin/cos from polynomials"),
     ("832f4b4", "+ ForwardMode as the primal adjoint (a plain while loop, no checkpointing)"),
+    ("3bdfc35", "+ the seat's in-step check (no valve passes through its seat within a step: "
+                "accuracy, at a CPU cost)"),
+    ("1a49b09", "+ `LandingController`: landings located by secant and predicted from the "
+                "closing valve's parabola, not by step halving"),
 )
 _LEVER_CHILD = r"""
 import sys, time, json
