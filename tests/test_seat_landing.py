@@ -82,3 +82,16 @@ def test_bd10k_points_whose_first_measured_step_overshot(d):
     assert int(m["status"]) == 0
     assert float(m["n_steps"]) < 20_000
     assert 15 <= float(m["valve_openings"]) <= 30
+
+
+def test_a_landing_below_the_resolution_of_t_is_taken():
+    """At rtol 1e-9 / atol 1e-10 a closing valve within atol of its seat can be less than one
+    ulp of t from it (β = 3.05e-10, d = 2.09 mm: 5e-13 of its scaled travel at t = 0.277 s):
+    the secant's retry rounded to a zero-length step and the solve stalled at max_steps. A
+    landing tried at ~100 ulps of t is now taken."""
+    m = jd.period_metrics(jd.FullModel(), jd.Params().replace(beta=3.0539e-10, d=2.0879e-3),
+                          jd.eq41(), rtol=1e-9, atol=1e-10, max_steps=200_000)
+    assert int(m["status"]) == 0
+    ref = jd.period_metrics(jd.FullModel(), jd.Params().replace(beta=3.0539e-10, d=2.0879e-3),
+                            jd.eq41(), rtol=1e-6, atol=1e-8)
+    assert abs(float(m["energy"]) / float(ref["energy"]) - 1.0) < 1e-4

@@ -380,6 +380,11 @@ class LandingController(diffrax.AbstractAdaptiveStepSizeController):
             t0, t1, y0, y1_candidate, args, jnp.where(coded, 0.0, y_error), error_order,
             controller_state)
         h_trunc = t1_trunc - t0_trunc
+        # the resolution of t: no step is proposed below it, and a landing tried at it is
+        # taken (located to within ~100 ulps of t: at tight tolerances a fast valve that is
+        # within atol of its seat lands in less than one ulp)
+        res = 128.0 * jnp.finfo(jnp.result_type(h)).eps * jnp.maximum(jnp.abs(t0), jnp.abs(t1))
+        forced = jnp.zeros((), dtype=bool)
         for xi, vi in self.seats:
             x0, over = y0[xi], -jnp.minimum(y_error[xi], 0.0)
             tol = self.atol + self.rtol * jnp.abs(x0)
@@ -389,6 +394,7 @@ class LandingController(diffrax.AbstractAdaptiveStepSizeController):
             frac = (x0 + AIM * tol) / jnp.where(landing, x0 + over, 1.0)
             h_land = h * jnp.clip(frac, 1e-4, 1.0)
             h_next = jnp.where(landing, jnp.minimum(h_trunc, h_land), h_next)
+            forced = forced | (landing & (h <= 2.0 * res))
             if self.predict:
                 # after an accepted step in which the valve closed throughout (v0, v1 < 0): its
                 # travel as a parabola through X(t1) with the rate and acceleration of the
@@ -408,6 +414,9 @@ class LandingController(diffrax.AbstractAdaptiveStepSizeController):
                 # never below h/20 (no chain of ever shorter steps)
                 h_pred = jnp.maximum(s_land, 0.05 * h)
                 h_next = jnp.where(lands, jnp.minimum(h_next, h_pred), h_next)
+        keep = keep | forced
+        next_t0 = jnp.where(forced, t1, next_t0)
+        h_next = jnp.maximum(jnp.where(forced, h_trunc, h_next), res)
         h_next = jax.lax.stop_gradient(h_next)
         return keep, next_t0, next_t0 + h_next, jump, state, result
 
