@@ -768,7 +768,7 @@ LEVERS = (
     ("832f4b4", "+ ForwardMode as the primal adjoint (a plain while loop, no checkpointing)"),
     ("3bdfc35", "+ the seat's in-step check (no valve passes through its seat within a step: "
                 "accuracy, at a CPU cost)"),
-    ("1a49b09", "+ `LandingController`: landings located by secant and predicted from the "
+    ("613e79a", "+ `LandingController`: landings located by secant and predicted from the "
                 "closing valve's parabola, not by step halving"),
 )
 _LEVER_CHILD = r"""
