@@ -127,9 +127,12 @@ def test_no_nan_reverse_mode_every_field():
 
 def test_vmap_of_gradient_equals_per_point():
     """One vmapped call over a grid against one call per point. Values agree to 1e-9; the
-    gradients to 1e-5: under vmap XLA fuses differently, the last bits change, the adaptive
+    gradients to 5e-5: under vmap XLA fuses differently, the last bits change, the adaptive
     controller accepts a slightly different step sequence, and the discrete derivative through
-    the valve landings moves at the 1e-6 level (far below the grid's own variation)."""
+    the valve landings moves with it. Measured with the landings of `LandingController`: up to
+    1.4e-6 with jax 0.10, 1.4e-5 with the floor set (jax 0.8.0, at β = 1e-9, d = 0.5 mm) —
+    far below the grid's own variation and the gradient's accuracy against central
+    differences (1e-3, `test_forward_gradient_matches_central_differences`)."""
     grid = np.array([[1.0e-9, 5e-4], [1.9e-9, 4e-4], [4.0e-9, 7e-4]])
     metrics, grads = sensitivity_batch("energy", ("beta", "d"), grid, options=TIGHT)
     assert np.ptp(grads[:, 0]) > 0.1 * np.max(np.abs(grads[:, 0]))
@@ -138,7 +141,7 @@ def test_vmap_of_gradient_equals_per_point():
                           options=TIGHT)
         assert metrics["energy"][i] == pytest.approx(one.value, rel=1e-9)
         np.testing.assert_allclose(grads[i], [one.gradient["beta"], one.gradient["d"]],
-                                   rtol=1e-5)
+                                   rtol=5e-5)
 
 
 def test_fd_check_flags_a_metric_that_jumps():
