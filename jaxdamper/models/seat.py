@@ -16,12 +16,11 @@ to 0. jaxdamper treats the two halves of this differently:
   landing is located to within the tolerance (`atol` on the scaled travel). `LandingController`
   aims those tries: a rejected landing is retried at the secant estimate of the landing time,
   and a step after which a closing valve would reach its seat within the next step is cut to
-  end just past it (both measured in benchmarks/results/sweep.md: half the step attempts at
-  chatter points). In a step in which
-  the valve turned round, the travel is checked inside the step too (`_dip`: the cubic Hermite
-  interpolant through the step's end travels and slopes): a valve that lands under a pressure
-  above the preload decelerates below the seat and would come back up within one step, an
-  elastic bounce the end state alone cannot see. This is event
+  end just past it (docs/benchmarks.md: 55 % fewer step attempts at five chatter points). In a
+  step in which the valve turned round, the travel is checked inside the step too (`_dip`: the
+  cubic Hermite interpolant through the step's end travels and slopes): a valve that lands
+  under a pressure above the preload decelerates below the seat and would come back up within
+  one step, an elastic bounce the end state alone cannot see. This is event
   location by step rejection; its error against event-located references is measured in the
   tests (tests/test_references.py, tests/test_metrics_exact.py) and in docs/metrics.md.
 
@@ -324,19 +323,23 @@ class LandingController(diffrax.AbstractAdaptiveStepSizeController):
     come down and, as the step then ends short of the seat and grows again, a landing cost
     about 27 rejected tries (benchmarks/results/sweep.md). Here a step rejected for an
     overshoot is retried with the length at which the travel, interpolated linearly between
-    X(t0) = x0 > 0 and X(t1) = -o, is -tol/10 (tol = atol + rtol·x0, the travel's tolerance):
+    X(t0) = x0 > 0 and X(t1) = -o, is -AIM·tol (tol = atol + rtol·x0, the travel's tolerance):
 
-        h' = max(h·(x0 + tol/10)/(x0 + o), h/100)
+        h' = min(h·clip((x0 + AIM·tol)/(x0 + o), 10⁻⁴, 1), h_trunc)
 
-    (the bound: an overshoot from diffrax's first step guess can be absurd), or the PID's
-    proposal where that is shorter. The accept/reject test is the PID's, unchanged (a landing
-    is still located to within the tolerance on the scaled travel); only where the next try
-    starts differs. Not differentiated (like the PID's step sizes).
+    where h_trunc is the PID's proposal from the truncation error alone (the overshoots
+    cleared) and the lower bound guards against an absurd overshoot from diffrax's first step
+    guess. The accept/reject test is the PID's, unchanged (a landing is still located to within
+    the tolerance on the scaled travel); only where the next try starts differs. One exception
+    at the resolution of t: a landing tried with a step of ~100 ulps of t or less is taken (at
+    tight tolerances a fast valve within atol of its seat lands in less than one ulp), and no
+    step is proposed below that resolution. Not differentiated (like the PID's step sizes).
 
     With `predict` (the default), a step is also cut before it is tried: after an accepted
-    step in which a valve closed throughout, its travel rate at t1 (from the step's own travel
-    and end velocities) says when it lands; a next step that would end later ends just past
-    the landing instead, so most landings need no rejected try at all.
+    step in which a valve closed throughout, the parabola through X(t1) with the step's rate
+    and acceleration (from its own travel and end velocities) says when the valve lands; a
+    next step that would end later ends AIM·tol past the landing instead (but not below h/20),
+    so most landings need no rejected try at all.
 
     **Arguments:** `controller` (a `diffrax.PIDController`), `seats` (the `(x_index,
     v_index)` pairs of `SeatedSolver`).

@@ -217,25 +217,20 @@ def run_sweep(config: SweepConfig, out: str, resume: bool = False, progress: boo
     `seconds`, `points_per_s` (points computed in this call / wall time), `failures`
     (points with status != 0 in the whole store, after finalising), `complete`.
     """
-    t0 = time.perf_counter()
     from jaxdamper.sweep import storage as _storage
-
-    # the store exists (complete in its layout) before any worker starts, so a sweep stopped
-    # at any moment after that (SIGTERM, Ctrl-C, a killed worker) can be resumed; creating it
-    # takes about 0.2 s, measured against the workers' 8-10 s start (import, trace, compile)
-    _storage.create_store(out, config, resume=resume)  # checks the store (resume)
+    t0 = time.perf_counter()
+    # before any worker starts: a sweep stopped at any moment after that can be resumed
+    _storage.create_store(out, config, resume=resume)
     done = _storage.done_chunks(out)
     todo = [i for i in range(config.n_chunks) if i not in done]
     if stop_after_chunks is not None:
         todo = todo[:max(0, int(stop_after_chunks))]
     jobs = default_jobs() if jobs is None else max(1, int(jobs))
     jobs = min(jobs, max(1, len(todo)))
+    bar = progress_bar(config, len(todo), progress)
     n_pts = 0
-    bar = None
     chunks = _compute(config, todo, jobs)
     try:
-        next(chunks)  # the workers are spawned and the first chunks submitted
-        bar = progress_bar(config, len(todo), progress)
         for i, values in chunks:
             _storage.write_chunk(out, config, i, values)
             n = len(values["status"])
@@ -274,14 +269,12 @@ class _env_default:
 
 
 def _compute(config: SweepConfig, todo: Sequence[int], jobs: int):
-    """Yield None once the workers are started and the first chunks submitted, then
-    (chunk_index, values) as chunks finish; at most 2·jobs chunks in flight.
+    """Yield (chunk_index, values) as chunks finish; at most 2·jobs chunks in flight.
 
     The workers die with this process (see `_die_with_parent`); on an exception here
     (Ctrl-C, SIGTERM turned into `KeyboardInterrupt` by the command line, a failed write) they
     are terminated at once instead of finishing their chunks."""
     if jobs == 1 or len(todo) <= 1:
-        yield None  # nothing started ahead in this process
         for i in todo:
             yield i, _chunk.run_chunk(config, i)
         return
@@ -302,7 +295,6 @@ def _compute(config: SweepConfig, todo: Sequence[int], jobs: int):
                 guard.register(pool)
                 if len(pending) >= 2 * jobs:
                     break
-        yield None  # started
         while pending:
             finished, _ = cf.wait(pending, return_when=cf.FIRST_COMPLETED)
             for fut in sorted(finished, key=lambda f: pending[f]):
