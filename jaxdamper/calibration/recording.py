@@ -13,9 +13,12 @@
 * force in newtons, positive when it resists positive ẏ. The rig's own sign is found from the
   energy balance: a damper dissipates, ∫F·ẏ dt > 0 over the record (`force_sign = "auto"`), or
   set in the config (`force_sign = 1` / `-1`);
-* displacement noise: y is replaced by a cubic smoothing spline (GCV-chosen λ, scipy
-  `make_smoothing_spline`), so ẏ and ÿ of the input are not noise-amplified; the measured force
-  is kept as it is (its noise is what the least-squares fit averages).
+* displacement noise: y is replaced by a zero-phase Butterworth low-pass at 20× the cycle
+  frequency (on a uniform resampling, then back to the logged instants), so ẏ and ÿ of the
+  input are not noise-amplified; every smoothed recording is guarded: the residual raw −
+  smoothed must be noise-sized and the stroke kept, else `ValueError` (a global GCV smoothing
+  spline, used before, collapsed long recordings: 37 mm → 0.3 mm); the measured force is kept
+  as it is (its noise is what the least-squares fit averages).
 """
 
 from __future__ import annotations
@@ -25,6 +28,7 @@ import dataclasses
 import math
 import os
 import re
+import sys
 from typing import Any, Optional
 
 import equinox as eqx
@@ -202,6 +206,30 @@ def _numbers(col, path, header):
     return out
 
 
+# a damper's stroke on a rig: metres assumed for a unitless column is refused above this
+_MAX_STROKE_M = 2.0
+
+
+def _check_assumed_units(path, headers, cfg, columns) -> None:
+    """A displacement or force column with no unit in its header and none in the config:
+    refuse a displacement whose stroke would be absurd in metres (a unitless "Displacement" of
+    12.7–50 read as metres is a 37 m stroke), otherwise say in one line on stderr which unit
+    was assumed (issue 23: metres assumed silently, fit RMS 3585 N, converged)."""
+    for idx, kind, values in columns:
+        if cfg.get(f"{kind}_unit") is not None or _split_header(headers[idx])[1]:
+            continue
+        unit = {"displacement": "m", "force": "N"}[kind]
+        if kind == "displacement" and np.ptp(values) > _MAX_STROKE_M:
+            raise ValueError(f"recording {path!r}: the displacement column {headers[idx]!r} has "
+                             f"no unit, and in metres its stroke would be "
+                             f"{np.ptp(values):.4g} m: give the unit in the header "
+                             f"(\"{headers[idx]} (mm)\") or set [recording] displacement_unit "
+                             f"= \"mm\"")
+        print(f"jaxdamper: warning: recording {path!r}: the {kind} column {headers[idx]!r} has "
+              f"no unit: {unit} assumed (peak-to-peak {np.ptp(values):.4g} {unit}); set "
+              f"[recording] {kind}_unit if it is not", file=sys.stderr)
+
+
 def check_recording_config(cfg: dict, where: str = "[recording]") -> dict:
     """Validate a `[recording]` table (column names, units, signs, start-up cycles)."""
     cfg = dict(cfg or {})
@@ -217,10 +245,12 @@ def check_recording_config(cfg: dict, where: str = "[recording]") -> dict:
     if isinstance(sk, bool) or not isinstance(sk, int) or sk < 0:
         raise ConfigError(f"{where}: skip_cycles={sk!r}: must be an integer >= 0")
     sm = cfg.get("smoothing", "auto")
-    if not (sm in ("auto", "none") or (isinstance(sm, (int, float)) and not isinstance(sm, bool)
-                                        and sm > 0)):
-        raise ConfigError(f"{where}: smoothing={sm!r}: allowed are \"auto\", \"none\" or a "
-                          "number > 0 (the spline's λ)")
+    if not (sm in ("auto", "none") or _lowpass_spec(sm) is not None
+            or (isinstance(sm, (int, float)) and not isinstance(sm, bool)
+                and math.isfinite(sm) and sm > 0)):
+        raise ConfigError(f"{where}: smoothing={sm!r}: allowed are \"auto\", \"none\", "
+                          "\"lowpass:HZ\" (a cutoff > 0 Hz) or a number > 0 (a smoothing "
+                          "spline's λ)")
     st = cfg.get("set", {})
     if not isinstance(st, dict):
         raise ConfigError(f"{where}: set must be a table name = value")
@@ -278,19 +308,139 @@ def read_recording(path: str, config: Optional[dict] = None) -> Recording:
             T = T + 273.15
     cols_used = {"time": headers[it], "displacement": headers[ix], "force": headers[iF],
                  "temperature": headers[iT] if iT is not None else None}
-    return recording_from_arrays(t, x, F, T, name=os.path.basename(path), config=cfg,
-                                 columns=cols_used, source=path)
+    rec = recording_from_arrays(t, x, F, T, name=os.path.basename(path), config=cfg,
+                                columns=cols_used, source=path)
+    _check_assumed_units(path, headers, cfg, ((ix, "displacement", x), (iF, "force", F)))
+    return rec
 
 
-def _smooth(t, x, smoothing):
+# ---- displacement smoothing (docs/calibration.md §1) ---------------------------------------
+CUTOFF_HARMONICS = 20.0   # the low-pass cutoff, in multiples of the cycle frequency
+_BUTTER_ORDER = 4         # per pass; sosfiltfilt runs it forward and back (zero phase)
+
+
+def cycle_frequency(t, y) -> float:
+    """The recording's cycle frequency [Hz]: the largest peak of the spectrum of y (mean
+    removed, Hann window) on a uniform resampling; 1/duration when it is under one cycle."""
+    n = t.size
+    dt = (t[-1] - t[0]) / (n - 1)
+    yu = np.interp(t[0] + dt * np.arange(n), t, y)
+    spec = np.abs(np.fft.rfft((yu - yu.mean()) * np.hanning(n)))
+    k = int(np.argmax(spec[1:])) + 1
+    return float(k / (n * dt))
+
+
+def lowpass_cutoff(t, y) -> float:
+    """The automatic cutoff [Hz]: CUTOFF_HARMONICS × the cycle frequency (the crank motion's
+    harmonics above the 10th are below the noise), at most 0.8 × the Nyquist frequency."""
+    dt = (t[-1] - t[0]) / (t.size - 1)
+    return float(min(CUTOFF_HARMONICS * cycle_frequency(t, y), 0.8 * 0.5 / dt))
+
+
+def _lowpass(t, y, fc):
+    """Zero-phase Butterworth low-pass at `fc` [Hz] (order 4, run forward and back: −6 dB at
+    fc, −0.4 % at fc/2) on a uniform resampling of y (C² spline through the logged instants,
+    n samples over the same span), then back to the logged (jittered) instants."""
+    from scipy.interpolate import CubicSpline
+    from scipy.signal import butter, sosfiltfilt
+
+    n = t.size
+    dt = (t[-1] - t[0]) / (n - 1)
+    nyq = 0.5 / dt
+    if fc >= 0.99 * nyq:  # nothing above the cutoff can be told from the samples
+        return y.copy()
+    tu = t[0] + dt * np.arange(n)
+    yu = CubicSpline(t, y, bc_type="not-a-knot")(tu)
+    sos = butter(_BUTTER_ORDER, fc, fs=1.0 / dt, output="sos")
+    # odd extension (value and slope continuous) over ~10 cutoff periods against end effects
+    pad = int(min(n - 1, max(3 * (2 * _BUTTER_ORDER + 1), math.ceil(10.0 / (fc * dt)))))
+    ys = sosfiltfilt(sos, yu, padtype="odd", padlen=pad)
+    return CubicSpline(tu, ys, bc_type="not-a-knot")(t)
+
+
+_MIN_PIECE = 3 * (2 * _BUTTER_ORDER + 1)
+
+
+def displacement_jumps(y) -> np.ndarray:
+    """Indices i where y jumps between samples i−1 and i: |Δy| above 4× the 99th percentile of
+    |Δy| (for motion plus noise the largest |Δy| is ~1.2× it, for noise alone ~2×): a recording
+    spliced or tiled end to start, where a low-pass would ring."""
+    d = np.abs(np.diff(y))
+    lim = 4.0 * float(np.percentile(d, 99))
+    if lim <= 0:
+        return np.zeros(0, int)
+    return np.flatnonzero(d > lim) + 1
+
+
+def raw_noise(y) -> float:
+    """Noise of the raw displacement from its second differences, robustly (MAD): σ of white
+    noise exactly; the motion's own second difference is far below it at rig sample rates."""
+    d2 = np.diff(y, 2)
+    return float(1.4826 * np.median(np.abs(d2 - np.median(d2))) / math.sqrt(6.0))
+
+
+def check_smoothed(y, ys, where, how) -> dict:
+    """The guard on every smoothed recording: the residual raw − smoothed must be noise-sized
+    and the smoothed stroke (peak-to-peak) must stay within the noise of the raw one. Raises
+    `ValueError` (one line: what was seen, what to set) otherwise; returns the measures."""
+    sig = raw_noise(y)
+    ptp_raw, ptp_s = float(np.ptp(y)), float(np.ptp(ys))
+    res = y - ys
+    rms = float(np.sqrt(np.mean(res ** 2)))
+    rms_max = max(4.0 * sig, 2e-3 * ptp_raw)
+    ptp_tol = max(12.0 * sig, 5e-3 * ptp_raw)
+    if rms > rms_max or abs(ptp_s - ptp_raw) > ptp_tol:
+        raise ValueError(
+            f"recording {where!r}: smoothing ({how}) would change the stroke: "
+            f"{ptp_s * 1e3:.4g} mm peak-to-peak where the raw one is {ptp_raw * 1e3:.4g} mm, "
+            f"residual RMS {rms * 1e6:.4g} µm against a raw noise of {sig * 1e6:.3g} µm "
+            f"(allowed {rms_max * 1e6:.3g} µm, stroke within {ptp_tol * 1e6:.3g} µm): set "
+            f"[recording] smoothing = \"none\" or \"lowpass:HZ\" with a cutoff above the "
+            f"motion's harmonics")
+    return dict(smoothing_residual_rms_m=rms, raw_noise_m=sig, stroke_smoothed_m=ptp_s)
+
+
+def _smooth(t, x, smoothing, where="recording"):
+    """(smoothed x, residual σ, info). `smoothing`: "auto" (zero-phase low-pass at
+    `lowpass_cutoff`), "lowpass:HZ", "none", or a number: the λ of scipy's cubic smoothing
+    spline. Every smoothed result passes `check_smoothed`."""
     if smoothing == "none":
-        return x.copy(), 0.0
-    from scipy.interpolate import make_smoothing_spline
+        return x.copy(), 0.0, dict(smoothing="none")
+    if isinstance(smoothing, str):
+        fc = lowpass_cutoff(t, x) if smoothing == "auto" else float(smoothing.split(":", 1)[1])
+        cuts = displacement_jumps(x)
+        xs = np.empty_like(x)
+        for a, b in zip(np.r_[0, cuts], np.r_[cuts, x.size]):
+            # each piece between two jumps alone: a low-pass would ring at a step
+            xs[a:b] = _lowpass(t[a:b], x[a:b], fc) if b - a > _MIN_PIECE else x[a:b]
+        how = f"zero-phase low-pass at {fc:.4g} Hz"
+        info = dict(smoothing=f"lowpass:{fc:.6g}", smoothing_cutoff_hz=fc,
+                    displacement_jumps=int(cuts.size))
+        if cuts.size:
+            big = float(np.max(np.abs(x[cuts] - x[cuts - 1])))
+            print(f"jaxdamper: warning: recording {where!r}: the displacement jumps (up to "
+                  f"{big * 1e3:.3g} mm between two samples) at {cuts.size} sample(s), first at "
+                  f"t = {float(t[cuts[0]]):.6g} s: a spliced recording? smoothed piecewise",
+                  file=sys.stderr)
+    else:
+        from scipy.interpolate import make_smoothing_spline
 
-    lam = None if smoothing == "auto" else float(smoothing)
-    spl = make_smoothing_spline(t, x, lam=lam)
-    xs = spl(t)
-    return xs, float(np.std(x - xs))
+        xs = make_smoothing_spline(t, x, lam=float(smoothing))(t)
+        how = f"smoothing spline λ = {float(smoothing):.4g}"
+        info = dict(smoothing=f"spline:{float(smoothing):.6g}")
+    info.update(check_smoothed(x, xs, where, how))
+    return xs, float(np.std(x - xs)), info
+
+
+def _lowpass_spec(sm):
+    """The cutoff of a "lowpass:HZ" string, or None when `sm` is not one."""
+    if not (isinstance(sm, str) and sm.startswith("lowpass:")):
+        return None
+    try:
+        fc = float(sm.split(":", 1)[1])
+    except ValueError:
+        return None
+    return fc if math.isfinite(fc) and fc > 0 else None
 
 
 def recording_from_arrays(t, x, force, temperature=None, *, name="recording", config=None,
@@ -327,7 +477,7 @@ def recording_from_arrays(t, x, force, temperature=None, *, name="recording", co
     y = sign_x * (x - mid)
     if np.ptp(y) <= 0:
         raise ValueError(f"recording {where!r}: the displacement never changes: nothing to fit")
-    ys, disp_noise = _smooth(t, y, cfg.get("smoothing", "auto"))
+    ys, disp_noise, smooth_info = _smooth(t, y, cfg.get("smoothing", "auto"), where)
     v = _spline_deriv(t, ys)
     fs = cfg.get("force_sign", "auto")
     dissipation = float(np.sum(0.5 * (F[1:] * v[1:] + F[:-1] * v[:-1]) * dt))
@@ -355,7 +505,7 @@ def recording_from_arrays(t, x, force, temperature=None, *, name="recording", co
                 dt_median=float(np.median(dt)), dt_jitter_std=float(np.std(dt)),
                 displacement_noise_m=disp_noise,
                 force_noise_n=float(np.std(np.diff(F, 2)) / math.sqrt(6.0)),
-                peak_speed=float(np.max(np.abs(v))), source=source)
+                peak_speed=float(np.max(np.abs(v))), source=source, **smooth_info)
     ov = dict(cfg.get("set", {}))
     return Recording(name=name, t=t, y=y, y_smooth=ys, force=F, temperature=temperature,
                      mask=mask, info=info, overrides=ov)
