@@ -25,3 +25,28 @@ def atomic_path(path: str, suffix: str = ""):
     finally:
         if os.path.exists(tmp):
             os.remove(tmp)
+
+
+@contextlib.contextmanager
+def atomic_paths(*paths: str):
+    """`atomic_path` for files that belong together (a CSV and its `.meta.json` sidecar):
+    yield one temporary per path; only when every one was written are they renamed, the last
+    path first, so a failure leaves none of them (issue 23: a failed sidecar left the CSV)."""
+    tmps = [os.path.join(os.path.dirname(os.path.abspath(p)),
+                         f".{os.path.basename(p)}.tmp-{os.getpid()}") for p in paths]
+    done = []
+    try:
+        yield tmps
+        for tmp, path in reversed(list(zip(tmps, paths))):
+            os.replace(tmp, path)
+            done.append(path)
+    except BaseException:
+        if len(done) < len(paths):  # some renamed, not all: take them back
+            for path in done:
+                if os.path.exists(path):
+                    os.remove(path)
+        raise
+    finally:
+        for tmp in tmps:
+            if os.path.exists(tmp):
+                os.remove(tmp)

@@ -9,15 +9,35 @@ from __future__ import annotations
 
 import tomllib
 
-__all__ = ["ConfigError", "read_toml", "reject_unknown"]
+__all__ = ["ConfigError", "read_toml", "reject_unknown", "refuse_compressed"]
+
+# magic numbers of compressed files a user may hand over unpacked by mistake
+_COMPRESSED = ((b"\x1f\x8b", "gzip", "gunzip"), (b"BZh", "bzip2", "bunzip2"),
+               (b"\xfd7zXZ\x00", "xz", "unxz"), (b"PK\x03\x04", "zip", "unzip"),
+               (b"\x28\xb5\x2f\xfd", "zstd", "unzstd"))
 
 
 class ConfigError(ValueError):
     """A configuration file that cannot be used; reported as one line, exit status 2."""
 
 
+def refuse_compressed(path: str, what: str = "file") -> None:
+    """`ConfigError` naming the format when `path` is a compressed file (issue 23: a gzip
+    file was reported as "not UTF-8" or "not a number"); nothing when it cannot be read."""
+    try:
+        with open(path, "rb") as fh:
+            head = fh.read(8)
+    except OSError:
+        return
+    for magic, name, tool in _COMPRESSED:
+        if head.startswith(magic):
+            raise ConfigError(f"{what} {path!r} is {name}-compressed: decompress it first "
+                              f"({tool} {path})")
+
+
 def read_toml(path: str) -> dict:
     """Parse the TOML file at `path`, raising `ConfigError` with one line on any failure."""
+    refuse_compressed(path)
     try:
         with open(path, "rb") as fh:
             return tomllib.load(fh)

@@ -105,6 +105,39 @@ _VALVE_RANGES = {
     "x_pre": (0.0, 1e6, "m"), "A_v": (1e-18, 1e2, "m^2"), "d_v": (1e-9, 1e2, "m"),
     "C_v": (1e-9, 1e3, ""), "gamma": (1e-9, 1e18, "1/m"),
 }
+# Physical ranges of the names of docs/models.md §8 (rig terms, quarter-car), §9 (adjusters)
+# and §10 (terms the paper leaves for later), as §1 has above (issue 23: p_gas = 1e300 gave
+# forces of 1e308 N, V_gas = 1e-300 or m_s = 1e300 every vehicle metric 0.0). One table for
+# every layer: `Params` checks the names it has, `VehicleParams` its own; a name that is no
+# field (yet) is skipped. Bounds are generous: anything a damper, a rig or a vehicle can have.
+PHYSICAL_RANGES = {
+    # §8, a real damper on a rig
+    "p_gas": (0.0, 1e9, "Pa"), "A_rod": (0.0, 1e2, "m^2"), "V_gas": (1e-12, 1e3, "m^3"),
+    "n_gas": (0.1, 10.0, ""), "v_f": (1e-9, 1e3, "m/s"), "eta_T": (0.0, 1.0, ""),
+    "T_ref": (1.0, 1e4, "K"), "E_eta": (0.0, 1e6, "K"),
+    # §8, quarter-car
+    "m_s": (1e-6, 1e9, "kg"), "m_u": (1e-6, 1e9, "kg"), "k_s": (1e-6, 1e15, "N/m"),
+    "k_t": (1e-6, 1e15, "N/m"), "c_t": (0.0, 1e12, "N s/m"), "r_m": (1e-3, 1e3, ""),
+    # §9, adjuster positions (turns or clicks, as logged)
+    "hsc": (-1e6, 1e6, ""), "hsr": (-1e6, 1e6, ""), "lsc": (-1e6, 1e6, ""),
+    "lsr": (-1e6, 1e6, ""),
+    # §10, optional terms
+    "e_seat": (0.0, 1.0, ""), "D_c": (1e-6, 1e2, "m"), "t_c": (1e-9, 1e1, "m"),
+    "E_c": (1e3, 1e15, "Pa"), "p_vap": (0.0, 1e8, "Pa"), "C_th": (1e-6, 1e12, "J/K"),
+    "hA_th": (0.0, 1e9, "W/K"), "T_amb": (1.0, 1e4, "K"), "T0": (1.0, 1e4, "K"),
+}
+
+
+def check_physical_ranges(obj, names=None) -> None:
+    """`check_range` of every `PHYSICAL_RANGES` name that `obj` has as a field (concrete
+    values only; a missing field or None is skipped)."""
+    for name in (PHYSICAL_RANGES if names is None else names):
+        value = getattr(obj, name, None)
+        if value is not None:
+            lo, hi, unit = PHYSICAL_RANGES[name]
+            check_range(name, value, lo, hi, unit)
+
+
 # Diameters that must be smaller than the piston's, sqrt(4A/π): the orifices and the bypass
 # run through the piston, and the valve sits in it.
 _INSIDE_PISTON = {"d": "orifice", "d_reb": "rebound orifice", "d_b": "bypass", "d_v": "valve"}
@@ -134,9 +167,15 @@ def _check_physics(p) -> None:
     """The ranges and relations above for the concrete fields of `p` (Params)."""
     for name, (lo, hi, unit) in _RANGES.items():
         check_range(name, getattr(p, name, None), lo, hi, unit)
+    check_physical_ranges(p)
     area = _concrete_array(p.A)
     if area is None:
         return
+    rod = _concrete_array(getattr(p, "A_rod", None))
+    if rod is not None and np.any(np.broadcast_to(rod >= area, np.broadcast_shapes(
+            rod.shape, area.shape))):
+        raise ValueError(f"parameter A_rod={float(np.max(rod))!r} is invalid: the rod must be "
+                         f"narrower than the piston, A_rod < A = {float(np.min(area)):.4g} m^2")
     piston = np.sqrt(4.0 * area / np.pi)
     checks = [(n, getattr(p, n)) for n in _INSIDE_PISTON]
     if p.rebound is not None:
@@ -401,7 +440,13 @@ def replace_params(p: Params, changes: Mapping[str, Any]) -> Params:
         base = p.rebound if p.rebound is not None else p.valve
         vk = {n: getattr(base, n) for n in VALVE_FIELDS}
         vk.update(reb)
-        kwargs["rebound"] = ValveParams(**vk)
+        try:
+            kwargs["rebound"] = ValveParams(**vk)
+        except ValueError as e:  # name the rebound valve's field as the user gave it
+            text = str(e)
+            if text.startswith("parameter "):
+                text = "parameter reb_" + text[len("parameter "):]
+            raise ValueError(text) from None
     return Params(**kwargs)
 
 

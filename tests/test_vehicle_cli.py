@@ -25,9 +25,11 @@ def test_json_csv_and_plot(tmp_path, capsys):
     assert d["params"]["m_s"] == 4000.0 and d["params"]["d"] == 1.2e-3
     assert d["provenance"]["config"]["road"] == "iso8608:B:15:4"
     lines = out.read_text().splitlines()
-    assert lines[0].startswith("# jaxdamper")   # provenance line
-    assert lines[1].split(",")[:6] == ["t", "z_s", "z_u", "road", "travel", "damper_force"]
-    data = np.genfromtxt(out, delimiter=",", names=True, skip_header=1)
+    # provenance in the README's PATH.meta.json sidecar (issue 23), the CSV plain
+    meta = json.loads((tmp_path / "run.csv.meta.json").read_text())
+    assert meta["config"]["road"] == "iso8608:B:15:4" and "jax" in meta["versions"]
+    assert lines[0].split(",")[:6] == ["t", "z_s", "z_u", "road", "travel", "damper_force"]
+    data = np.genfromtxt(out, delimiter=",", names=True)
     assert data.shape == (301,) and data["t"][0] == 1.0 and data["t"][-1] == 3.0
     assert png.stat().st_size > 10_000
 

@@ -35,7 +35,7 @@ import equinox as eqx
 import jax.numpy as jnp
 import numpy as np
 
-from jaxdamper.config import ConfigError, reject_unknown
+from jaxdamper.config import ConfigError, refuse_compressed, reject_unknown
 from jaxdamper.inputs import piecewise_cubic
 
 __all__ = ["Recording", "RecordingDrive", "ThermalRecordingDrive", "read_recording",
@@ -266,6 +266,7 @@ def read_recording(path: str, config: Optional[dict] = None) -> Recording:
     cfg = check_recording_config(config or {})
     if not os.path.isfile(path):
         raise ValueError(f"recording {path!r} not found")
+    refuse_compressed(path, "recording")
     try:
         with open(path, newline="", encoding="utf-8-sig") as fh:
             rows = [r for r in csv.reader(fh) if r and not r[0].lstrip().startswith("#")]
@@ -466,7 +467,8 @@ def recording_from_arrays(t, x, force, temperature=None, *, name="recording", co
     if np.any(dt <= 0):
         i = int(np.argmax(dt <= 0)) + 1
         raise ValueError(f"recording {where!r}: times must increase strictly, sample {i} "
-                         f"(t={t[i]!r} s) is not after sample {i - 1} (t={t[i - 1]!r} s)")
+                         f"(t={float(t[i])!r} s) is not after sample {i - 1} "
+                         f"(t={float(t[i - 1])!r} s)")
     if temperature is not None:
         temperature = np.asarray(temperature, float)
         if np.any(temperature <= 0):

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import re
 import sys
 
 from ._common import UsageError
@@ -58,13 +59,24 @@ def _on_sigterm(signum, frame):
     raise Terminated()
 
 
+# numpy scalar reprs (NumPy 2: `np.float64(0.666667)`) never reach a message (issue 23)
+_NP_REPR = re.compile(r"\bnp\.(?:float|int|uint|complex)\d*\(([^()]*)\)|\bnp\.(?:bool_?|str_)"
+                      r"\(([^()]*)\)")
+
+
 def _one_line(e) -> str:
-    return " ".join(str(e).split()) or type(e).__name__
+    text = " ".join(str(e).split()) or type(e).__name__
+    text = _NP_REPR.sub(lambda m: m.group(1) if m.group(1) is not None else m.group(2), text)
+    return re.sub(r"\bnp\.(True|False)_", r"\1", text)
 
 
-def _os_error_line(e: OSError) -> str:
+def _os_error_line(e: OSError, out=None) -> str:
+    """`strerror: 'path'`; an error without a file name (a full disk inside a library's
+    write) names the output being written, `out`."""
     what = e.strerror or _one_line(e)
     name = e.filename if e.filename is not None else None
+    if name is None and out:
+        return f"{what} (while writing {out!r})"
     return f"{what}: {name!r}" if name is not None else what
 
 
@@ -77,21 +89,71 @@ def version_line() -> str:
     return f"jaxdamper {v['jaxdamper']} ({rest})"
 
 
+def _hold_signals() -> None:
+    """From here on SIGINT/SIGTERM are ignored: the line is being written and the process is
+    about to end (a second Ctrl-C must not interrupt the cleanup with a traceback)."""
+    import signal
+    import threading
+
+    if threading.current_thread() is threading.main_thread():
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            try:
+                signal.signal(sig, signal.SIG_IGN)
+            except (OSError, ValueError):
+                pass
+
+
+def _exit_now(code: int) -> None:
+    """End the process with `code` without the interpreter's shutdown: after a signal, JAX's
+    and XLA's threads may still be running, and tearing them down at interpreter exit
+    segfaulted (exit 139 in 6 of 11 signalled simulate/vehicle/sensitivity runs, issue 23).
+    Every output was written atomically, so it is complete or absent; flush and go."""
+    import os
+
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            if stream is not None:
+                stream.flush()
+        except (OSError, ValueError):
+            pass
+    os._exit(code)
+
+
+PIPE_CLOSED = 141  # 128 + SIGPIPE: the reader of stdout left (`| head -0`), as a shell tool
+
+
 def main(argv=None) -> int:
     """Run one subcommand. Exit status: 0 success, 2 bad input or an output that cannot be
     written (one line on stderr naming it), 1 a failure while computing (one line), 130 Ctrl-C,
-    143 SIGTERM. Set JAXDAMPER_DEBUG=1 to see the traceback of an unexpected error."""
+    143 SIGTERM, 141 the reader of stdout left. Set JAXDAMPER_DEBUG=1 to see the traceback of an
+    unexpected error.
+
+    Called as the program (`argv` None: the `jaxdamper` script, `python -m jaxdamper`), a run
+    ended by a signal leaves the process at once with 130/143 (`_exit_now`)."""
+    as_program = argv is None
+    code = _main(argv, as_program)
+    if as_program and code in (130, 143, PIPE_CLOSED):
+        _exit_now(code)
+    return code
+
+
+def _main(argv, as_program: bool) -> int:
     import os
     import signal
     import threading
 
     argv = sys.argv[1:] if argv is None else argv
+    if sys.stdout is None:  # started with stdout closed (`>&-`): say so once, never crash
+        sys.stdout = open(os.devnull, "w")
+        print("jaxdamper: warning: stdout is closed: what this command prints is lost",
+              file=sys.stderr)
     if list(argv[:1]) == ["--version"]:
         print(version_line())
         return 0
     old_term = None
     if threading.current_thread() is threading.main_thread():
         old_term = signal.signal(signal.SIGTERM, _on_sigterm)
+    args = None
     try:
         parser = build_parser()
         args = parser.parse_args(argv)
@@ -103,21 +165,27 @@ def main(argv=None) -> int:
         try:
             devnull = os.open(os.devnull, os.O_WRONLY)
             os.dup2(devnull, sys.stdout.fileno())
-        except (OSError, ValueError):
+        except (OSError, ValueError, AttributeError):
             pass
-        return 1
+        return PIPE_CLOSED
     except OSError as e:  # full disk, read-only folder, a path that is a directory, ...
-        print(f"jaxdamper: error: {_os_error_line(e)}", file=sys.stderr)
+        out = next((getattr(args, k) for k in ("out", "plot", "netcdf")
+                    if isinstance(getattr(args, k, None), str)), None)
+        print(f"jaxdamper: error: {_os_error_line(e, out)}", file=sys.stderr)
         return 2
     except MemoryError:
         print("jaxdamper: error: out of memory: use a smaller grid, chunk_size or --n-save",
               file=sys.stderr)
         return 2
     except Terminated as e:
+        if as_program:
+            _hold_signals()
         print(f"jaxdamper: terminated (SIGTERM){': ' + str(e) if str(e) else ''}",
               file=sys.stderr)
         return 143
     except KeyboardInterrupt as e:
+        if as_program:
+            _hold_signals()
         print(f"jaxdamper: interrupted{': ' + str(e) if str(e) else ''}", file=sys.stderr)
         return 130
     except Exception as e:  # a failure while computing: one line, never a traceback
@@ -126,7 +194,8 @@ def main(argv=None) -> int:
         print(f"jaxdamper: error: {type(e).__name__}: {_one_line(e)}"[:2000], file=sys.stderr)
         return 1
     finally:
-        if old_term is not None:
+        if old_term is not None and not (as_program and signal.getsignal(signal.SIGINT)
+                                         is signal.SIG_IGN):
             signal.signal(signal.SIGTERM, old_term)
 
 

@@ -116,6 +116,13 @@ def run(args) -> int:
     check_output_dir(args.out, "--out")  # checked now, created only once there is a result
     check_memory(f"--starts {starts}", starts * BYTES_PER_START, "use fewer starts")
     problem = cfg["problem"]
+    for n, lo, hi in zip(problem.names, problem.lower, problem.upper):  # before any solve
+        for v in (lo, hi):
+            try:
+                cfg["params"].replace(**{n: float(v)})
+            except ValueError as e:
+                raise UsageError(f"{args.config}: variable {n!r} bounds [{lo:g}, {hi:g}]: "
+                                 f"{e}") from None
     res = optimise_design(problem, cfg["params"], cfg["drive"], model=cfg["model"],
                           options=cfg["options"], settings=settings, starts=starts,
                           seed=cfg["seed"], callback=_progress(problem, args.quiet))
@@ -134,6 +141,9 @@ def run(args) -> int:
         starts=starts, max_steps=settings.max_steps)))
     header, rows = history_rows(res, problem)
     os.makedirs(args.out, exist_ok=True)
+    stale = os.path.join(args.out, "history.png")  # never an old plot beside a new result
+    if os.path.lexists(stale):
+        os.remove(stale)
 
     def write_csv(fh):
         w = csv.writer(fh)

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import os
 
-from ._common import UsageError, parse_set_pairs, print_json
+from ._common import check_output_file, parse_set_pairs, print_json
 
 
 def add_parser(sub):
@@ -26,12 +26,8 @@ def run(args) -> int:
     from jaxdamper.calibration.predict import load_fit, predict
     from jaxdamper.calibration.recording import read_recording
 
-    if args.plot:
-        if not args.plot.endswith(".png"):
-            raise UsageError(f"--plot {args.plot!r}: must be a .png path")
-        parent = os.path.dirname(os.path.abspath(args.plot))
-        if not os.path.isdir(parent):
-            raise UsageError(f"output directory {parent!r} does not exist")
+    if args.plot:  # suffix, folder and a probe write: refused before the solve (issue 23)
+        check_output_file(args.plot, "--plot", ".png")
     fit = load_fit(args.fit)
     cfg = load_fit_config(args.config)
     rec = read_recording(args.recording, recording_config_for(cfg, args.recording))

@@ -93,6 +93,10 @@ def run(args) -> int:
     if args.plot:
         check_output_file(args.plot, "--plot", ".png")
     check_run_sizes(args)
+    if args.input.startswith("csv:"):
+        from jaxdamper.config import refuse_compressed
+
+        refuse_compressed(args.input[4:], "--input")
     drive = parse_input(args.input)
     solver = solver_by_name(args.solver)
     if args.dimensionless:
@@ -113,10 +117,10 @@ def run(args) -> int:
                          f"{traj.n_steps} steps: raise --max-steps, loosen --rtol/--atol or try "
                          f"--solver kvaerno5")
     if args.out:
-        from jaxdamper.provenance import provenance
+        from jaxdamper.provenance import write_csv_with_sidecar
 
         config = {k: v for k, v in vars(args).items() if k != "func"}
-        traj.to_csv(args.out, meta=provenance(config))
+        write_csv_with_sidecar(traj.to_csv, args.out, config)
     if args.plot:
         from jaxdamper.plots import four_panels
 

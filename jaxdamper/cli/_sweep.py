@@ -57,7 +57,6 @@ def _check_outputs(args) -> None:
 
 def run(args) -> int:
     from jaxdamper.sweep.config import SweepConfig, load_config
-    from jaxdamper.sweep.pool import run_sweep, summary_line
 
     config = load_config(args.config)
     if args.chunk_size is not None:
@@ -72,6 +71,15 @@ def run(args) -> int:
     if args.workers is not None and args.workers < 1:
         raise UsageError(f"--workers {args.workers} is invalid: must be >= 1")
     _check_outputs(args)
+    from jaxdamper.sweep.storage import store_lock
+
+    with store_lock(args.out):  # a second sweep on this --out is refused (exit 2)
+        return _run_locked(args, config)
+
+
+def _run_locked(args, config) -> int:
+    from jaxdamper.sweep.pool import run_sweep, summary_line
+
     if args.resume and os.path.exists(args.out):
         from jaxdamper.sweep.storage import verify_store
 

@@ -7,7 +7,7 @@ import os
 from jaxdamper.config import read_toml, reject_unknown
 from jaxdamper.solve import DEFAULT_ATOL, DEFAULT_RTOL, solver_by_name
 
-from ._common import UsageError, parse_set_pairs, print_json
+from ._common import UsageError, check_output_file, parse_set_pairs, print_json
 
 CONFIG_KEYS = ("model", "damper_model", "road", "t_end", "t_start", "n_save", "rtol", "atol",
                "solver", "max_steps", "seed", "params")
@@ -60,6 +60,18 @@ def _read_config(path):
             raise UsageError(f"{path}: params.{k}={v!r} is invalid: must be a number")
     if "model" in cfg and "damper_model" in cfg:
         raise UsageError(f"{path}: give model or damper_model, not both")
+    kinds = dict(model=str, damper_model=str, road=str, solver=str, t_end=float,
+                 t_start=float, rtol=float, atol=float, n_save=int, max_steps=int, seed=int)
+    for k, want in kinds.items():  # a wrong type is one line, never a TypeError later
+        if k not in cfg:
+            continue
+        v = cfg[k]
+        ok = (isinstance(v, str) if want is str else
+              not isinstance(v, bool) and isinstance(v, (int, float) if want is float else int))
+        if not ok:
+            what = {str: "a string", float: "a number", int: "an integer"}[want]
+            hint = ' like "iso8608:C:20"' if k == "road" else ""
+            raise UsageError(f"{path}: {k}={v!r} is invalid: must be {what}{hint}")
     return cfg
 
 
@@ -75,13 +87,16 @@ def _check_out(path, ext, flag):
 
 def run(args) -> int:
     from jaxdamper.params import params_as_dict
-    from jaxdamper.provenance import csv_comment, provenance
+    from jaxdamper.provenance import provenance, write_csv_with_sidecar
     from jaxdamper.vehicle.quarter_car import DAMPER_MODELS, VEHICLE_FIELDS
     from jaxdamper.vehicle.simulate import simulate_vehicle
     from jaxdamper.vehicle.sweep import build
 
-    _check_out(args.out, ".csv", "--out")
-    _check_out(args.plot, ".png", "--plot")
+    if args.out:  # checked before any solve, with its sidecar (issue 11/23)
+        check_output_file(args.out, "--out", ".csv")
+        check_output_file(args.out + ".meta.json", "--out (its provenance sidecar)", ".json")
+    if args.plot:
+        check_output_file(args.plot, "--plot", ".png")
     cfg = _read_config(args.config) if args.config else {}
     model = args.model or cfg.get("damper_model", cfg.get("model", "full"))
     if model not in DAMPER_MODELS:
@@ -135,8 +150,8 @@ def run(args) -> int:
                   t_end=float(run_["t"][-1]), t_start=float(run_["t"][0]), n_save=n_save,
                   rtol=rtol, atol=atol, solver=solver_name, max_steps=max_steps,
                   params=all_params)
-    if args.out:
-        run_.to_csv(args.out, comment=csv_comment(config))
+    if args.out:  # provenance as the README's PATH.meta.json sidecar, like simulate
+        write_csv_with_sidecar(run_.to_csv, args.out, config)
     if args.plot:
         from jaxdamper.vehicle.figures import run_panels
 

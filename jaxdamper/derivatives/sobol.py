@@ -77,6 +77,18 @@ def parse_ranges(ranges: Mapping) -> tuple:
     return tuple(names), np.array(lo), np.array(hi), np.array(logs)
 
 
+def check_range_ends(names, lows, highs, base) -> None:
+    """Both ends of every range must be a valid parameter at the base point (the physical
+    ranges of `jaxdamper.params`), checked before any solve (issue 23: a range outside them
+    was accepted and solved)."""
+    for n, a, b in zip(names, lows, highs):
+        for v in (a, b):
+            try:
+                base.replace(**{n: float(v)})
+            except ValueError as e:
+                raise ValueError(f"range {n!r} = [{float(a):g}, {float(b):g}]: {e}") from None
+
+
 def sobol_indices(func: Callable[[np.ndarray], Mapping[str, np.ndarray]], names: Sequence[str],
                   lows, highs, *, log=None, n_base: int = 256, seed: int = 0,
                   n_bootstrap: int = 200) -> dict:
@@ -107,8 +119,10 @@ def sobol_indices(func: Callable[[np.ndarray], Mapping[str, np.ndarray]], names:
         y = np.asarray(y, dtype=float)
         if y.shape != (x.shape[0],) or not np.all(np.isfinite(y)):
             raise ValueError(f"output {key!r} has non-finite values or the wrong shape")
+        # a Generator, not the int: SALib tests `if seed:` and draws from the global numpy
+        # state for seed = 0 (issue 23: seed = 0 twice gave different intervals)
         r = analyze.analyze(problem, y, calc_second_order=False, num_resamples=n_bootstrap,
-                            seed=seed, print_to_console=False)
+                            seed=np.random.default_rng(seed), print_to_console=False)
         indices[key] = {k: [float(v) for v in r[k]] for k in ("S1", "S1_conf", "ST", "ST_conf")}
     return dict(names=list(names), n_base=n, n_evaluations=int(x.shape[0]), indices=indices)
 
@@ -128,6 +142,7 @@ def damper_sobol(ranges: Mapping, metrics: Sequence[str] = ("energy", "force_max
     """
     names, lo, hi, logs = parse_ranges(ranges)
     check_names(names)
+    check_range_ends(names, lo, hi, params if params is not None else Params())
     for m in metrics:
         if m not in METRICS:
             raise ValueError(f"unknown metric {m!r}: allowed are {', '.join(METRICS)}")

@@ -114,6 +114,9 @@ def check_metrics(metrics, allowed, what: str = "metric") -> None:
     for m in metrics:
         if m not in allowed:
             raise _err(f"unknown {what} {m!r}: allowed are {', '.join(allowed)}")
+    dup = next((m for i, m in enumerate(metrics) if m in metrics[:i]), None)
+    if dup is not None:
+        raise _err(f"metrics lists {dup!r} twice: give each metric once")
 
 
 def check_base(base, check_key=None) -> None:
@@ -215,8 +218,11 @@ class SweepConfig:
                        f"measured)")
         if not isinstance(cfg["input"], str):
             raise _err(f"input={cfg['input']!r} is invalid: must be a string like eq41")
+        from jaxdamper.config import refuse_compressed
         from jaxdamper.inputs import parse_input
 
+        if cfg["input"].startswith("csv:"):
+            refuse_compressed(cfg["input"][4:], "input")
         parse_input(cfg["input"])  # raises a one-line ValueError if malformed
         metrics = cfg["metrics"]
         check_metrics(metrics, METRICS)
@@ -294,9 +300,15 @@ class SweepConfig:
 
     @functools.cached_property
     def digest(self) -> str:
-        """Hash of everything that determines the values (a resumed store must match it)."""
+        """Hash of everything that determines the values (a resumed store must match it): the
+        config without its title and chunk size (neither changes a value), plus the content
+        of a `csv:` input file (editing the file changes the sweep)."""
         d = self.to_dict()
         d.pop("title")
+        d.pop("chunk_size", None)
+        content = input_content_digest(self.input)
+        if content is not None:
+            d["input_sha256"] = content
         return hashlib.sha256(json.dumps(d, sort_keys=True).encode()).hexdigest()[:16]
 
     # ---- derived objects --------------------------------------------------------------
@@ -369,6 +381,18 @@ def check_sizes(shape: tuple, chunk_size: int, n_per_period: int, n_sens: int) -
     check_memory(f"chunk_size={chunk_size} (with n_per_period={n_per_period} and {n_sens} "
                  f"sensitivities)", chunk_size * _chunk_point_bytes(n_per_period, n_sens),
                  "use a smaller chunk_size")
+
+
+def input_content_digest(spec) -> "str | None":
+    """SHA-256 of the file of a `csv:PATH` input (None for other inputs or a file that cannot
+    be read: reading it reports that)."""
+    if not (isinstance(spec, str) and spec.startswith("csv:")):
+        return None
+    try:
+        with open(spec[4:], "rb") as fh:
+            return hashlib.sha256(fh.read()).hexdigest()
+    except OSError:
+        return None
 
 
 def sens_name(metric: str, param: str) -> str:

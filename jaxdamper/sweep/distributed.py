@@ -246,7 +246,10 @@ def run_sweep_distributed(config, out: str, *, resume: bool = False,
             fut = client.submit(run_chunk_task, text, i, cache,
                                 key=f"jaxdamper-chunk-{i}-{token}", priority=-i)
             futures[fut.key] = (i, fut)
-        for fut in distributed.as_completed([f for _, f in futures.values()]):
+        # nothing to do (a finished store resumed): no cluster was started, and as_completed
+        # would look for one ("No clients found", issue 23)
+        for fut in (distributed.as_completed([f for _, f in futures.values()]) if futures
+                    else ()):
             index, _ = futures.pop(fut.key)
             t0 = time.perf_counter()
             try:

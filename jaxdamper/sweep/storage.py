@@ -17,9 +17,12 @@ Layout of `PATH.zarr` (zarr v3):
 
 from __future__ import annotations
 
+import contextlib
+import hashlib
 import json
 import os
 import shutil
+import sys
 import warnings
 
 import numpy as np
@@ -60,7 +63,9 @@ def create_store(path: str, config, resume: bool) -> None:
         if not resume:
             raise ValueError(f"output {path!r} already exists: pass --resume to continue it, or "
                              f"choose another --out")
-        verify_store(path, config)
+        meta = verify_store(path, config)
+        if not meta.get("finalized"):
+            repair_damaged(path, config, meta["damaged_chunks"])
         return
     from jaxdamper.provenance import provenance
 
@@ -76,6 +81,8 @@ def create_store(path: str, config, resume: bool) -> None:
             g.create_array(var, shape=(n,), chunks=(cs,), dtype=_dtype(var),
                            fill_value=_fill(var))
         g.create_array("done", shape=(config.n_chunks,), chunks=(1,), dtype="uint8",
+                       fill_value=0)
+        g.create_array("checksum", shape=(config.n_chunks,), chunks=(1,), dtype="uint64",
                        fill_value=0)
         g.create_array("order", shape=(n,), chunks=(max(cs, min(n, 1 << 16)),), dtype="int64")
         g["order"][:] = config.order_index
@@ -137,8 +144,14 @@ def verify_store(path: str, config) -> dict:
         raise ValueError(f"store {path!r} has format {meta.get('format')!r}; this version of "
                          f"jaxdamper reads format {FORMAT}: use another --out")
     if meta.get("digest") != config.digest:
-        raise ValueError(f"output {path!r} was made by a different sweep config (digest "
+        raise ValueError(f"output {path!r} was made by a different sweep config"
+                         f"{_config_difference(meta.get('config'), config)} (digest "
                          f"{meta.get('digest')} != {config.digest}): use another --out")
+    if meta.get("chunk_size") != config.chunk_size and isinstance(meta.get("chunk_size"), int):
+        raise ValueError(f"output {path!r} was written with chunk_size = {meta['chunk_size']}, "
+                         f"the config (or --chunk-size) gives {config.chunk_size}: resume it "
+                         f"with --chunk-size {meta['chunk_size']} (the chunk size does not "
+                         f"change the results, only the store's layout)")
     for key, want in (("n_points", config.n_points), ("n_chunks", config.n_chunks),
                       ("chunk_size", config.chunk_size)):
         if meta.get(key) != want:
@@ -157,14 +170,15 @@ def verify_store(path: str, config) -> dict:
     g = zarr.open_group(path, mode="r", use_consolidated=False)["_chunks"]
     if not np.array_equal(g["order"][:], config.order_index):
         raise _damaged(path, "its compute order (_chunks/order) differs from the config's")
-    done = np.flatnonzero(g["done"][:])
-    for var in _INT_VARS:  # never equal to the fill value once written, so always on disk
-        missing = [int(i) for i in done
-                   if not os.path.exists(os.path.join(path, "_chunks", var, "c", str(int(i))))]
-        if missing:
-            raise _damaged(path, f"chunk {missing[0]} is marked done but its {var} data is "
-                                 f"missing ({len(missing)} such chunks)")
+    try:
+        done = np.flatnonzero(g["done"][:])
+    except Exception as e:  # a truncated or garbled done-marker file
+        raise _damaged(path, f"its done markers (_chunks/done) cannot be read "
+                             f"({type(e).__name__})") from None
+    bad = damaged_chunks(path, config, done, g)
     if meta.get("finalized"):
+        if bad:
+            raise _damaged(path, _bad_line(bad))
         for name in tuple(config.dims) + tuple(config.variables):
             m = _array_meta(path, name)
             want = (len(config.coords[config.dims.index(name)]),) if name in config.dims \
@@ -172,7 +186,103 @@ def verify_store(path: str, config) -> dict:
             if m is None or tuple(m.get("shape", ())) != want:
                 raise _damaged(path, f"the finished dataset's array {name!r} is missing or has "
                                      f"the wrong shape")
+        _check_finished_data(path, config, g)
+    meta = dict(meta, damaged_chunks=bad)
     return meta
+
+
+def _config_difference(stored, config) -> str:
+    """`: its input differs` / `: key periods differs (2.0 → 3.0)`: the first key in which a
+    store's config differs from `config` (empty when it cannot be told)."""
+    if not isinstance(stored, dict):
+        return ""
+    now = config.to_dict()
+    for k in sorted(set(stored) | set(now)):
+        if k in ("title", "chunk_size"):
+            continue
+        if stored.get(k) != now.get(k):
+            if k == "grid" or k == "base" or isinstance(now.get(k), (list, dict)):
+                return f": its {k} differs"
+            return f": its {k} is {stored.get(k)!r}, the config gives {now.get(k)!r}"
+    if str(now.get("input", "")).startswith("csv:"):
+        return f": the content of its input file {str(now.get('input'))[4:]!r} differs"
+    return ""
+
+
+def damaged_chunks(path: str, config, done, g=None) -> dict:
+    """{chunk index: what is wrong} for the chunks marked done whose data is missing, cannot
+    be read (a truncated or garbled file) or fails its checksum (`chunk_checksum`)."""
+    zarr = _zarr()
+    if g is None:
+        g = zarr.open_group(path, mode="r", use_consolidated=False)["_chunks"]
+    bad = {}
+    for var in _INT_VARS:  # never equal to the fill value once written, so always on disk
+        for i in done:
+            if not os.path.exists(os.path.join(path, "_chunks", var, "c", str(int(i)))):
+                bad.setdefault(int(i), f"its {var} data is missing")
+    has_sums = _array_meta(path, "_chunks/checksum") is not None
+    sums = None
+    if has_sums:
+        try:
+            sums = g["checksum"][:]
+        except Exception:
+            sums = None
+    cs = config.chunk_size
+    for i in done:
+        i = int(i)
+        if i in bad:
+            continue
+        n = len(config.chunk_points(i))
+        try:
+            arrays = {v: g[v][i * cs:i * cs + n] for v in config.variables}
+        except Exception as e:
+            bad[i] = f"its data cannot be read ({type(e).__name__})"
+            continue
+        if has_sums:
+            want = None if sums is None else int(sums[i])
+            if not want or chunk_checksum(config, arrays) != want:
+                bad[i] = "its data fails its checksum"
+    return bad
+
+
+def _bad_line(bad: dict) -> str:
+    first = min(bad)
+    more = f" ({len(bad)} such chunks: {', '.join(map(str, sorted(bad)[:10]))}" \
+           f"{', …' if len(bad) > 10 else ''})" if len(bad) > 1 else ""
+    return f"chunk {first} is marked done but {bad[first]}{more}"
+
+
+def _check_finished_data(path: str, config, g) -> None:
+    """A finished store: every array of the dataset readable and equal to the verified chunk
+    data it was made from (a truncated or edited file of the dataset is named)."""
+    zarr = _zarr()
+    root = zarr.open_group(path, mode="r", use_consolidated=False)
+    order = g["order"][:]
+    for var in config.variables:
+        try:
+            data = root[var][...]
+        except Exception as e:
+            raise _damaged(path, f"the finished dataset's array {var!r} cannot be read "
+                                 f"({type(e).__name__})") from None
+        flat = np.empty(config.n_points, dtype=_dtype(var))
+        flat[order] = g[var][:]
+        if not np.array_equal(np.asarray(data).reshape(-1), flat, equal_nan=flat.dtype.kind
+                              == "f"):
+            raise _damaged(path, f"the finished dataset's array {var!r} differs from the "
+                                 f"chunks it was made from")
+
+
+def repair_damaged(path: str, config, bad: dict) -> None:
+    """Unmark the damaged chunks of an unfinished store (they are then recomputed), saying so
+    in one line on stderr."""
+    if not bad:
+        return
+    zarr = _zarr()
+    g = zarr.open_group(path, mode="r+")["_chunks"]
+    for i in bad:
+        g["done"][int(i)] = 0
+    print(f"jaxdamper: store {path!r}: {_bad_line(bad)}: recomputing "
+          f"{'it' if len(bad) == 1 else 'them'}", file=sys.stderr)
 
 
 def read_meta(path: str) -> dict:
@@ -196,13 +306,29 @@ def write_chunk(path: str, config, chunk_index: int, values: dict) -> None:
         raise ValueError(f"chunk {chunk_index} values lack variable {missing[0]!r}")
     g = zarr.open_group(path, mode="r+")["_chunks"]
     start = chunk_index * config.chunk_size
+    arrays = {}
     for var in config.variables:
         arr = np.asarray(values[var])
         if arr.shape != (n,):
             raise ValueError(f"chunk {chunk_index} variable {var!r} has shape {arr.shape}: "
                              f"expected ({n},)")
-        g[var][start:start + n] = arr.astype(_dtype(var))
+        arrays[var] = arr.astype(_dtype(var))
+    for var, arr in arrays.items():
+        g[var][start:start + n] = arr
+    if "checksum" in g:  # stores made before per-chunk checksums have none
+        g["checksum"][chunk_index] = chunk_checksum(config, arrays)
     g["done"][chunk_index] = 1
+
+
+def chunk_checksum(config, arrays: dict) -> int:
+    """64-bit BLAKE2b of a chunk's values as stored (every variable, in dataset order, in its
+    stored type): written beside the chunk, checked by `verify_store` on `--resume`. Never 0
+    (the fill value of a chunk that has none)."""
+    h = hashlib.blake2b(digest_size=8)
+    for var in config.variables:
+        h.update(var.encode())
+        h.update(np.ascontiguousarray(arrays[var], dtype=_dtype(var)).tobytes())
+    return int.from_bytes(h.digest(), "little") or 1
 
 
 def done_chunks(path: str) -> set:
@@ -302,3 +428,53 @@ def export_netcdf(path: str, nc_path: str) -> None:
     os.makedirs(parent, exist_ok=True)
     with atomic_path(nc_path) as tmp:
         ds.to_netcdf(tmp)
+
+
+class StoreBusy(ValueError):
+    """Another process holds the store's lock (two sweeps on one --out)."""
+
+
+@contextlib.contextmanager
+def store_lock(path: str):
+    """Hold `.NAME.lock` beside the store `path` (an exclusive `flock`, released by the kernel
+    when the process ends, however it ends) for the whole run: a second sweep on the same
+    --out is refused at once, before it reads, creates or cleans up anything (issue 23: the
+    loser removed the winner's temporary folder)."""
+    import fcntl
+
+    parent = os.path.dirname(os.path.abspath(path))
+    lock = os.path.join(parent, f".{os.path.basename(os.path.abspath(path))}.lock")
+    os.makedirs(parent, exist_ok=True)
+    while True:
+        try:
+            fd = os.open(lock, os.O_RDWR | os.O_CREAT, 0o644)
+        except OSError:  # a read-only folder: no sweep can write there either
+            yield
+            return
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            try:
+                other = os.read(fd, 32).decode(errors="replace").strip() or "?"
+            finally:
+                os.close(fd)
+            raise StoreBusy(f"another jaxdamper sweep (pid {other}) is writing {path!r}: wait "
+                            f"for it to end, or choose another --out") from None
+        # the file may have been removed by its last holder between our open and flock
+        try:
+            same = os.path.samestat(os.fstat(fd), os.stat(lock))
+        except FileNotFoundError:
+            same = False
+        if same:
+            break
+        os.close(fd)
+    try:
+        os.ftruncate(fd, 0)
+        os.write(fd, str(os.getpid()).encode())
+        yield
+    finally:
+        try:
+            os.remove(lock)
+        except OSError:
+            pass
+        os.close(fd)

@@ -67,10 +67,11 @@ class VehicleParams(eqx.Module):
     r_m: Any = 1.0
 
     def __check_init__(self):
-        from jaxdamper.params import check_value
+        from jaxdamper.params import check_physical_ranges, check_value
 
         for name in VEHICLE_FIELDS:
             check_value(name, getattr(self, name), "nonneg" if name == "c_t" else "pos")
+        check_physical_ranges(self, VEHICLE_FIELDS)
 
     @property
     def static_load(self):
