@@ -50,3 +50,15 @@ def atomic_paths(*paths: str):
         for tmp in tmps:
             if os.path.exists(tmp):
                 os.remove(tmp)
+
+
+def write_csv_with_sidecar(write_csv, path: str, meta) -> None:
+    """`write_csv(tmp)` and `meta` (e.g. `jaxdamper.provenance.provenance(config)`) as JSON in
+    `PATH.meta.json` (the README's sidecar), both or neither: a failure of either leaves no
+    file under either name, and an earlier file under the name as it was."""
+    import json
+
+    with atomic_paths(path, path + ".meta.json") as (tmp_csv, tmp_meta):
+        write_csv(tmp_csv)
+        with open(tmp_meta, "w") as fh:
+            json.dump(meta, fh, indent=1, default=str)

@@ -53,13 +53,3 @@ def csv_comment(config: Optional[Any] = None) -> str:
         text += " config=" + json.dumps(config, sort_keys=True, default=str)
     return "# " + text
 
-
-def write_csv_with_sidecar(write_csv, path: str, config: Any) -> None:
-    """`write_csv(tmp)` and `provenance(config)` as JSON in `PATH.meta.json` (README), both or
-    neither: a failure of either leaves no file under either name."""
-    from jaxdamper._atomic import atomic_paths
-
-    with atomic_paths(path, path + ".meta.json") as (tmp_csv, tmp_meta):
-        write_csv(tmp_csv)
-        with open(tmp_meta, "w") as fh:
-            json.dump(provenance(config), fh, indent=1, default=str)

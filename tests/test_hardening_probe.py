@@ -287,22 +287,50 @@ def test_full_disk_without_a_file_name_names_the_output():
 def test_failed_sidecar_leaves_neither_file(tmp_path, monkeypatch):
     import errno
 
-    import jaxdamper.provenance as prov
+    import jaxdamper._atomic as atomic
 
-    def full(config):
+    def full(*a, **k):
         raise OSError(errno.ENOSPC, "No space left on device")
 
-    monkeypatch.setattr(prov, "provenance", full)
+    def write(text):
+        return lambda p: open(p, "w").write(text)
+
     path = str(tmp_path / "s.csv")
+    monkeypatch.setattr(json, "dump", full)   # the sidecar's write fails (a full disk)
     with pytest.raises(OSError):
-        prov.write_csv_with_sidecar(lambda p: open(p, "w").write("t,y\n0,0\n"), path, {})
+        atomic.write_csv_with_sidecar(write("t,y\n0,0\n"), path, {"a": 1})
     assert os.listdir(tmp_path) == []
-    # an earlier s.csv stays as it was
-    (tmp_path / "s.csv").write_text("old\n")
+    (tmp_path / "s.csv").write_text("old\n")  # an earlier s.csv stays as it was
     with pytest.raises(OSError):
-        prov.write_csv_with_sidecar(lambda p: open(p, "w").write("new\n"), path, {})
+        atomic.write_csv_with_sidecar(write("new\n"), path, {"a": 1})
     assert (tmp_path / "s.csv").read_text() == "old\n"
     assert sorted(os.listdir(tmp_path)) == ["s.csv"]
     monkeypatch.undo()
-    prov.write_csv_with_sidecar(lambda p: open(p, "w").write("t,y\n0,0\n"), path, {"a": 1})
-    assert json.loads((tmp_path / "s.csv.meta.json").read_text())["config"] == {"a": 1}
+    atomic.write_csv_with_sidecar(write("t,y\n0,0\n"), path, {"a": 1})
+    assert json.loads((tmp_path / "s.csv.meta.json").read_text()) == {"a": 1}
+    assert (tmp_path / "s.csv").read_text() == "t,y\n0,0\n"
+
+
+def test_a_signal_swallowed_by_a_gc_callback_is_delivered_again(monkeypatch):
+    """Ctrl-C raised while Python ran JAX's gc callback was printed as "Exception ignored" and
+    lost: the run went on. The CLI's unraisable hook delivers it again."""
+    import signal
+    import sys
+
+    import jaxdamper.cli as cli
+
+    if signal.getsignal(signal.SIGINT) is not signal.default_int_handler:
+        pytest.skip("SIGINT is not Python's default handler here")
+    monkeypatch.setattr(sys, "unraisablehook", sys.unraisablehook)
+    cli._redeliver_swallowed_signals()
+
+    class Finaliser:
+        def __del__(self):
+            raise KeyboardInterrupt
+
+    import time
+
+    with pytest.raises(KeyboardInterrupt):
+        obj = Finaliser()
+        del obj  # the exception is unraisable here, as in a gc callback
+        time.sleep(2.0)  # delivered again within 20 ms

@@ -162,3 +162,51 @@ def test_ctrl_c_while_workers_start_prints_no_worker_traceback(tmp_path):
     lines = err.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("jaxdamper: interrupted"), err
     assert_none_survive(seen)
+
+
+# ---- issue 23: one signal path for every command ------------------------------------------
+# Long runs of the one-process commands (minutes): the signal lands while JAX computes.
+LONG = {
+    "simulate": ["simulate", "--periods", "3000", "--max-steps", "100000000", "--n-save",
+                 "3000", "--out", "{tmp}/sim.csv"],
+    "vehicle": ["vehicle", "--t-end", "2000", "--max-steps", "100000000", "--out",
+                "{tmp}/veh.csv"],
+    "sensitivity": ["sensitivity", "--wrt", "beta", "--periods", "3000", "--max-steps",
+                    "100000000"],
+}
+
+
+def _threads(pid: int) -> int:
+    try:
+        return len(os.listdir(f"/proc/{pid}/task"))
+    except OSError:
+        return 0
+
+
+@pytest.mark.parametrize("command,sig", [
+    ("simulate", signal.SIGTERM),
+    pytest.param("vehicle", signal.SIGINT, marks=pytest.mark.slow),
+    pytest.param("sensitivity", signal.SIGTERM, marks=pytest.mark.slow),
+    pytest.param("simulate", signal.SIGINT, marks=pytest.mark.slow),
+])
+def test_signal_during_a_solve_ends_with_its_code_and_no_output(command, sig, tmp_path):
+    """SIGTERM/SIGINT while XLA computes: exit 143/130 with one line, never 139 (a segfault of
+    JAX's threads at interpreter shutdown, 6 of 11 runs in the issue's probe), and no output
+    file, neither the CSV nor its sidecar (outputs are complete or absent)."""
+    argv = [a.format(tmp=tmp_path) for a in LONG[command]]
+    proc = subprocess.Popen([sys.executable, "-m", "jaxdamper", *argv], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, start_new_session=True)
+    t0 = time.monotonic()
+    while _threads(proc.pid) < 8 and time.monotonic() - t0 < 90:  # XLA's pools are up
+        assert proc.poll() is None, proc.communicate()
+        time.sleep(0.05)
+    time.sleep(2.0)  # compiling or solving
+    proc.send_signal(sig)
+    _, err = _finish(proc)
+    want = 143 if sig == signal.SIGTERM else 130
+    assert proc.returncode == want, (proc.returncode, err)
+    lines = err.strip().splitlines()
+    word = "terminated" if sig == signal.SIGTERM else "interrupted"
+    assert len(lines) == 1 and lines[0].startswith(f"jaxdamper: {word}"), err
+    assert "Traceback" not in err
+    assert [f for f in os.listdir(tmp_path)] == []

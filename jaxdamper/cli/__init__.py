@@ -119,6 +119,29 @@ def _exit_now(code: int) -> None:
     os._exit(code)
 
 
+def _redeliver_swallowed_signals() -> None:
+    """A signal's exception raised while Python runs a garbage-collector or finaliser
+    callback (JAX's `_xla_gc_callback`) is swallowed ("Exception ignored in …") and the run
+    went on (issue 23 probe: killed after a minute). This hook delivers that signal again,
+    so the handler runs at the next safe bytecode and the run ends with 130/143."""
+    import _thread
+    import signal
+    import threading
+
+    previous = sys.unraisablehook
+
+    def hook(unraisable):
+        exc = unraisable.exc_type
+        if exc is not None and issubclass(exc, KeyboardInterrupt):
+            sig = signal.SIGTERM if issubclass(exc, Terminated) else signal.SIGINT
+            # from another thread, a moment later: raised here it would be swallowed again
+            threading.Timer(0.02, _thread.interrupt_main, (sig,)).start()
+            return
+        previous(unraisable)
+
+    sys.unraisablehook = hook
+
+
 PIPE_CLOSED = 141  # 128 + SIGPIPE: the reader of stdout left (`| head -0`), as a shell tool
 
 
@@ -153,6 +176,8 @@ def _main(argv, as_program: bool) -> int:
     old_term = None
     if threading.current_thread() is threading.main_thread():
         old_term = signal.signal(signal.SIGTERM, _on_sigterm)
+        if as_program:
+            _redeliver_swallowed_signals()
     args = None
     try:
         parser = build_parser()

@@ -117,10 +117,11 @@ def run(args) -> int:
                          f"{traj.n_steps} steps: raise --max-steps, loosen --rtol/--atol or try "
                          f"--solver kvaerno5")
     if args.out:
-        from jaxdamper.provenance import write_csv_with_sidecar
+        from jaxdamper._atomic import write_csv_with_sidecar
+        from jaxdamper.provenance import provenance
 
         config = {k: v for k, v in vars(args).items() if k != "func"}
-        write_csv_with_sidecar(traj.to_csv, args.out, config)
+        write_csv_with_sidecar(traj.to_csv, args.out, provenance(config))
     if args.plot:
         from jaxdamper.plots import four_panels
 

@@ -86,8 +86,9 @@ def _check_out(path, ext, flag):
 
 
 def run(args) -> int:
+    from jaxdamper._atomic import write_csv_with_sidecar
     from jaxdamper.params import params_as_dict
-    from jaxdamper.provenance import provenance, write_csv_with_sidecar
+    from jaxdamper.provenance import provenance
     from jaxdamper.vehicle.quarter_car import DAMPER_MODELS, VEHICLE_FIELDS
     from jaxdamper.vehicle.simulate import simulate_vehicle
     from jaxdamper.vehicle.sweep import build
@@ -151,7 +152,7 @@ def run(args) -> int:
                   rtol=rtol, atol=atol, solver=solver_name, max_steps=max_steps,
                   params=all_params)
     if args.out:  # provenance as the README's PATH.meta.json sidecar, like simulate
-        write_csv_with_sidecar(run_.to_csv, args.out, config)
+        write_csv_with_sidecar(run_.to_csv, args.out, provenance(config))
     if args.plot:
         from jaxdamper.vehicle.figures import run_panels
 
