@@ -334,3 +334,49 @@ def test_a_signal_swallowed_by_a_gc_callback_is_delivered_again(monkeypatch):
         obj = Finaliser()
         del obj  # the exception is unraisable here, as in a gc callback
         time.sleep(2.0)  # delivered again within 20 ms
+
+
+def test_vehicle_optimize_bounds_and_output_are_checked_first(tmp_path, read_only_dir,
+                                                             capsys, monkeypatch):
+    import jaxdamper.vehicle.design as vd
+
+    monkeypatch.setattr(vd, "optimise_vehicle_design",
+                        lambda *a, **k: pytest.fail("optimised before the checks"))
+    cfg = tmp_path / "veh.toml"
+    body = textwrap.dedent("""\
+        [design]
+        model = "quarter-car"
+        [design.variables]
+        m_s = {{ low = 100.0, high = {high} }}
+        """)
+    cfg.write_text(body.format(high="1e300"))
+    rc, out, err = run_cli(["optimize", str(cfg), "--out", str(tmp_path / "o")], capsys)
+    check_bad(rc, out, err, "bounds of 'm_s'", "m_s=1e+300", "between 1e-06 and 1e+09 kg")
+    cfg.write_text(body.format(high="5000.0"))
+    rc, out, err = run_cli(["optimize", str(cfg), "--out", os.path.join(read_only_dir, "o")],
+                           capsys)
+    check_bad(rc, out, err, "--out", "cannot write in")
+
+
+@pytest.mark.slow  # one optimisation step with its compile: minutes on the shared machine
+def test_optimize_removes_a_stale_history_png_beside_its_new_result(tmp_path, capsys):
+    cfg = tmp_path / "des.toml"
+    cfg.write_text(textwrap.dedent("""\
+        [design]
+        model = "full"
+        periods = 1
+        [design.variables]
+        d = { low = 4.0e-4, high = 1.0e-3 }
+        [design.constraints]
+        force_max = 15000.0
+        [optimizer]
+        max_steps = 1
+        starts = 1
+        """))
+    out = tmp_path / "o"
+    out.mkdir()
+    (out / "history.png").write_bytes(b"an old plot")
+    rc, stdout, err = run_cli(["optimize", str(cfg), "--out", str(out), "--no-plot",
+                               "--no-check", "--quiet"], capsys)
+    assert rc == 0, err
+    assert (out / "result.json").exists() and not (out / "history.png").exists()

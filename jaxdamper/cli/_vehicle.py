@@ -7,7 +7,13 @@ import os
 from jaxdamper.config import read_toml, reject_unknown
 from jaxdamper.solve import DEFAULT_ATOL, DEFAULT_RTOL, solver_by_name
 
-from ._common import UsageError, check_output_file, parse_set_pairs, print_json
+from ._common import (
+    UsageError,
+    check_output_dir,
+    check_output_file,
+    parse_set_pairs,
+    print_json,
+)
 
 CONFIG_KEYS = ("model", "damper_model", "road", "t_end", "t_start", "n_save", "rtol", "atol",
                "solver", "max_steps", "seed", "params")
@@ -228,6 +234,7 @@ def run_optimize(args, cfg) -> int:
     parent = os.path.dirname(os.path.abspath(args.out))
     if not os.path.isdir(parent):
         raise UsageError(f"output directory {parent!r} does not exist")
+    check_output_dir(args.out, "--out")  # writable, checked before the optimisation
     res = optimise_vehicle_design(problem, settings=settings, starts=starts, seed=seed)
     check = None
     chk = dict(cfg.get("check", {}))

@@ -77,7 +77,14 @@ class VehicleDesignProblem:
                                  f"{', '.join(SMOOTH_VEHICLE_METRICS)}")
             if not (math.isfinite(lim) and lim > 0):
                 raise ValueError(f"limit {m} <= {lim!r} is invalid: must be a finite number > 0")
-        build(dict(self.base))
+        base = dict(self.base)
+        build(base)
+        for n, a, b in zip(self.names, self.lower, self.upper):  # both ends physical (issue 23)
+            for v in (a, b):
+                try:
+                    build({**base, n: float(v)})
+                except ValueError as e:
+                    raise ValueError(f"bounds of {n!r} [{a:g}, {b:g}]: {e}") from None
         parse_road(self.road, t_end=self.t_end)
 
 
