@@ -35,7 +35,9 @@ from jaxdamper.params import Params
 __all__ = ["FitConfig", "load_fit_config", "DYNO_START", "recording_config_for", "PSI"]
 
 TOP_KEYS = ("model", "free", "separate_valves", "starts", "refine", "max_iter", "rtol", "atol",
-            "seed", "params", "bounds", "recording", "recordings")
+            "seed", "params", "bounds", "recording", "recordings", "adjusters", "sample_every",
+            "max_cycles")
+LOG_KEYS_INFO = ("speed", "cycles", "note", "run", "date", "temperature")
 PSI = 6894.757293168  # Pa
 
 # Start values for a small dyno damper (~100–600 N at 0.15 m/s; the paper's reference set is
@@ -62,6 +64,9 @@ class FitConfig:
     bounds: dict = dataclasses.field(default_factory=dict)
     recording: dict = dataclasses.field(default_factory=dict)
     recordings: dict = dataclasses.field(default_factory=dict)
+    adjusters: dict = dataclasses.field(default_factory=dict)
+    sample_every: int = 1
+    max_cycles: Optional[float] = None
     source: Optional[str] = None
 
     def as_dict(self) -> dict:
@@ -104,9 +109,23 @@ def load_fit_config(path: Optional[str]) -> FitConfig:
         if not isinstance(raw["separate_valves"], bool):
             raise ConfigError(f"{path}: separate_valves must be true or false")
         cfg.separate_valves = raw["separate_valves"]
-    for name, lo in (("starts", 1), ("refine", 1), ("max_iter", 1), ("seed", 0)):
+    for name, lo in (("starts", 1), ("refine", 1), ("max_iter", 1), ("seed", 0),
+                     ("sample_every", 1)):
         if name in raw:
             setattr(cfg, name, _int(path, name, raw[name], lo))
+    from jaxdamper.calibration.fit import MAX_SAMPLE_EVERY, MAX_STARTS
+
+    for name, hi in (("starts", MAX_STARTS), ("sample_every", MAX_SAMPLE_EVERY)):
+        if getattr(cfg, name) > hi:
+            raise ConfigError(f"{path}: {name}={getattr(cfg, name)!r}: must be an integer from 1 "
+                              f"to {hi}")
+    if "max_cycles" in raw:
+        v = raw["max_cycles"]
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not 0 < v < 1e6:
+            raise ConfigError(f"{path}: max_cycles={v!r}: must be a number > 0")
+        cfg.max_cycles = float(v)
+    if "adjusters" in raw:
+        cfg.adjusters = check_adjusters_table(raw["adjusters"], f"{path}: [adjusters]")
     for name in ("rtol", "atol"):
         if name in raw:
             setattr(cfg, name, _tol(path, name, raw[name]))
@@ -129,6 +148,91 @@ def load_fit_config(path: Optional[str]) -> FitConfig:
             raise ConfigError(f"{path}: [recordings.{name!r}] must be a table")
         cfg.recordings[name] = check_recording_config(table, f"{path}: [recordings.{name!r}]")
     return cfg
+
+
+def check_adjusters_table(table, where: str) -> dict:
+    """`[adjusters] name = {parameter = "d", law = "exp"}`: name → (parameter, law)."""
+    from jaxdamper.calibration.adjusters import LAWS
+    from jaxdamper.params import ALL_NAMES
+
+    if not isinstance(table, dict):
+        raise ConfigError(f"{where} must be a table name = {{parameter = ..., law = ...}}")
+    out = {}
+    for name, spec in table.items():
+        if not isinstance(spec, dict):
+            raise ConfigError(f"{where} {name}: must be a table {{parameter = ..., law = ...}}")
+        reject_unknown(where, spec, ("parameter", "law"), "key", f" of adjuster {name!r}")
+        par = spec.get("parameter")
+        law = spec.get("law", "exp")
+        if par not in ALL_NAMES:
+            raise ConfigError(f"{where} {name}: parameter={par!r} is not a parameter name")
+        if law not in LAWS:
+            raise ConfigError(f"{where} {name}: law={law!r}: allowed are {', '.join(LAWS)}")
+        out[name] = (par, law)
+    return out
+
+
+@dataclasses.dataclass
+class LogEntry:
+    """One `[[recording]]` of a test log: the file (absolute), its gas pressure (or None), its
+    adjuster positions and the informational keys."""
+
+    file: str
+    p_gas: Optional[float]
+    positions: dict
+    info: dict
+
+
+def load_test_log(path: str, adjuster_names=None) -> list:
+    """Read a test log TOML (`[[recording]]` tables with `file` relative to the log, `p_gas`
+    [Pa], adjuster positions `hsc`, `hsr`, `lsc`, `lsr` or the names in `adjuster_names`, and
+    informational keys). Every file must exist; every entry must give the same adjusters."""
+    from jaxdamper.calibration.adjusters import ADJUSTERS
+
+    raw = read_toml(path)
+    names = tuple(ADJUSTERS) + tuple(n for n in (adjuster_names or ()) if n not in ADJUSTERS)
+    reject_unknown(path, raw, ("recording",), "key")
+    entries = raw.get("recording")
+    if not isinstance(entries, list) or not entries or not all(isinstance(e, dict)
+                                                                for e in entries):
+        raise ConfigError(f"{path}: a test log needs [[recording]] tables (one per run)")
+    folder = os.path.dirname(os.path.abspath(path))
+    out = []
+    for i, e in enumerate(entries):
+        where = f"{path}: [[recording]] {i + 1}"
+        reject_unknown(where, e, ("file", "p_gas") + names + LOG_KEYS_INFO, "key")
+        f = e.get("file")
+        if not isinstance(f, str) or not f:
+            raise ConfigError(f"{where}: file = \"...\" (relative to the log) is required")
+        full = os.path.normpath(os.path.join(folder, f))
+        if not os.path.isfile(full):
+            raise ConfigError(f"{where}: file {f!r} not found (looked for {full!r})")
+        pg = e.get("p_gas")
+        if pg is not None and (isinstance(pg, bool) or not isinstance(pg, (int, float))
+                               or not (math.isfinite(pg) and pg >= 0)):
+            raise ConfigError(f"{where}: p_gas={pg!r}: must be a finite number >= 0 (Pa, gauge)")
+        pos = {}
+        for n in names:
+            if n in e:
+                v = e[n]
+                if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+                    raise ConfigError(f"{where}: {n}={v!r}: an adjuster position must be a "
+                                      "finite number")
+                pos[n] = float(v)
+        out.append(LogEntry(file=full, p_gas=None if pg is None else float(pg), positions=pos,
+                            info={k: e[k] for k in LOG_KEYS_INFO if k in e}))
+    first = set(out[0].positions)
+    for i, e in enumerate(out[1:], 2):
+        if set(e.positions) != first:
+            diff = sorted(first ^ set(e.positions))[0]
+            raise ConfigError(f"{path}: [[recording]] {i} and 1 differ in adjuster {diff!r}: "
+                              "every run of a log must give the same adjusters")
+    seen = set()
+    for e in out:
+        if e.file in seen:
+            raise ConfigError(f"{path}: file {os.path.basename(e.file)!r} appears twice")
+        seen.add(e.file)
+    return out
 
 
 def recording_config_for(cfg: FitConfig, path: str, gas_from_name: bool = True) -> dict:

@@ -38,7 +38,13 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxdamper.params import ALL_NAMES, Params, params_as_dict
+from jaxdamper.params import (
+    ALL_NAMES,
+    REBOUND_FIELDS,
+    VALVE_FIELDS,
+    Params,
+    params_as_dict,
+)
 
 __all__ = ["FIT_MODELS", "DEFAULT_FREE", "DEFAULT_BOUNDS", "fit_model", "FitResult",
            "simulate_recording", "model_by_name", "fit_statistics", "Problem"]
@@ -118,24 +124,47 @@ def _with_free(base: Params, names, values) -> Params:
 
 class Problem:
     """Residuals and Jacobians of one fit: `model`, base parameters per recording (the
-    config's per-recording settings applied), free names, recordings. Compiled once."""
+    config's per-recording settings applied), free names, recordings. Compiled once.
+
+    With an `AdjusterModel` (`adjusters`) and one `positions` sequence per recording (in the
+    order of `adjusters.names`), θ is the log free values followed by the adjuster
+    coefficients, and each recording's parameters are the free ones moved to its positions.
+    `sample_every` (k) and `max_cycles` fit every k-th fitted sample of at most the first
+    `max_cycles` cycles (the solve ends there); metrics over all samples are the caller's."""
 
     def __init__(self, model, bases: Sequence[Params], free: Sequence[str], recordings,
-                 rtol=DEFAULT_RTOL, atol=DEFAULT_ATOL, max_steps=FIT_MAX_STEPS):
+                 rtol=DEFAULT_RTOL, atol=DEFAULT_ATOL, max_steps=FIT_MAX_STEPS,
+                 adjusters=None, positions=None, sample_every: int = 1,
+                 max_cycles: Optional[float] = None):
         from jaxdamper.solve import as_traced
 
         self.model = model
         self.free = tuple(free)
+        self.adjusters = adjusters
         self.recordings = list(recordings)
         self.bases = [as_traced(b) for b in bases]
         self.tol = (jnp.asarray(rtol), jnp.asarray(atol))
         self.max_steps = int(max_steps)
+        n_adj = len(adjusters.names) if adjusters is not None else 0
+        if positions is None:
+            positions = [()] * len(self.recordings)
+        self.positions = [jnp.asarray(np.asarray(pos, float).reshape(n_adj)) for pos in positions]
         self.items = []
+        self.subsampled = False
         for rec in self.recordings:
             idx = np.flatnonzero(rec.mask)
-            self.items.append((rec.drive(), jnp.asarray(rec.t), jnp.asarray(idx),
+            if max_cycles is not None:
+                t_end = rec.t[idx[0]] + float(max_cycles) * rec.period
+                idx = idx[rec.t[idx] <= t_end]
+            if sample_every > 1:
+                idx = idx[::int(sample_every)]
+            self.subsampled |= idx.size < rec.n_samples
+            sel = np.union1d([0], idx)  # the solve starts at the first sample, from rest
+            loc = np.searchsorted(sel, idx)
+            self.items.append((rec.drive(), jnp.asarray(rec.t[sel]), jnp.asarray(loc),
                                jnp.asarray(rec.force[idx])))
-        self._res, self._rj = _compiled(model, self.free, self.max_steps)
+        self._res, self._rj = (_compiled(model, self.free, self.max_steps) if adjusters is None
+                               else _compiled(model, self.free, self.max_steps, adjusters))
         self.n_evals = 0
         self.n_jacs = 0
 
@@ -147,8 +176,8 @@ class Problem:
         """(r concatenated over recordings, ok) at log-parameters θ."""
         self.n_evals += 1
         rs, ok = [], True
-        for base, (drive, ts, idx, meas) in zip(self.bases, self.items):
-            r, res = self._res(jnp.asarray(theta), base, drive, ts, idx, meas, *self.tol)
+        for base, pos, (drive, ts, idx, meas) in zip(self.bases, self.positions, self.items):
+            r, res = self._res(jnp.asarray(theta), base, pos, drive, ts, idx, meas, *self.tol)
             r = np.asarray(r)
             ok = ok and int(res) == 0 and bool(np.all(np.isfinite(r)))
             rs.append(r)
@@ -158,25 +187,48 @@ class Problem:
         """(r, J = ∂r/∂θ, ok) at θ, forward mode through the solve."""
         self.n_jacs += 1
         rs, Js, ok = [], [], True
-        for base, (drive, ts, idx, meas) in zip(self.bases, self.items):
-            r, J, res = self._rj(jnp.asarray(theta), base, drive, ts, idx, meas, *self.tol)
+        for base, pos, (drive, ts, idx, meas) in zip(self.bases, self.positions, self.items):
+            r, J, res = self._rj(jnp.asarray(theta), base, pos, drive, ts, idx, meas, *self.tol)
             r, J = np.asarray(r), np.asarray(J)
             ok = ok and int(res) == 0 and bool(np.all(np.isfinite(r)) and np.all(np.isfinite(J)))
             rs.append(r)
             Js.append(J)
         return np.concatenate(rs), np.concatenate(Js), ok
 
-    def params_at(self, theta, i: int = 0) -> Params:
-        return _with_free(self.bases[i], self.free, [float(v) for v in np.exp(theta)])
+    def params_at(self, theta, i: int = 0, at_positions: bool = False) -> Params:
+        """Recording `i`'s parameters at θ: at the adjusters' reference positions, or at the
+        recording's own positions (`at_positions`)."""
+        nf = len(self.free)
+        p = _with_free(self.bases[i], self.free, [float(v) for v in np.exp(theta[:nf])])
+        if at_positions and self.adjusters is not None:
+            p = self.adjusters.apply(p, [float(c) for c in theta[nf:]],
+                                     [float(x) for x in np.asarray(self.positions[i])])
+            p = _concrete(p)
+        return p
+
+
+def _concrete(p: Params) -> Params:
+    return jax.tree_util.tree_map(lambda x: float(x) if isinstance(x, jax.Array) and x.ndim == 0
+                                  else x, p)
+
+
+def params_for(theta, base: Params, free: tuple, adjusters, pos) -> Params:
+    """Parameters of one recording at θ (log free values, then adjuster coefficients)."""
+    nf = len(free)
+    p = _with_free(base, free, jnp.exp(theta[:nf]))
+    if adjusters is not None:
+        p = adjusters.apply(p, theta[nf:], pos)
+    return p
 
 
 @functools.lru_cache(maxsize=32)
-def _compiled(model, free: tuple, max_steps: int):
-    """The jitted residual and residual+Jacobian for one model and free set, shared by every
-    fit in the process (recordings, bases and tolerances are traced arguments)."""
+def _compiled(model, free: tuple, max_steps: int, adjusters=None):
+    """The jitted residual and residual+Jacobian for one model, free set and adjuster model,
+    shared by every fit in the process (recordings, bases, positions and tolerances are traced
+    arguments)."""
 
-    def residual(theta, base, drive, ts, idx, meas, rtol, atol):
-        p = _with_free(base, free, jnp.exp(theta))
+    def residual(theta, base, pos, drive, ts, idx, meas, rtol, atol):
+        p = params_for(theta, base, free, adjusters, pos)
         f, _, res = _forces(model, p, drive, ts, rtol, atol, max_steps, diffrax.ForwardMode())
         return f[idx] - meas, res
 
@@ -206,7 +258,7 @@ class LMResult:
 
 def levenberg_marquardt(problem: Problem, theta0, lo, hi, *, max_iter=40, ftol=1e-9,
                         xtol=1e-9, gtol=1e-9, log: Optional[Callable[[str], None]] = None,
-                        label="") -> LMResult:
+                        label="", clock: Optional[float] = None) -> LMResult:
     """Projected LM on 0.5‖r(θ)‖² within [lo, hi] (log-parameters). Never raises on solver
     failure: a failed trial is a rejected step; a failed start returns `converged=False`."""
     theta = np.clip(np.asarray(theta0, float), lo, hi)
@@ -253,8 +305,9 @@ def levenberg_marquardt(problem: Problem, theta0, lo, hi, *, max_iter=40, ftol=1
                 break
             lam *= 4.0
         if log:
-            log(f"{label}iteration {it}: rms {math.sqrt(cost / r.size):.4g} N, lambda {lam:.2g}"
-                + ("" if accepted else " (no downhill step)"))
+            log(f"{label}iteration {it}/{max_iter}: rms {math.sqrt(cost / r.size):.4g} N, lambda "
+                f"{lam:.2g}" + ("" if accepted else " (no downhill step)")
+                + (f" ({time.time() - clock:.0f} s)" if clock is not None else ""))
         if not accepted:
             converged, msg = True, "no downhill step (at a minimum to solver accuracy)"
             break
@@ -286,8 +339,9 @@ def integrated_autocorrelation(r: np.ndarray, max_lag: int = 2000) -> float:
     return float(max(tau, 1.0))
 
 
-def fit_statistics(r, J, values, n_params: int, segments=None) -> dict:
-    """Gauss–Newton covariance, standard errors, correlation, τ-corrected errors (module doc)."""
+def fit_statistics(r, J, values, n_params: int, segments=None, is_log=None) -> dict:
+    """Gauss–Newton covariance, standard errors, correlation, τ-corrected errors (module doc).
+    `is_log[i]` False: θᵢ is the value itself (an adjuster coefficient), its error is sd."""
     n = r.size
     dof = max(n - n_params, 1)
     s2 = float(r @ r) / dof
@@ -303,8 +357,9 @@ def fit_statistics(r, J, values, n_params: int, segments=None) -> dict:
         taus = [integrated_autocorrelation(r[a:b]) for a, b in segments]
         tau = float(np.average(taus, weights=[b - a for a, b in segments]))
     values = np.asarray(values, float)
-    return dict(sigma=math.sqrt(s2), cov_log=cov, stderr=values * sd,
-                stderr_corrected=values * sd * math.sqrt(tau), correlation=corr, tau=tau,
+    scale = values if is_log is None else np.where(np.asarray(is_log, bool), values, 1.0)
+    return dict(sigma=math.sqrt(s2), cov_log=cov, stderr=scale * sd,
+                stderr_corrected=scale * sd * math.sqrt(tau), correlation=corr, tau=tau,
                 n_effective=n / tau, cond=float(np.linalg.cond(JTJ)))
 
 
@@ -333,6 +388,21 @@ class FitResult:
     separate_valves: bool
     rtol: float
     atol: float
+    adjusters: Optional[dict] = None
+    at_bound: list = dataclasses.field(default_factory=list)
+    n_fitted: Optional[int] = None
+
+    def params_for_recording(self, i: int, rec, positions: Optional[dict] = None) -> Params:
+        """The fitted damper as it ran recording `rec` (its overrides, e.g. p_gas, and its
+        adjuster `positions`)."""
+        p = self.params.replace(**rec.overrides) if rec.overrides else self.params
+        if self.adjusters and positions:
+            from jaxdamper.calibration.adjusters import adjusted_params
+
+            p = adjusted_params({"adjusters": self.adjusters, "params": {}}, positions,
+                                params=p)
+            p = _concrete(p)
+        return p
 
     def as_json(self, provenance: Optional[dict] = None) -> dict:
         st = self.stats
@@ -361,6 +431,16 @@ class FitResult:
             "atol": self.atol,
             "seconds": self.seconds,
         }
+        if self.adjusters is not None:
+            out["adjusters"] = self.adjusters
+            out["recordings"] = [dict(file=e["name"], rms=e["rms"],
+                                      rms_relative=e["rms_relative"], r2=e["r2"],
+                                      baseline_rms=e["baseline_rms"], n_samples=e["n_samples"],
+                                      set=dict(e["overrides"], **e.get("positions", {})))
+                                 for e in self.per_recording]
+        out["at_bound"] = list(self.at_bound)
+        if self.n_fitted is not None and self.n_fitted != self.n_samples:
+            out["n_fitted"] = self.n_fitted
         if provenance is not None:
             out["provenance"] = provenance
         return _finite(out)
@@ -376,8 +456,35 @@ def _finite(obj):
     return obj
 
 
-def check_free(free: Sequence[str], base: Params, bounds: dict) -> None:
-    """Refuse unknown or non-positive free parameters before any solve."""
+# Parameters a model never reads (a free one would leave a zero Jacobian column).
+_NOT_READ = {"f_crit", "backlash"}
+UNUSED = {
+    "quasi-static-valve": _NOT_READ | {"d_b", "l_b", "m_v", "delta", "reb_m_v", "reb_delta"},
+    "full": _NOT_READ | {"d_b", "l_b"},
+    "compressible": _NOT_READ | {"d_b", "l_b"} | set(VALVE_FIELDS) | set(REBOUND_FIELDS),
+    "valve-flow": _NOT_READ,
+}
+MAX_STARTS = 1000
+MAX_SAMPLE_EVERY = 1000
+
+
+def check_fit_options(starts: int, sample_every: int = 1, max_cycles=None) -> None:
+    """Refuse a start count or subsampling outside what a fit can do, before any solve."""
+    if isinstance(starts, bool) or not isinstance(starts, int) or not 1 <= starts <= MAX_STARTS:
+        raise ValueError(f"starts={starts!r}: must be an integer from 1 to {MAX_STARTS}")
+    if isinstance(sample_every, bool) or not isinstance(sample_every, int) or not (
+            1 <= sample_every <= MAX_SAMPLE_EVERY):
+        raise ValueError(f"sample_every={sample_every!r}: must be an integer from 1 to "
+                         f"{MAX_SAMPLE_EVERY}")
+    if max_cycles is not None and (isinstance(max_cycles, bool) or not isinstance(
+            max_cycles, (int, float)) or not (0 < max_cycles < 1e6)):
+        raise ValueError(f"max_cycles={max_cycles!r}: must be a number > 0")
+
+
+def check_free(free: Sequence[str], base: Params, bounds: dict,
+               model: Optional[str] = None) -> None:
+    """Refuse unknown, unused (by `model`) or non-positive free parameters before any
+    solve."""
     if not free:
         raise ValueError("no free parameters: give --free a,b,… or [fit] free = [...]")
     seen = set()
@@ -386,6 +493,9 @@ def check_free(free: Sequence[str], base: Params, bounds: dict) -> None:
             raise ValueError(f"free parameter {n!r} is unknown: allowed are {', '.join(ALL_NAMES)}")
         if n in seen:
             raise ValueError(f"free parameter {n!r} is given twice")
+        if model is not None and n in UNUSED.get(model, ()):
+            raise ValueError(f"free parameter {n!r}: {n} does not affect this model ({model}); "
+                             "leave it fixed")
         seen.add(n)
         if n not in bounds:
             raise ValueError(f"free parameter {n!r} has no bounds: give [bounds] {n} = [lo, hi] "
@@ -412,7 +522,9 @@ def fit_model(recordings, *, model: str = "quasi-static-valve", base: Optional[P
               separate_valves: Optional[bool] = None, rtol: float = DEFAULT_RTOL,
               atol: float = DEFAULT_ATOL, progress: bool = True,
               log: Optional[Callable[[str], None]] = None,
-              extra_starts: Sequence[dict] = ()) -> FitResult:
+              extra_starts: Sequence[dict] = (), adjusters=None,
+              positions: Optional[Sequence[dict]] = None, coef_start: Optional[dict] = None,
+              sample_every: int = 1, max_cycles: Optional[float] = None) -> FitResult:
     """Fit `free` parameters of `model` to `recordings` (list of `Recording`).
 
     `base` holds the fixed parameters and the starting values of the free ones; each
@@ -421,6 +533,12 @@ def fit_model(recordings, *, model: str = "quasi-static-valve", base: Optional[P
     by cost are iterated by LM; a start that fails is reported in `starts`, not raised.
     `extra_starts`: more start points, each a dict of free-parameter values (the rest from
     `base`), tried after those.
+
+    A test log: `adjusters` (an `AdjusterModel`) and `positions` (one dict name → position
+    per recording) fit the adjuster coefficients (start `coef_start`, default 0) jointly with
+    the free parameters, which are then the damper at the reference positions.
+    `sample_every`/`max_cycles` subsample the fitted residual (`Problem`); the reported RMS,
+    R² and per-recording numbers are always over every fitted sample.
     """
     from jaxdamper.calibration.baseline import fit_baseline
 
@@ -428,28 +546,57 @@ def fit_model(recordings, *, model: str = "quasi-static-valve", base: Optional[P
     base = base if base is not None else Params()
     free = tuple(free) if free is not None else DEFAULT_FREE[model]
     if separate_valves is None:
-        separate_valves = base.rebound is not None or any(n.startswith("reb_") for n in free)
+        separate_valves = base.rebound is not None or any(n.startswith("reb_") for n in free) \
+            or (adjusters is not None and any(t.startswith("reb_") for t in adjusters.targets))
     if separate_valves:
         base = base.with_rebound_valve()
     bounds = dict(DEFAULT_BOUNDS, **(bounds or {}))
-    check_free(free, base, bounds)
+    check_free(free, base, bounds, model)
     if not separate_valves and any(n.startswith("reb_") for n in free):
         raise ValueError("free rebound-valve parameters (reb_*) need separate_valves = true")
+    check_fit_options(starts, sample_every, max_cycles)
     if log is None:
         log = (lambda s: print(f"jaxdamper fit: {s}", file=sys.stderr, flush=True)) if progress \
             else None
+    n_adj = 0
+    pos_arrays = None
+    coef_names = ()
+    if adjusters is not None:
+        n_adj = len(adjusters.names)
+        if positions is None or len(positions) != len(recordings):
+            raise ValueError("a fit with adjusters needs one positions table per recording")
+        pos_arrays = []
+        for rec, pos in zip(recordings, positions):
+            missing = [n for n in adjusters.names if n not in pos]
+            if missing:
+                raise ValueError(f"recording {rec.name!r} has no position for adjuster "
+                                 f"{missing[0]!r}")
+            pos_arrays.append([float(pos[n]) for n in adjusters.names])
+        coef_names = tuple(f"c_{n}" for n in adjusters.names)
     mdl = model_by_name(model, separate_valves)
     bases = [base.replace(**rec.overrides) if rec.overrides else base for rec in recordings]
-    prob = Problem(mdl, bases, free, recordings, rtol, atol)
-    lo = np.log([bounds[n][0] for n in free])
-    hi = np.log([bounds[n][1] for n in free])
+    prob = Problem(mdl, bases, free, recordings, rtol, atol, adjusters=adjusters,
+                   positions=pos_arrays, sample_every=sample_every, max_cycles=max_cycles)
+    if log and prob.subsampled:
+        log(f"fitting {prob.n_samples} of {sum(r.n_samples for r in recordings)} samples "
+            f"(every {sample_every}th" + (f", first {max_cycles:g} cycles" if max_cycles else "")
+            + "); the reported RMS is over all of them")
+    cb = adjusters.coef_bounds() if adjusters is not None else []
+    lo = np.concatenate([np.log([bounds[n][0] for n in free]), [c[0] for c in cb]])
+    hi = np.concatenate([np.log([bounds[n][1] for n in free]), [c[1] for c in cb]])
     theta0 = np.log([_value(base, n) for n in free])
-    if np.any(theta0 < lo) or np.any(theta0 > hi):
-        i = int(np.argmax((theta0 < lo) | (theta0 > hi)))
+    if np.any(theta0 < lo[:len(free)]) or np.any(theta0 > hi[:len(free)]):
+        i = int(np.argmax((theta0 < lo[:len(free)]) | (theta0 > hi[:len(free)])))
         raise ValueError(f"start value {free[i]}={math.exp(theta0[i])!r} is outside its bounds "
                          f"[{bounds[free[i]][0]}, {bounds[free[i]][1]}]")
+    c0 = np.array([float((coef_start or {}).get(n, 0.0)) for n in
+                   (adjusters.names if adjusters is not None else ())])
+    theta0 = np.concatenate([theta0, np.clip(c0, lo[len(free):], hi[len(free):])])
+    is_log = np.array([True] * len(free) + [False] * n_adj)
+    names_all = free + coef_names
     rng = np.random.default_rng(seed)
-    points = [theta0] + [np.clip(theta0 + 0.5 * rng.standard_normal(theta0.size), lo, hi)
+    sig = np.where(is_log, 0.5, 0.05)
+    points = [theta0] + [np.clip(theta0 + sig * rng.standard_normal(theta0.size), lo, hi)
                          for _ in range(max(starts, 1) - 1)]
     for extra in extra_starts:
         bad = set(extra) - set(free)
@@ -466,11 +613,13 @@ def fit_model(recordings, *, model: str = "quasi-static-valve", base: Optional[P
     for i, th in enumerate(points):
         r, ok = prob.residual(th)
         c = float(r @ r) if ok else math.inf
-        report.append(dict(start=i, values={n: float(v) for n, v in zip(free, np.exp(th))},
+        vals = np.where(is_log, np.exp(th), th)
+        report.append(dict(start=i, values={n: float(v) for n, v in zip(names_all, vals)},
                            initial_rms=math.sqrt(c / r.size) if ok else None,
                            status="ok" if ok else "solver failed at the start"))
         if log:
-            log(f"start {i}: rms {math.sqrt(c / r.size):.4g} N" if ok else
+            log(f"start {i}/{len(points)}: rms {math.sqrt(c / r.size):.4g} N "
+                f"({time.time() - t_start:.0f} s)" if ok else
                 f"start {i}: the solver failed (reported, skipped)")
         if ok:
             screened.append((c, i))
@@ -480,7 +629,7 @@ def fit_model(recordings, *, model: str = "quasi-static-valve", base: Optional[P
     best = None
     for _, i in sorted(screened)[: max(refine, 1)]:
         res = levenberg_marquardt(prob, points[i], lo, hi, max_iter=max_iter, log=log,
-                                  label=f"start {i} ")
+                                  label=f"start {i} ", clock=t_start)
         report[i].update(final_rms=math.sqrt(res.cost / prob.n_samples) if res.r is not None
                          else None, converged=res.converged, iterations=res.iterations,
                          message=res.message)
@@ -491,49 +640,74 @@ def fit_model(recordings, *, model: str = "quasi-static-valve", base: Optional[P
             best = res
     if best is None:
         raise ValueError("every start failed during the iterations")
-    values = np.exp(best.theta)
-    st = fit_statistics(best.r, best.J, values, len(free), _segments(prob))
+    values = np.where(is_log, np.exp(best.theta), best.theta)
+    st = fit_statistics(best.r, best.J, values, len(names_all), _segments(prob), is_log)
     warnings = []
-    for a in range(len(free)):
-        for b in range(a + 1, len(free)):
+    for a in range(len(names_all)):
+        for b in range(a + 1, len(names_all)):
             if abs(st["correlation"][a, b]) > 0.95:
-                warnings.append(f"{free[a]} and {free[b]} are correlated (rho = "
+                warnings.append(f"{names_all[a]} and {names_all[b]} are correlated (rho = "
                                 f"{st['correlation'][a, b]:+.3f}): the data cannot separate them")
-    at_bound = [n for n, th, l, h in zip(free, best.theta, lo, hi)
+    at_bound = [n for n, th, l, h in zip(names_all, best.theta, lo, hi)
                 if th <= l + 1e-9 or th >= h - 1e-9]
     for n in at_bound:
         warnings.append(f"{n} ended on its bound: its standard error is not meaningful")
+    # summary over the fitted samples of all recordings, and each recording's own
+    per, meas_all, r_all = [], [], []
+    off = 0
+    for i, rec in enumerate(recordings):
+        meas = rec.force[rec.mask]
+        if prob.subsampled:  # every fitted sample, from a solve over the whole recording
+            p_i = prob.params_at(best.theta, i, at_positions=True)
+            out, code = simulate_recording(mdl, p_i, rec, rtol, atol)
+            rr = out["force"][rec.mask] - meas if code == 0 else np.full(meas.size, np.nan)
+        else:
+            n = int(prob.items[i][2].shape[0])
+            rr = best.r[off:off + n]
+            off += n
+        meas_all.append(meas)
+        r_all.append(rr)
+        b = fit_baseline(rec)
+        rms_i = float(np.sqrt(np.mean(rr**2)))
+        entry = dict(name=rec.name, rms=rms_i, rms_relative=rms_i / float(np.ptp(meas)),
+                     r2=float(1 - np.sum(rr**2) / np.sum((meas - meas.mean())**2)),
+                     baseline_rms=b.rms, n_samples=int(rec.n_samples), overrides=rec.overrides,
+                     info={k: v for k, v in rec.info.items() if k != "source"})
+        if adjusters is not None:
+            entry["positions"] = {n: float(positions[i][n]) for n in adjusters.names}
+        per.append(entry)
+    meas_all = np.concatenate(meas_all)
+    r_all = np.concatenate(r_all)
+    rms = float(np.sqrt(np.mean(r_all**2)))
+    r2 = float(1 - np.sum(r_all**2) / np.sum((meas_all - meas_all.mean())**2))
+    baseline_rms = float(np.sqrt(np.sum([p["baseline_rms"]**2 * p["n_samples"] for p in per])
+                                 / sum(p["n_samples"] for p in per)))
+    converged = bool(best.converged)
+    if not math.isfinite(rms):
+        warnings.append("the model's force is not finite on some recording: this fit is not "
+                        "usable")
+        converged = False
+    elif not r2 > 0:
+        warnings.append(f"R² = {r2:.3g} <= 0: the model explains less than the mean force")
+        converged = False
+    for e in per:
+        if not e["r2"] > 0:
+            warnings.append(f"recording {e['name']}: R² = {e['r2']:.3g} <= 0")
     if log:
         for w in warnings:
             log("warning: " + w)
-    # summary over the fitted samples of all recordings, and each recording's own
-    per, meas_all = [], []
-    off = 0
-    for rec in recordings:
-        n = rec.n_samples
-        rr = best.r[off:off + n]
-        off += n
-        meas = rec.force[rec.mask]
-        meas_all.append(meas)
-        b = fit_baseline(rec)
-        per.append(dict(name=rec.name, rms=float(np.sqrt(np.mean(rr**2))),
-                        rms_relative=float(np.sqrt(np.mean(rr**2)) / np.ptp(meas)),
-                        r2=float(1 - np.sum(rr**2) / np.sum((meas - meas.mean())**2)),
-                        baseline_rms=b.rms, n_samples=int(n), overrides=rec.overrides,
-                        info={k: v for k, v in rec.info.items() if k != "source"}))
-    meas_all = np.concatenate(meas_all)
-    rms = float(np.sqrt(np.mean(best.r**2)))
-    baseline_rms = float(np.sqrt(np.sum([p["baseline_rms"]**2 * p["n_samples"] for p in per])
-                                 / sum(p["n_samples"] for p in per)))
     fitted = prob.params_at(best.theta, 0)
-    return FitResult(model=model, params=fitted, free=free, values=values, stats=st, rms=rms,
-                     rms_relative=rms / float(np.ptp(meas_all)),
-                     r2=float(1 - np.sum(best.r**2) / np.sum((meas_all - meas_all.mean())**2)),
-                     baseline_rms=baseline_rms, n_samples=prob.n_samples,
-                     converged=bool(best.converged), recordings=[r.name for r in recordings],
+    adj_json = None
+    if adjusters is not None:
+        adj_json = adjusters.as_json(best.theta[len(free):], st["stderr"][len(free):])
+    return FitResult(model=model, params=fitted, free=names_all, values=values, stats=st,
+                     rms=rms, rms_relative=rms / float(np.ptp(meas_all)), r2=r2,
+                     baseline_rms=baseline_rms, n_samples=int(meas_all.size),
+                     converged=converged, recordings=[r.name for r in recordings],
                      starts=report, per_recording=per, seconds=time.time() - t_start,
                      warnings=warnings, separate_valves=bool(separate_valves), rtol=rtol,
-                     atol=atol)
+                     atol=atol, adjusters=adj_json, at_bound=at_bound,
+                     n_fitted=prob.n_samples)
 
 
 def _segments(prob: Problem):

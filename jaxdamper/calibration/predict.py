@@ -1,4 +1,5 @@
-"""A fitted damper run over another recording, without refitting (`jaxdamper predict`)."""
+"""A fitted damper run over another recording, without refitting (`jaxdamper predict`),
+at the fitted adjuster positions or any other (docs/calibration.md §9)."""
 
 from __future__ import annotations
 
@@ -8,14 +9,30 @@ from typing import Optional
 
 import numpy as np
 
+from jaxdamper.calibration.adjusters import (
+    adjusted_params,
+    adjuster_model_from_fit,
+    extrapolation_warnings,
+)
 from jaxdamper.calibration.fit import FIT_MODELS, model_by_name, simulate_recording
-from jaxdamper.params import Params, params_from_mapping
+from jaxdamper.params import PARAM_FIELDS, VALVE_FIELDS, Params, params_from_mapping
 
-__all__ = ["load_fit", "predict", "force_metrics"]
+__all__ = ["load_fit", "predict", "force_metrics", "fitted_params", "required_params"]
+
+_OPTIONAL = ("d_reb", "l_reb", "f_crit")
+
+
+def required_params(fit: dict) -> list:
+    """Names a fit.json's `"params"` must hold (all, SI: fit writes every one) for `predict`
+    to run the damper that was fitted rather than fall back to the paper's reference set."""
+    names = [n for n in PARAM_FIELDS if n not in _OPTIONAL]
+    if fit.get("separate_valves"):
+        names += ["reb_" + n for n in VALVE_FIELDS]
+    return names
 
 
 def load_fit(path: str) -> dict:
-    """Read a `fit.json`, checking what `predict` needs (model, params)."""
+    """Read a `fit.json`, checking what `predict` needs (model, every parameter, adjusters)."""
     try:
         with open(path, encoding="utf-8") as fh:
             fit = json.load(fh)
@@ -28,6 +45,15 @@ def load_fit(path: str) -> dict:
     if fit.get("model") not in FIT_MODELS:
         raise ValueError(f"fit file {path!r}: model {fit.get('model')!r} is not one of "
                          f"{', '.join(FIT_MODELS)}")
+    missing = [n for n in required_params(fit) if n not in fit["params"]]
+    if missing:
+        more = f" and {len(missing) - 3} more" if len(missing) > 3 else ""
+        raise ValueError(f"fit file {path!r}: fit.json lacks {', '.join(missing[:3])}{more} "
+                         "(a fit.json from jaxdamper fit has every parameter)")
+    for n, v in fit["params"].items():
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+            raise ValueError(f"fit file {path!r}: params {n}={v!r} is not a finite number")
+    adjuster_model_from_fit(fit)  # malformed "adjusters" → ValueError
     return fit
 
 
@@ -41,17 +67,39 @@ def force_metrics(measured, model) -> dict:
 
 
 def fitted_params(fit: dict, overrides: Optional[dict] = None) -> Params:
+    """The fitted damper's `Params` with `overrides` (parameter names and, for a fit of a test
+    log, adjuster positions `hsc`, `hsr`, `lsc`, `lsr`, moved by the fitted adjuster laws;
+    positions left out stay at the reference). Positions may be traced JAX values."""
+    am = adjuster_model_from_fit(fit)
+    names = am.names if am is not None else ()
+    ov = dict(overrides or {})
+    pos = {k: ov.pop(k) for k in list(ov) if k in names}
+    from jaxdamper.calibration.adjusters import ADJUSTERS
+
+    stray = [k for k in ov if k in ADJUSTERS]
+    if stray:
+        raise ValueError(f"adjuster {stray[0]!r}: this fit has no law for it (fitted adjusters: "
+                         f"{', '.join(names) or 'none'}; fit a test log with jaxdamper fit "
+                         "--recordings LOG.toml)")
     values = dict(fit["params"])
-    values.update(overrides or {})
-    return params_from_mapping(values)
+    values.update(ov)
+    p = params_from_mapping(values)
+    if am is None:
+        return p
+    return adjusted_params(fit, pos, params=p)
 
 
 def predict(fit: dict, rec, overrides: Optional[dict] = None):
     """Simulate `rec`'s displacement with the fitted parameters (+ `overrides`, e.g. the
-    recording's own `p_gas`). Returns (metrics dict, model force at every sample)."""
-    p = fitted_params(fit, overrides)
+    recording's own `p_gas` or adjuster positions). Returns (metrics dict, model force at every
+    sample); the metrics carry `"warnings"` (extrapolated positions, R² <= 0)."""
+    from jaxdamper.calibration.fit import _concrete
+
+    am = adjuster_model_from_fit(fit)
+    warnings = extrapolation_warnings(am, overrides or {})
+    p = _concrete(fitted_params(fit, overrides))
     sep = bool(fit.get("separate_valves", p.rebound is not None))
-    model = model_by_name(fit["model"], sep)
+    model = model_by_name(fit["model"], sep or p.rebound is not None)
     out, code = simulate_recording(model, p, rec, rtol=float(fit.get("rtol", 1e-6)),
                                    atol=float(fit.get("atol", 1e-8)))
     if code != 0 or not np.all(np.isfinite(out["force"])):
@@ -59,5 +107,12 @@ def predict(fit: dict, rec, overrides: Optional[dict] = None):
                          "with the fitted parameters")
     m = rec.mask
     res = force_metrics(rec.force[m], out["force"][m])
+    if not res["r2"] > 0:
+        warnings.append(f"R² = {res['r2']:.3g} <= 0: the prediction explains less than the "
+                        "mean force")
     res.update(model=fit["model"], recording=rec.name, p_gas=float(p.p_gas))
+    if am is not None:
+        res["positions"] = {n: float((overrides or {}).get(n, ref))
+                            for n, ref in zip(am.names, am.reference)}
+    res["warnings"] = warnings
     return res, out["force"]

@@ -1,17 +1,22 @@
-"""`jaxdamper fit RECORDING.csv […] --out DIR`: calibrate a damper model to dyno recordings
+"""`jaxdamper fit RECORDING.csv […] --out DIR` or `jaxdamper fit --recordings LOG.toml --out
+DIR`: calibrate a damper model to dyno recordings or to a whole test log with its adjusters
 (docs/cli.md `fit`; docs/calibration.md)."""
 
 from __future__ import annotations
 
 import json
 import os
+import sys
 
-from ._common import UsageError, parse_set_pairs, print_json
+from ._common import UsageError, check_output_dir, parse_set_pairs, print_json
 
 
 def add_parser(sub):
     p = sub.add_parser("fit", help="fit a damper model to test-rig (dyno) recordings")
-    p.add_argument("recordings", nargs="+", metavar="RECORDING.csv")
+    p.add_argument("recordings", nargs="*", metavar="RECORDING.csv")
+    p.add_argument("--recordings", dest="log", metavar="LOG.toml",
+                   help="a test log: fit one damper to every [[recording]] of it, with its "
+                        "adjuster positions (docs/calibration.md §9)")
     p.add_argument("--config", metavar="FIT.toml", help="fit configuration (docs/calibration.md)")
     p.add_argument("--model", default=None,
                    help="quasi-static-valve (default), full, compressible or valve-flow")
@@ -19,68 +24,124 @@ def add_parser(sub):
     p.add_argument("--set", metavar="NAME=VALUE", action="append", default=[],
                    help="start value of a free / value of a fixed parameter (repeatable)")
     p.add_argument("--starts", type=int, default=None, help="start points screened (default 4)")
+    p.add_argument("--sample-every", type=int, default=None, metavar="K",
+                   help="fit every K-th sample (the RMS is reported over all of them)")
+    p.add_argument("--max-cycles", type=float, default=None, metavar="N",
+                   help="fit at most the first N cycles of each recording (RMS over all)")
     p.add_argument("--out", required=True, metavar="DIR", help="output folder for fit.json")
     p.add_argument("--json", action="store_true", help="print fit.json on stdout")
-    p.add_argument("--plot", action="store_true", help="write fit_<recording>.png into DIR")
+    p.add_argument("--plot", action="store_true",
+                   help="write fit_<recording>.png into DIR (and, for a test log, the one-page "
+                        "report fit_report.png)")
     p.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
     p.set_defaults(func=run)
 
 
+def _say(msg: str) -> None:
+    print(f"jaxdamper fit: {msg}", file=sys.stderr, flush=True)
+
+
 def run(args) -> int:
     from jaxdamper._atomic import atomic_path
-    from jaxdamper.calibration.config import load_fit_config, recording_config_for, start_params
-    from jaxdamper.calibration.fit import DEFAULT_FREE, FIT_MODELS, fit_model
+    from jaxdamper.calibration.config import (
+        load_fit_config,
+        load_test_log,
+        recording_config_for,
+        start_params,
+    )
+    from jaxdamper.calibration.fit import (
+        DEFAULT_BOUNDS,
+        DEFAULT_FREE,
+        FIT_MODELS,
+        check_fit_options,
+        check_free,
+        fit_model,
+    )
     from jaxdamper.calibration.recording import read_recording
     from jaxdamper.provenance import provenance
 
+    if bool(args.recordings) == bool(args.log):
+        raise UsageError("give recordings (RECORDING.csv …) or a test log (--recordings "
+                         "LOG.toml), not both" if args.recordings else
+                         "no recordings: give RECORDING.csv … or --recordings LOG.toml")
+    check_output_dir(args.out, "--out")
     out_dir = os.path.abspath(args.out)
-    parent = os.path.dirname(out_dir)
-    if not os.path.isdir(parent):
-        raise UsageError(f"--out {args.out!r}: parent folder {parent!r} does not exist")
-    if os.path.exists(out_dir) and not os.path.isdir(out_dir):
-        raise UsageError(f"--out {args.out!r} exists and is not a folder")
     cfg = load_fit_config(args.config)
     model = args.model or cfg.model
     if model not in FIT_MODELS:
         raise UsageError(f"--model {model!r}: allowed are {', '.join(FIT_MODELS)}")
     free = tuple(s.strip() for s in args.free.split(",") if s.strip()) if args.free else (
         cfg.free or DEFAULT_FREE[model])
-    if args.starts is not None and args.starts < 1:
-        raise UsageError(f"--starts {args.starts}: must be an integer >= 1")
+    starts = args.starts if args.starts is not None else cfg.starts
+    every = args.sample_every if args.sample_every is not None else cfg.sample_every
+    max_cycles = args.max_cycles if args.max_cycles is not None else cfg.max_cycles
+    try:
+        check_fit_options(starts, every, max_cycles)
+    except ValueError as e:
+        opt = {"starts": "--starts", "sample_every": "--sample-every",
+               "max_cycles": "--max-cycles"}
+        msg = str(e)
+        for k, v in opt.items():
+            if msg.startswith(k + "="):
+                msg = v + " " + msg[len(k) + 1:]
+        raise UsageError(msg) from None
     set_pairs = parse_set_pairs(args.set)
     base = start_params(cfg, set_pairs)
-    recs = [read_recording(path, recording_config_for(cfg, path, "p_gas" not in set_pairs))
-            for path in args.recordings]
+    sep = cfg.separate_valves
+    entries = None
+    if args.log:
+        entries = load_test_log(args.log, tuple(cfg.adjusters))
+        paths = [e.file for e in entries]
+    else:
+        paths = list(args.recordings)
+    given = {os.path.basename(p) for p in paths} | set(paths) | {os.path.abspath(p)
+                                                                 for p in paths}
+    for name in cfg.recordings:
+        if name not in given:
+            raise UsageError(f"{args.config}: [recordings.{name!r}] names a recording that is "
+                             f"not given (given: {', '.join(os.path.basename(p) for p in paths)})")
+    adjusters, positions = None, None
+    if entries is not None:
+        adjusters, positions, notes = _adjuster_model(entries, cfg.adjusters, base)
+        for n in notes:
+            _say(n)
+        if sep is None and adjusters is not None:
+            sep = any(t.startswith("reb_") for t in adjusters.targets) or None
+    if sep is None:
+        sep = any(n.startswith("reb_") for n in free)
+    check_free(free, base.with_rebound_valve() if sep else base,
+               dict(DEFAULT_BOUNDS, **cfg.bounds), model)
+    recs = []
+    for i, path in enumerate(paths):
+        if not args.quiet and entries is not None:
+            _say(f"reading {os.path.basename(path)} ({i + 1}/{len(paths)})")
+        rc = recording_config_for(cfg, path, "p_gas" not in set_pairs and (
+            entries is None or entries[i].p_gas is None))
+        if entries is not None and entries[i].p_gas is not None and "p_gas" not in set_pairs:
+            rc["set"] = dict(rc.get("set", {}), p_gas=entries[i].p_gas)
+        recs.append(read_recording(path, rc))
     for rec in recs:  # per-recording settings checked before any solve
         if rec.overrides:
             base.replace(**rec.overrides)
-    sep = cfg.separate_valves
-    if sep is None:
-        sep = any(n.startswith("reb_") for n in free)
     res = fit_model(recs, model=model, base=base, free=free, bounds=cfg.bounds,
-                    starts=args.starts or cfg.starts, refine=cfg.refine, seed=cfg.seed,
+                    starts=starts, refine=cfg.refine, seed=cfg.seed,
                     max_iter=cfg.max_iter, separate_valves=sep, rtol=cfg.rtol, atol=cfg.atol,
-                    progress=not args.quiet)
+                    progress=not args.quiet, adjusters=adjusters, positions=positions,
+                    sample_every=every, max_cycles=max_cycles)
+    if args.quiet:  # warnings are not progress: always on stderr
+        for w in res.warnings:
+            _say("warning: " + w)
     config = dict(cfg.as_dict(), model=model, free=list(free), set=set_pairs,
-                  recordings=[os.path.abspath(p) for p in args.recordings])
+                  recordings=[os.path.abspath(p) for p in paths],
+                  log=os.path.abspath(args.log) if args.log else None)
     doc = res.as_json(provenance(config))
     os.makedirs(out_dir, exist_ok=True)
     with atomic_path(os.path.join(out_dir, "fit.json")) as tmp:
         with open(tmp, "w", encoding="utf-8") as fh:
             json.dump(doc, fh, indent=1, allow_nan=False)
     if args.plot:
-        from jaxdamper.calibration.baseline import fit_baseline
-        from jaxdamper.calibration.fit import model_by_name, simulate_recording
-        from jaxdamper.calibration.plots import fit_figure
-
-        mdl = model_by_name(model, res.separate_valves)
-        for rec in recs:
-            p = res.params.replace(**rec.overrides) if rec.overrides else res.params
-            o, _ = simulate_recording(mdl, p, rec, res.rtol, res.atol)
-            stem = os.path.splitext(rec.name)[0]
-            fit_figure(rec, o["force"], os.path.join(out_dir, f"fit_{stem}.png"),
-                       title=f"jaxdamper fit --model {model}: {rec.name}",
-                       baseline_force=fit_baseline(rec).predict(rec))
+        _plots(res, recs, positions, model, out_dir, log=entries is not None,
+               quiet=args.quiet)
     if args.json:
         print_json(doc)
     else:
@@ -88,3 +149,60 @@ def run(args) -> int:
               f"baseline_rms={res.baseline_rms:.4g} N converged={res.converged} "
               f"out={os.path.join(out_dir, 'fit.json')}")
     return 0
+
+
+def _adjuster_model(entries, laws_cfg, base):
+    """The adjuster model of a log: every adjuster the log gives whose position varies, moving
+    its DEFAULT_LAWS target (or the config's), reference = mid of the logged range."""
+    from jaxdamper.calibration.adjusters import DEFAULT_LAWS, AdjusterModel
+
+    notes = []
+    names = [n for n in entries[0].positions]
+    use = []
+    for n in names:
+        vals = [e.positions[n] for e in entries]
+        if max(vals) == min(vals):
+            notes.append(f"adjuster {n} is at {vals[0]:g} in every run: not fitted (its law "
+                         "needs two positions)")
+            continue
+        if n not in DEFAULT_LAWS and n not in laws_cfg:
+            raise UsageError(f"adjuster {n!r} has no law: declare it in the config, [adjusters] "
+                             f"{n} = {{parameter = \"...\", law = \"exp\"}}")
+        use.append(n)
+    if not use:
+        return None, None, notes
+    targets, laws = [], []
+    for n in use:
+        t, law = laws_cfg.get(n, DEFAULT_LAWS.get(n))
+        targets.append(t)
+        laws.append(law)
+    lo = [min(e.positions[n] for e in entries) for n in use]
+    hi = [max(e.positions[n] for e in entries) for n in use]
+    am = AdjusterModel(names=tuple(use), targets=tuple(targets), laws=tuple(laws),
+                       reference=tuple(0.5 * (a + b) for a, b in zip(lo, hi)), lo=tuple(lo),
+                       hi=tuple(hi))
+    return am, [{n: e.positions[n] for n in use} for e in entries], notes
+
+
+def _plots(res, recs, positions, model, out_dir, log: bool, quiet: bool):
+    from jaxdamper.calibration.baseline import fit_baseline
+    from jaxdamper.calibration.fit import model_by_name, simulate_recording
+    from jaxdamper.calibration.plots import fit_figure
+
+    mdl = model_by_name(model, res.separate_valves)
+    forces = []
+    for i, rec in enumerate(recs):
+        p = res.params_for_recording(i, rec, positions[i] if positions else None)
+        o, _ = simulate_recording(mdl, p, rec, res.rtol, res.atol)
+        forces.append(o["force"])
+        stem = os.path.splitext(rec.name)[0]
+        fit_figure(rec, o["force"], os.path.join(out_dir, f"fit_{stem}.png"),
+                   title=f"jaxdamper fit --model {model}: {rec.name}",
+                   baseline_force=fit_baseline(rec).predict(rec))
+    if log:
+        from jaxdamper.calibration.report import report_figure
+
+        path = os.path.join(out_dir, "fit_report.png")
+        report_figure(recs, forces, path, res)
+        if not quiet:
+            _say(f"report: {path}")

@@ -4,6 +4,7 @@ recording, no refitting (docs/cli.md `predict`)."""
 from __future__ import annotations
 
 import os
+import sys
 
 from ._common import UsageError, parse_set_pairs, print_json
 
@@ -13,7 +14,8 @@ def add_parser(sub):
     p.add_argument("recording", metavar="RECORDING.csv")
     p.add_argument("--fit", required=True, metavar="FIT.json", help="output of jaxdamper fit")
     p.add_argument("--set", metavar="NAME=VALUE", action="append", default=[],
-                   help="what differs from the fitted run, e.g. p_gas (repeatable)")
+                   help="what differs from the fitted run, e.g. p_gas, or adjuster positions "
+                        "hsc, hsr, lsc, lsr of a fitted test log (repeatable)")
     p.add_argument("--config", metavar="FIT.toml",
                    help="[recording] keys to read the recording (columns, sign, skip_cycles)")
     p.add_argument("--json", action="store_true", help="print the result as JSON on stdout")
@@ -22,6 +24,7 @@ def add_parser(sub):
 
 
 def run(args) -> int:
+    from jaxdamper.calibration.adjusters import adjuster_model_from_fit, positions_from_name
     from jaxdamper.calibration.config import load_fit_config, recording_config_for
     from jaxdamper.calibration.predict import load_fit, predict
     from jaxdamper.calibration.recording import read_recording
@@ -36,8 +39,19 @@ def run(args) -> int:
     cfg = load_fit_config(args.config)
     rec = read_recording(args.recording, recording_config_for(cfg, args.recording))
     overrides = dict(rec.overrides)
-    overrides.update(parse_set_pairs(args.set))
+    set_pairs = parse_set_pairs(args.set)
+    am = adjuster_model_from_fit(fit)
+    if am is not None:  # positions from the dyno file name where --set leaves them out
+        named = {k: v for k, v in positions_from_name(args.recording).items()
+                 if k in am.names and k not in set_pairs}
+        if named:
+            print("jaxdamper predict: adjuster positions from the file name: " + ", ".join(
+                f"{k}={v:g}" for k, v in named.items()), file=sys.stderr)
+            overrides.update(named)
+    overrides.update(set_pairs)
     res, force = predict(fit, rec, overrides)
+    for w in res["warnings"]:
+        print(f"jaxdamper predict: warning: {w}", file=sys.stderr)
     if args.plot:
         from jaxdamper.calibration.plots import fit_figure
 
@@ -47,5 +61,5 @@ def run(args) -> int:
         print_json(res)
     else:
         print(" ".join(f"{k}={v:.5g}" if isinstance(v, float) else f"{k}={v}"
-                       for k, v in res.items()))
+                       for k, v in res.items() if k not in ("warnings", "positions")))
     return 0

@@ -1,0 +1,215 @@
+"""The adjuster model (MODELS.md §9): the four adjuster positions of a four-way adjustable
+damper mapped to physical parameters of the fitted model, coefficients fitted jointly over a
+test log (`jaxdamper fit --recordings LOG.toml`, docs/calibration.md §9).
+
+**Public interface** (issue 19 builds its click search on it)::
+
+    adjusted_params(fit_or_model, positions: dict[str, float | jax array],
+                    params: Params | None = None) -> Params
+
+`fit_or_model` is a fit.json dict (its `"params"` are the damper at the reference positions,
+its `"adjusters"` the laws) or an `AdjusterModel` with `params` given. `positions` maps
+adjuster names (`hsc`, `hsr`, `lsc`, `lsr`) to positions as logged (clicks/turns, floats or
+traced JAX scalars); a name left out stays at its reference position. The result is a pure,
+differentiable function of the positions (no Python branching on their values), so
+`jax.grad`/`jax.jit` over positions work.
+
+**Laws.** Each adjuster moves one parameter ("target") by one law, with Δ = position −
+reference and c the fitted coefficient:
+
+* `"exp"`: v = v_ref·exp(c·Δ) — a constant fraction per click. Default for the low-speed
+  adjusters: the needle of a bleed orifice in parallel with the valve (MODELS.md §9) changes
+  the bleed's flow area by a fraction per click; we let `lsc` move the compression orifice
+  diameter `d` and `lsr` the rebound orifice `d_reb` (in the quasi-static-valve model the
+  orifice *is* the bleed path in parallel with the blow-off valve, eq 36). Positive for every
+  position, so extrapolation can never give a negative diameter.
+* `"linear"`: v = v_ref·(1 + c·Δ), floored smoothly at 1 % of v_ref — a screw that preloads
+  the blow-off spring or shim stack moves its precompression by a fixed length per turn.
+  Default for `hsc` (compression valve preload `x_pre`) and `hsr` (rebound `reb_x_pre`).
+
+Coefficients are fitted as plain numbers (not log scales) within `COEF_BOUNDS`. The choice
+between laws is a config key (`[adjusters] lsc = {parameter = "d", law = "exp"}`) and was
+made on the leave-one-setting-out errors (docs/calibration.md §9).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Mapping, Optional
+
+import jax.numpy as jnp
+
+from jaxdamper.params import Params
+
+__all__ = ["ADJUSTERS", "DEFAULT_LAWS", "LAWS", "AdjusterModel", "adjusted_params",
+           "adjuster_model_from_fit", "extrapolation_warnings", "positions_from_name",
+           "COEF_BOUNDS", "split_positions"]
+
+ADJUSTERS = ("hsc", "hsr", "lsc", "lsr")
+LAWS = ("exp", "linear")
+DEFAULT_LAWS = {"hsc": ("x_pre", "linear"), "hsr": ("reb_x_pre", "linear"),
+                "lsc": ("d", "exp"), "lsr": ("d_reb", "exp")}
+# per position unit: exp ±1 is a factor e per click; linear ±0.45 keeps 1 + cΔ > 0 over Δ = ±2
+COEF_BOUNDS = {"exp": (-1.0, 1.0), "linear": (-0.45, 2.0)}
+_FLOOR = 0.01
+
+
+def _value(p: Params, name: str):
+    if name.startswith("reb_"):
+        return getattr(p.rebound_valve, name[4:])
+    v = getattr(p, name)
+    if v is None and name in ("d_reb", "l_reb"):
+        v = getattr(p, name[:-4])
+    return v
+
+
+@dataclasses.dataclass(frozen=True)
+class AdjusterModel:
+    """Which adjusters act (`names`), the parameter each moves (`targets`), by which law
+    (`laws`, `"exp"` or `"linear"`), about which reference position (`reference`), and the
+    range of positions the coefficients were fitted over (`lo`, `hi`). Hashable: a static
+    part of the compiled residual."""
+
+    names: tuple
+    targets: tuple
+    laws: tuple
+    reference: tuple
+    lo: tuple
+    hi: tuple
+
+    def __post_init__(self):
+        n = len(self.names)
+        if not all(len(x) == n for x in (self.targets, self.laws, self.reference, self.lo,
+                                         self.hi)):
+            raise ValueError("AdjusterModel: names, targets, laws, reference, lo, hi must have "
+                             "one entry per adjuster")
+        for name, law in zip(self.names, self.laws):
+            if law not in LAWS:
+                raise ValueError(f"adjuster {name}: law {law!r} is not allowed: use one of "
+                                 f"{', '.join(LAWS)}")
+        if len(set(self.targets)) != n:
+            raise ValueError("adjusters: each adjuster must move its own parameter")
+
+    def apply(self, p: Params, coef, positions) -> Params:
+        """`p` (the damper at the reference positions) moved to `positions` (a sequence in
+        the order of `names`, floats or tracers) with coefficients `coef` (same order)."""
+        changes = {}
+        for i, (tgt, law, ref) in enumerate(zip(self.targets, self.laws, self.reference)):
+            v0 = _value(p, tgt)
+            dx = jnp.asarray(positions[i], dtype=jnp.float64) - ref
+            c = coef[i]
+            if law == "exp":
+                changes[tgt] = v0 * jnp.exp(c * dx)
+            else:  # linear with a smooth floor at _FLOOR·v0 (softplus, width 1 % of v0)
+                u = 1.0 + c * dx - _FLOOR
+                changes[tgt] = v0 * (_FLOOR + _FLOOR * jnp.logaddexp(0.0, u / _FLOOR))
+        if any(t.startswith("reb_") for t in self.targets):
+            p = p.with_rebound_valve()
+        return p.replace(**changes)
+
+    def coef_bounds(self):
+        return [COEF_BOUNDS[law] for law in self.laws]
+
+    def as_json(self, coef, stderr=None) -> dict:
+        out = {}
+        for i, (n, tgt, law, ref, lo, hi) in enumerate(zip(self.names, self.targets, self.laws,
+                                                           self.reference, self.lo, self.hi)):
+            formula = (f"{tgt} = {tgt}_ref * exp(c * ({n} - {ref:g}))" if law == "exp" else
+                       f"{tgt} = {tgt}_ref * (1 + c * ({n} - {ref:g}))")
+            out[n] = dict(parameter=tgt, law=law, formula=formula, reference=float(ref),
+                          coefficient=float(coef[i]), fitted_range=[float(lo), float(hi)])
+            if stderr is not None:
+                out[n]["stderr"] = float(stderr[i])
+        return out
+
+
+def adjuster_model_from_fit(fit: dict) -> Optional[AdjusterModel]:
+    """The `AdjusterModel` and coefficients of a fit.json's `"adjusters"` (None if absent)."""
+    adj = fit.get("adjusters")
+    if not adj:
+        return None
+    names = tuple(adj)
+    try:
+        return AdjusterModel(
+            names=names, targets=tuple(adj[n]["parameter"] for n in names),
+            laws=tuple(adj[n]["law"] for n in names),
+            reference=tuple(float(adj[n]["reference"]) for n in names),
+            lo=tuple(float(adj[n]["fitted_range"][0]) for n in names),
+            hi=tuple(float(adj[n]["fitted_range"][1]) for n in names))
+    except (KeyError, TypeError, IndexError, ValueError) as e:
+        raise ValueError(f"fit.json \"adjusters\" is malformed ({e!r}): write it with "
+                         "jaxdamper fit --recordings") from None
+
+
+def split_positions(values: Mapping[str, float], adjusters=ADJUSTERS):
+    """(positions, the rest) of a `--set`-style mapping."""
+    pos = {k: v for k, v in values.items() if k in adjusters}
+    return pos, {k: v for k, v in values.items() if k not in adjusters}
+
+
+def adjusted_params(fit_or_model, positions: Mapping[str, object],
+                    params: Optional[Params] = None, coef=None) -> Params:
+    """The damper's parameters at adjuster `positions` (see the module docstring).
+
+    `fit_or_model`: a fit.json dict with `"adjusters"` (then `params` defaults to its
+    `"params"`, `coef` to its coefficients), or an `AdjusterModel` (then `params`, the damper at
+    the reference positions, and `coef`, one per adjuster, are required). Unknown names in
+    `positions` raise `ValueError`; missing ones stay at the reference."""
+    if isinstance(fit_or_model, AdjusterModel):
+        am = fit_or_model
+        if params is None or coef is None:
+            raise ValueError("adjusted_params with an AdjusterModel needs params and coef")
+    else:
+        from jaxdamper.params import params_from_mapping
+
+        am = adjuster_model_from_fit(fit_or_model)
+        if params is None:
+            params = params_from_mapping(fit_or_model["params"])
+        if am is None:
+            if positions:
+                raise ValueError(f"adjuster {sorted(positions)[0]!r}: this fit has no adjuster "
+                                 "model (fit a test log: jaxdamper fit --recordings LOG.toml)")
+            return params
+        if coef is None:
+            coef = [float(fit_or_model["adjusters"][n]["coefficient"]) for n in am.names]
+    bad = set(positions) - set(am.names)
+    if bad:
+        raise ValueError(f"adjuster {sorted(bad)[0]!r} is not in this fit's adjuster model: "
+                         f"it has {', '.join(am.names) or 'none'}")
+    pos = [positions.get(n, ref) for n, ref in zip(am.names, am.reference)]
+    return am.apply(params, coef, pos)
+
+
+def extrapolation_warnings(am: Optional[AdjusterModel], positions: Mapping[str, float]) -> list:
+    """One line per concrete position outside the range its coefficient was fitted over."""
+    out = []
+    if am is None:
+        return out
+    for n, lo, hi in zip(am.names, am.lo, am.hi):
+        if n in positions:
+            v = float(positions[n])
+            if v < lo - 1e-9 or v > hi + 1e-9:
+                out.append(f"{n}={v:g} is outside the fitted range [{lo:g}, {hi:g}]: "
+                           "extrapolated by the adjuster law")
+    return out
+
+
+def positions_from_name(path: str) -> dict:
+    """`t<run>_<hsc>_<hsr>_<lsc>_<lsr>_…` in a dyno file name (the dataset's convention) →
+    positions, else {}."""
+    import os
+    import re
+
+    m = re.match(r"^t\d+_(\d+(?:\.\d+)?)_(\d+(?:\.\d+)?)_(\d+(?:\.\d+)?)_(\d+(?:\.\d+)?)(?:_|\.|$)",
+                 os.path.basename(path))
+    if not m:
+        return {}
+    return {n: float(v) for n, v in zip(ADJUSTERS, m.groups())}
+
+
+def _isfinite(v) -> bool:
+    try:
+        return math.isfinite(float(v))
+    except (TypeError, ValueError):
+        return False
