@@ -151,6 +151,7 @@ class Problem:
         self.positions = [jnp.asarray(np.asarray(pos, float).reshape(n_adj)) for pos in positions]
         self.items = []
         self.subsampled = False
+        raw = []
         for rec in self.recordings:
             idx = np.flatnonzero(rec.mask)
             if max_cycles is not None:
@@ -160,9 +161,23 @@ class Problem:
                 idx = idx[::int(sample_every)]
             self.subsampled |= idx.size < rec.n_samples
             sel = np.union1d([0], idx)  # the solve starts at the first sample, from rest
+            raw.append((rec, idx, sel))
+        # One shape for every recording (knots, save points, residuals padded to the longest),
+        # so the residual and Jacobian compile once, not once per recording: the padding
+        # repeats the last save instant (the solve ends there) and has weight 0.
+        nk = max(r.t.size for r, _, _ in raw)
+        nt = max(sel.size for _, _, sel in raw)
+        nr = max(idx.size for _, idx, _ in raw)
+        self.n_valid = []
+        for rec, idx, sel in raw:
             loc = np.searchsorted(sel, idx)
-            self.items.append((rec.drive(), jnp.asarray(rec.t[sel]), jnp.asarray(loc),
-                               jnp.asarray(rec.force[idx])))
+            ts = np.concatenate([rec.t[sel], np.full(nt - sel.size, rec.t[sel[-1]])])
+            loc = np.concatenate([loc, np.full(nr - idx.size, loc[-1])])
+            meas = np.concatenate([rec.force[idx], np.zeros(nr - idx.size)])
+            w = np.concatenate([np.ones(idx.size), np.zeros(nr - idx.size)])
+            self.items.append((_padded_drive(rec, nk), jnp.asarray(ts), jnp.asarray(loc),
+                               jnp.asarray(meas), jnp.asarray(w)))
+            self.n_valid.append(int(idx.size))
         self._res, self._rj = (_compiled(model, self.free, self.max_steps) if adjusters is None
                                else _compiled(model, self.free, self.max_steps, adjusters))
         self.n_evals = 0
@@ -170,15 +185,16 @@ class Problem:
 
     @property
     def n_samples(self) -> int:
-        return int(sum(int(it[2].shape[0]) for it in self.items))
+        return int(sum(self.n_valid))
 
     def residual(self, theta):
         """(r concatenated over recordings, ok) at log-parameters θ."""
         self.n_evals += 1
         rs, ok = [], True
-        for base, pos, (drive, ts, idx, meas) in zip(self.bases, self.positions, self.items):
-            r, res = self._res(jnp.asarray(theta), base, pos, drive, ts, idx, meas, *self.tol)
-            r = np.asarray(r)
+        for base, pos, n, (drive, ts, idx, meas, w) in zip(self.bases, self.positions,
+                                                           self.n_valid, self.items):
+            r, res = self._res(jnp.asarray(theta), base, pos, drive, ts, idx, meas, w, *self.tol)
+            r = np.asarray(r)[:n]
             ok = ok and int(res) == 0 and bool(np.all(np.isfinite(r)))
             rs.append(r)
         return np.concatenate(rs), ok
@@ -187,9 +203,11 @@ class Problem:
         """(r, J = ∂r/∂θ, ok) at θ, forward mode through the solve."""
         self.n_jacs += 1
         rs, Js, ok = [], [], True
-        for base, pos, (drive, ts, idx, meas) in zip(self.bases, self.positions, self.items):
-            r, J, res = self._rj(jnp.asarray(theta), base, pos, drive, ts, idx, meas, *self.tol)
-            r, J = np.asarray(r), np.asarray(J)
+        for base, pos, n, (drive, ts, idx, meas, w) in zip(self.bases, self.positions,
+                                                           self.n_valid, self.items):
+            r, J, res = self._rj(jnp.asarray(theta), base, pos, drive, ts, idx, meas, w,
+                                 *self.tol)
+            r, J = np.asarray(r)[:n], np.asarray(J)[:n]
             ok = ok and int(res) == 0 and bool(np.all(np.isfinite(r)) and np.all(np.isfinite(J)))
             rs.append(r)
             Js.append(J)
@@ -205,6 +223,25 @@ class Problem:
                                      [float(x) for x in np.asarray(self.positions[i])])
             p = _concrete(p)
         return p
+
+
+def _padded_drive(rec, n_knots: int):
+    """The recording's drive with its knots extended to `n_knots` (1 s apart after the last,
+    zero cubic pieces; never reached: the solve ends at the last sample) and a common period
+    (the solve does not read it), so every recording's drive has one shape."""
+    from jaxdamper.calibration.recording import make_drive
+
+    d = make_drive(rec.t, rec.y_smooth, 1.0, rec.temperature)
+    extra = n_knots - rec.t.size
+    if extra <= 0:
+        return d
+    t = jnp.concatenate([d.t, d.t[-1] + jnp.arange(1, extra + 1, dtype=jnp.float64)])
+    coef = jnp.concatenate([d.coef, jnp.zeros((4, extra))], axis=1)
+    d = eqx.tree_at(lambda x: (x.t, x.coef), d, (t, coef))
+    if rec.temperature is not None:
+        T = jnp.concatenate([d.T_knots, jnp.full(extra, d.T_knots[-1])])
+        d = eqx.tree_at(lambda x: x.T_knots, d, T)
+    return d
 
 
 def _concrete(p: Params) -> Params:
@@ -227,10 +264,10 @@ def _compiled(model, free: tuple, max_steps: int, adjusters=None):
     shared by every fit in the process (recordings, bases, positions and tolerances are traced
     arguments)."""
 
-    def residual(theta, base, pos, drive, ts, idx, meas, rtol, atol):
+    def residual(theta, base, pos, drive, ts, idx, meas, w, rtol, atol):
         p = params_for(theta, base, free, adjusters, pos)
         f, _, res = _forces(model, p, drive, ts, rtol, atol, max_steps, diffrax.ForwardMode())
-        return f[idx] - meas, res
+        return w * (f[idx] - meas), res
 
     def residual_jac(theta, *a):
         J, (r, res) = jax.jacfwd(lambda th: _aux(residual(th, *a)), has_aux=True)(theta)
@@ -662,7 +699,7 @@ def fit_model(recordings, *, model: str = "quasi-static-valve", base: Optional[P
             out, code = simulate_recording(mdl, p_i, rec, rtol, atol)
             rr = out["force"][rec.mask] - meas if code == 0 else np.full(meas.size, np.nan)
         else:
-            n = int(prob.items[i][2].shape[0])
+            n = prob.n_valid[i]
             rr = best.r[off:off + n]
             off += n
         meas_all.append(meas)
@@ -712,8 +749,7 @@ def fit_model(recordings, *, model: str = "quasi-static-valve", base: Optional[P
 
 def _segments(prob: Problem):
     out, a = [], 0
-    for it in prob.items:
-        n = int(it[2].shape[0])
+    for n in prob.n_valid:
         out.append((a, a + n))
         a += n
     return out
