@@ -56,6 +56,7 @@ _RULES = {
     "eta_T": "nonneg",
     "T_ref": "pos",
     "E_eta": "nonneg",
+    "k_f": "pos",
     **_VALVE_RULES,
 }
 
@@ -257,6 +258,9 @@ class Params(eqx.Module):
     eta_T: Any = 0.0
     T_ref: Any = 311.15
     E_eta: Any = 2140.0
+    # issue 18: presliding stiffness of the seal friction (Dahl); read only by a model built
+    # with friction = "dahl" (calibration's quasi-static-valve), else unused
+    k_f: Any = 2.0e5
     rebound: Optional[ValveParams] = None
 
     def __check_init__(self):

@@ -36,7 +36,7 @@ __all__ = ["FitConfig", "load_fit_config", "DYNO_START", "recording_config_for",
 
 TOP_KEYS = ("model", "free", "separate_valves", "starts", "refine", "max_iter", "rtol", "atol",
             "seed", "params", "bounds", "recording", "recordings", "adjusters", "sample_every",
-            "max_cycles")
+            "max_cycles", "friction")
 LOG_KEYS_INFO = ("speed", "cycles", "note", "run", "date", "temperature")
 PSI = 6894.757293168  # Pa
 
@@ -67,6 +67,7 @@ class FitConfig:
     adjusters: dict = dataclasses.field(default_factory=dict)
     sample_every: int = 1
     max_cycles: Optional[float] = None
+    friction: str = "tanh"
     source: Optional[str] = None
 
     def as_dict(self) -> dict:
@@ -124,6 +125,11 @@ def load_fit_config(path: Optional[str]) -> FitConfig:
         if isinstance(v, bool) or not isinstance(v, (int, float)) or not 0 < v < 1e6:
             raise ConfigError(f"{path}: max_cycles={v!r}: must be a number > 0")
         cfg.max_cycles = float(v)
+    if "friction" in raw:
+        if raw["friction"] not in ("tanh", "dahl"):
+            raise ConfigError(f"{path}: friction={raw['friction']!r}: allowed are \"tanh\" "
+                              "(smoothed sign), \"dahl\" (presliding)")
+        cfg.friction = raw["friction"]
     if "adjusters" in raw:
         cfg.adjusters = check_adjusters_table(raw["adjusters"], f"{path}: [adjusters]")
     for name in ("rtol", "atol"):

@@ -72,6 +72,7 @@ DEFAULT_BOUNDS = {
     "m_v": (1e-5, 10.0), "delta": (1e-3, 1e5), "A_rod": (1e-7, 1e-2), "p_gas": (1e3, 1e8),
     "V_gas": (1e-7, 1e-1), "n_gas": (1.0, 1.67), "f_c": (1e-2, 1e5), "v_f": (1e-5, 1.0),
     "m": (1e-4, 100.0), "E_eta": (100.0, 1e4), "d_b": (1e-5, 0.05), "l_b": (1e-4, 1.0),
+    "k_f": (1e2, 1e9), "T_ref": (200.0, 500.0),
 }
 
 DEFAULT_RTOL = 1e-6
@@ -79,13 +80,22 @@ DEFAULT_ATOL = 1e-8
 FIT_MAX_STEPS = 400_000
 
 
-def model_by_name(name: str, separate_valves: bool = False):
-    """The ODE model a fit uses: the quasi-static-valve model (calibration default) or one of
-    the paper's M5–M7 (`full`, `compressible`, `valve-flow`)."""
+FRICTION_LAWS = ("tanh", "dahl")
+
+
+def model_by_name(name: str, separate_valves: bool = False, friction: str = "tanh"):
+    """The ODE model a fit uses: the quasi-static-valve model (calibration default; seal
+    friction `"tanh"` or Dahl's presliding `"dahl"`) or one of the paper's M5–M7 (`full`,
+    `compressible`, `valve-flow`, tanh friction only)."""
+    if friction not in FRICTION_LAWS:
+        raise ValueError(f"friction {friction!r}: allowed are {', '.join(FRICTION_LAWS)}")
     if name == "quasi-static-valve":
         from jaxdamper.calibration.qs_valve import QuasiStaticValveModel
 
-        return QuasiStaticValveModel(separate_valves=separate_valves)
+        return QuasiStaticValveModel(separate_valves=separate_valves, friction=friction)
+    if friction != "tanh":
+        raise ValueError(f"friction {friction!r} is available for the quasi-static-valve model "
+                         f"only, not {name}")
     if name not in FIT_MODELS:
         raise ValueError(f"model {name!r} cannot be fitted: allowed are {', '.join(FIT_MODELS)}")
     from jaxdamper.solve import ode_model
@@ -428,6 +438,7 @@ class FitResult:
     adjusters: Optional[dict] = None
     at_bound: list = dataclasses.field(default_factory=list)
     n_fitted: Optional[int] = None
+    friction: str = "tanh"
 
     def params_for_recording(self, i: int, rec, positions: Optional[dict] = None) -> Params:
         """The fitted damper as it ran recording `rec` (its overrides, e.g. p_gas, and its
@@ -476,6 +487,7 @@ class FitResult:
                                       set=dict(e["overrides"], **e.get("positions", {})))
                                  for e in self.per_recording]
         out["at_bound"] = list(self.at_bound)
+        out["friction"] = self.friction
         if self.n_fitted is not None and self.n_fitted != self.n_samples:
             out["n_fitted"] = self.n_fitted
         if provenance is not None:
@@ -519,7 +531,7 @@ def check_fit_options(starts: int, sample_every: int = 1, max_cycles=None) -> No
 
 
 def check_free(free: Sequence[str], base: Params, bounds: dict,
-               model: Optional[str] = None) -> None:
+               model: Optional[str] = None, friction: str = "tanh") -> None:
     """Refuse unknown, unused (by `model`) or non-positive free parameters before any
     solve."""
     if not free:
@@ -533,6 +545,9 @@ def check_free(free: Sequence[str], base: Params, bounds: dict,
         if model is not None and n in UNUSED.get(model, ()):
             raise ValueError(f"free parameter {n!r}: {n} does not affect this model ({model}); "
                              "leave it fixed")
+        if model is not None and n == "k_f" and friction != "dahl":
+            raise ValueError("free parameter 'k_f': k_f does not affect this model (its seal "
+                             "friction is tanh; friction = \"dahl\" reads it)")
         seen.add(n)
         if n not in bounds:
             raise ValueError(f"free parameter {n!r} has no bounds: give [bounds] {n} = [lo, hi] "
@@ -561,7 +576,8 @@ def fit_model(recordings, *, model: str = "quasi-static-valve", base: Optional[P
               log: Optional[Callable[[str], None]] = None,
               extra_starts: Sequence[dict] = (), adjusters=None,
               positions: Optional[Sequence[dict]] = None, coef_start: Optional[dict] = None,
-              sample_every: int = 1, max_cycles: Optional[float] = None) -> FitResult:
+              sample_every: int = 1, max_cycles: Optional[float] = None,
+              friction: str = "tanh") -> FitResult:
     """Fit `free` parameters of `model` to `recordings` (list of `Recording`).
 
     `base` holds the fixed parameters and the starting values of the free ones; each
@@ -588,7 +604,7 @@ def fit_model(recordings, *, model: str = "quasi-static-valve", base: Optional[P
     if separate_valves:
         base = base.with_rebound_valve()
     bounds = dict(DEFAULT_BOUNDS, **(bounds or {}))
-    check_free(free, base, bounds, model)
+    check_free(free, base, bounds, model, friction)
     if not separate_valves and any(n.startswith("reb_") for n in free):
         raise ValueError("free rebound-valve parameters (reb_*) need separate_valves = true")
     check_fit_options(starts, sample_every, max_cycles)
@@ -610,7 +626,7 @@ def fit_model(recordings, *, model: str = "quasi-static-valve", base: Optional[P
                                  f"{missing[0]!r}")
             pos_arrays.append([float(pos[n]) for n in adjusters.names])
         coef_names = tuple(f"c_{n}" for n in adjusters.names)
-    mdl = model_by_name(model, separate_valves)
+    mdl = model_by_name(model, separate_valves, friction)
     bases = [base.replace(**rec.overrides) if rec.overrides else base for rec in recordings]
     prob = Problem(mdl, bases, free, recordings, rtol, atol, adjusters=adjusters,
                    positions=pos_arrays, sample_every=sample_every, max_cycles=max_cycles)
@@ -744,7 +760,7 @@ def fit_model(recordings, *, model: str = "quasi-static-valve", base: Optional[P
                      starts=report, per_recording=per, seconds=time.time() - t_start,
                      warnings=warnings, separate_valves=bool(separate_valves), rtol=rtol,
                      atol=atol, adjusters=adj_json, at_bound=at_bound,
-                     n_fitted=prob.n_samples)
+                     n_fitted=prob.n_samples, friction=friction)
 
 
 def _segments(prob: Problem):

@@ -19,13 +19,15 @@ from jaxdamper.params import PARAM_FIELDS, VALVE_FIELDS, Params, params_from_map
 
 __all__ = ["load_fit", "predict", "force_metrics", "fitted_params", "required_params"]
 
-_OPTIONAL = ("d_reb", "l_reb", "f_crit")
+_OPTIONAL = ("d_reb", "l_reb", "f_crit", "k_f")  # k_f: read only with friction = "dahl"
 
 
 def required_params(fit: dict) -> list:
     """Names a fit.json's `"params"` must hold (all, SI: fit writes every one) for `predict`
     to run the damper that was fitted rather than fall back to the paper's reference set."""
     names = [n for n in PARAM_FIELDS if n not in _OPTIONAL]
+    if fit.get("friction") == "dahl":
+        names.append("k_f")
     if fit.get("separate_valves"):
         names += ["reb_" + n for n in VALVE_FIELDS]
     return names
@@ -42,6 +44,9 @@ def load_fit(path: str) -> dict:
         raise ValueError(f"fit file {path!r} is not a readable fit.json: {e}") from None
     if not isinstance(fit, dict) or not isinstance(fit.get("params"), dict):
         raise ValueError(f"fit file {path!r} has no \"params\" table: write it with jaxdamper fit")
+    if fit.get("friction", "tanh") not in ("tanh", "dahl"):
+        raise ValueError(f"fit file {path!r}: friction {fit.get('friction')!r} is not one of "
+                         "tanh, dahl")
     if fit.get("model") not in FIT_MODELS:
         raise ValueError(f"fit file {path!r}: model {fit.get('model')!r} is not one of "
                          f"{', '.join(FIT_MODELS)}")
@@ -99,7 +104,8 @@ def predict(fit: dict, rec, overrides: Optional[dict] = None):
     warnings = extrapolation_warnings(am, overrides or {})
     p = _concrete(fitted_params(fit, overrides))
     sep = bool(fit.get("separate_valves", p.rebound is not None))
-    model = model_by_name(fit["model"], sep or p.rebound is not None)
+    model = model_by_name(fit["model"], sep or p.rebound is not None,
+                          fit.get("friction", "tanh"))
     out, code = simulate_recording(model, p, rec, rtol=float(fit.get("rtol", 1e-6)),
                                    atol=float(fit.get("atol", 1e-8)))
     if code != 0 or not np.all(np.isfinite(out["force"])):

@@ -32,28 +32,44 @@ class QSArgs(eqx.Module):
     D2c: object
     D1r: object
     D2r: object
+    f_scale: object = 1.0
     rig: bool = eqx.field(static=True, default=True)
 
 
 class QuasiStaticValveModel(eqx.Module):
     """Compressible damper with quasi-static blow-off valve(s); `separate_valves=True` uses
-    `Params.rebound` for z < 0 (otherwise one symmetric valve driven by |z|, as the paper)."""
+    `Params.rebound` for z < 0 (otherwise one symmetric valve driven by |z|, as the paper).
+
+    `friction="dahl"` (issue 18) replaces the seal friction's smoothed sign f_c·tanh(ẏ/v_f)
+    by Dahl's presliding model, one more state F_f:
+    dF_f/dt = k_f·(ẏ − |ẏ|·F_f/f_c) (Dahl 1968, exponent 1): a stiffness k_f [N/m] before the
+    seal slides, F_f → f_c·sign(ẏ) over a displacement ~ f_c/k_f, whatever the speed (the step
+    at velocity reversal of a slow dyno run, where a velocity law smears it over ±v_f). With
+    `friction="tanh"` (default) the model is exactly the one before."""
 
     separate_valves: bool = eqx.field(static=True, default=False)
+    friction: str = eqx.field(static=True, default="tanh")
     name = "quasi-static-valve"
-    n_state = 2
     seats = ()
     columns = ("t", "y", "ydot", "force", "z", "x", "q_orifice", "q_valve")
+
+    def __check_init__(self):
+        if self.friction not in ("tanh", "dahl"):
+            raise ValueError(f"friction={self.friction!r}: allowed are \"tanh\", \"dahl\"")
+
+    @property
+    def n_state(self) -> int:
+        return 3 if self.friction == "dahl" else 2
 
     def make_args(self, p: Params, drive):
         s = scales(p)
         D1c, D2c = p.orifice_D(False)
         D1r, D2r = p.orifice_D(True)
         return QSArgs(p=p, drive=drive, xi=s.xi, work_scale=s.f * s.nu, D1c=D1c, D2c=D2c,
-                      D1r=D1r, D2r=D2r, rig=p.has_rig_terms)
+                      D1r=D1r, D2r=D2r, f_scale=s.f, rig=p.has_rig_terms)
 
     def initial_state(self, args):
-        return jnp.zeros(2)
+        return jnp.zeros(self.n_state)
 
     def lifts(self, z, p: Params):
         """Static valve lifts [m] (eq 22 with m_v = δ = 0) for pressure difference z [Pa]."""
@@ -78,11 +94,21 @@ class QuasiStaticValveModel(eqx.Module):
         p = args.p
         z, qo, qv, _ = self._flows(sd, at_oil_temperature(args, t))
         dz = (1.0 + p.zeta) / (p.beta * p.V) * (p.A * kin[1] - qo - qv)
+        if self.friction == "dahl":  # Dahl: dF_f/dt = k_f (ẏ − |ẏ| F_f / f_c), F_f = f·S
+            ff = args.f_scale * sd[1]
+            dff = p.k_f * (kin[1] - jnp.abs(kin[1]) * ff / p.f_c)
+            return jnp.stack([dz / args.xi, dff / args.f_scale])
         return (dz / args.xi)[None]
 
     def damper_force(self, t, sd, args, kin):
-        """F = A·z + m·ÿ + the §8 gas spring and friction."""
-        return add_rig_force(args.p.A * (args.xi * sd[0]) + args.p.m * kin[2], args, kin)
+        """F = A·z + m·ÿ + the §8 gas spring and friction (Dahl's state F_f instead of
+        f_c·tanh(ẏ/v_f) with `friction="dahl"`)."""
+        p = args.p
+        f = p.A * (args.xi * sd[0]) + p.m * kin[2]
+        if self.friction == "dahl":
+            gas = p.rig_force(kin[0], kin[1]) - p.f_c * jnp.tanh(kin[1] / p.v_f)
+            return f + gas + args.f_scale * sd[1]
+        return add_rig_force(f, args, kin)
 
     def valve_lifts(self, sd, args):
         return tuple(x for _, x in self.lifts(args.xi * sd[0], args.p))

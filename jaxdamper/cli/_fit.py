@@ -70,6 +70,9 @@ def run(args) -> int:
     model = args.model or cfg.model
     if model not in FIT_MODELS:
         raise UsageError(f"--model {model!r}: allowed are {', '.join(FIT_MODELS)}")
+    if cfg.friction != "tanh" and model != "quasi-static-valve":
+        raise UsageError(f"friction = {cfg.friction!r} is available for the quasi-static-valve "
+                         f"model only, not {model}")
     free = tuple(s.strip() for s in args.free.split(",") if s.strip()) if args.free else (
         cfg.free or DEFAULT_FREE[model])
     starts = args.starts if args.starts is not None else cfg.starts
@@ -110,7 +113,7 @@ def run(args) -> int:
     if sep is None:
         sep = any(n.startswith("reb_") for n in free)
     check_free(free, base.with_rebound_valve() if sep else base,
-               dict(DEFAULT_BOUNDS, **cfg.bounds), model)
+               dict(DEFAULT_BOUNDS, **cfg.bounds), model, cfg.friction)
     recs = []
     for i, path in enumerate(paths):
         if not args.quiet and entries is not None:
@@ -127,7 +130,7 @@ def run(args) -> int:
                     starts=starts, refine=cfg.refine, seed=cfg.seed,
                     max_iter=cfg.max_iter, separate_valves=sep, rtol=cfg.rtol, atol=cfg.atol,
                     progress=not args.quiet, adjusters=adjusters, positions=positions,
-                    sample_every=every, max_cycles=max_cycles)
+                    sample_every=every, max_cycles=max_cycles, friction=cfg.friction)
     if args.quiet:  # warnings are not progress: always on stderr
         for w in res.warnings:
             _say("warning: " + w)
@@ -189,7 +192,7 @@ def _plots(res, recs, positions, model, out_dir, log: bool, quiet: bool):
     from jaxdamper.calibration.fit import model_by_name, simulate_recording
     from jaxdamper.calibration.plots import fit_figure
 
-    mdl = model_by_name(model, res.separate_valves)
+    mdl = model_by_name(model, res.separate_valves, res.friction)
     forces = []
     for i, rec in enumerate(recs):
         p = res.params_for_recording(i, rec, positions[i] if positions else None)
