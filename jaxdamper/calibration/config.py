@@ -36,7 +36,7 @@ __all__ = ["FitConfig", "load_fit_config", "DYNO_START", "recording_config_for",
 
 TOP_KEYS = ("model", "free", "separate_valves", "starts", "refine", "max_iter", "rtol", "atol",
             "seed", "params", "bounds", "recording", "recordings", "adjusters", "sample_every",
-            "max_cycles", "friction")
+            "max_cycles", "friction", "weighting", "ftol")
 LOG_KEYS_INFO = ("speed", "cycles", "note", "run", "date", "temperature")
 PSI = 6894.757293168  # Pa
 
@@ -68,6 +68,8 @@ class FitConfig:
     sample_every: int = 1
     max_cycles: Optional[float] = None
     friction: str = "tanh"
+    weighting: Optional[str] = None
+    ftol: Optional[float] = None
     source: Optional[str] = None
 
     def as_dict(self) -> dict:
@@ -130,6 +132,13 @@ def load_fit_config(path: Optional[str]) -> FitConfig:
             raise ConfigError(f"{path}: friction={raw['friction']!r}: allowed are \"tanh\" "
                               "(smoothed sign), \"dahl\" (presliding)")
         cfg.friction = raw["friction"]
+    if "weighting" in raw:
+        if raw["weighting"] not in ("samples", "recordings"):
+            raise ConfigError(f"{path}: weighting={raw['weighting']!r}: allowed are \"samples\", "
+                              "\"recordings\"")
+        cfg.weighting = raw["weighting"]
+    if "ftol" in raw:
+        cfg.ftol = _tol(path, "ftol", raw["ftol"])
     if "adjusters" in raw:
         cfg.adjusters = check_adjusters_table(raw["adjusters"], f"{path}: [adjusters]")
     for name in ("rtol", "atol"):

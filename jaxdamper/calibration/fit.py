@@ -145,7 +145,7 @@ class Problem:
     def __init__(self, model, bases: Sequence[Params], free: Sequence[str], recordings,
                  rtol=DEFAULT_RTOL, atol=DEFAULT_ATOL, max_steps=FIT_MAX_STEPS,
                  adjusters=None, positions=None, sample_every: int = 1,
-                 max_cycles: Optional[float] = None):
+                 max_cycles: Optional[float] = None, weights: Optional[Sequence[float]] = None):
         from jaxdamper.solve import as_traced
 
         self.model = model
@@ -179,12 +179,14 @@ class Problem:
         nt = max(sel.size for _, _, sel in raw)
         nr = max(idx.size for _, idx, _ in raw)
         self.n_valid = []
-        for rec, idx, sel in raw:
+        self.weights = [1.0] * len(raw) if weights is None else [float(c) for c in weights]
+        self.weighted = weights is not None
+        for (rec, idx, sel), c in zip(raw, self.weights):
             loc = np.searchsorted(sel, idx)
             ts = np.concatenate([rec.t[sel], np.full(nt - sel.size, rec.t[sel[-1]])])
             loc = np.concatenate([loc, np.full(nr - idx.size, loc[-1])])
             meas = np.concatenate([rec.force[idx], np.zeros(nr - idx.size)])
-            w = np.concatenate([np.ones(idx.size), np.zeros(nr - idx.size)])
+            w = np.concatenate([np.full(idx.size, c), np.zeros(nr - idx.size)])
             self.items.append((_padded_drive(rec, nk), jnp.asarray(ts), jnp.asarray(loc),
                                jnp.asarray(meas), jnp.asarray(w)))
             self.n_valid.append(int(idx.size))
@@ -352,8 +354,9 @@ def levenberg_marquardt(problem: Problem, theta0, lo, hi, *, max_iter=40, ftol=1
                 break
             lam *= 4.0
         if log:
-            log(f"{label}iteration {it}/{max_iter}: rms {math.sqrt(cost / r.size):.4g} N, lambda "
-                f"{lam:.2g}" + ("" if accepted else " (no downhill step)")
+            unit = " (weighted)" if getattr(problem, "weighted", False) else " N"
+            log(f"{label}iteration {it}/{max_iter}: rms {math.sqrt(cost / r.size):.4g}{unit}, "
+                f"lambda {lam:.2g}" + ("" if accepted else " (no downhill step)")
                 + (f" ({time.time() - clock:.0f} s)" if clock is not None else ""))
         if not accepted:
             converged, msg = True, "no downhill step (at a minimum to solver accuracy)"
@@ -439,6 +442,7 @@ class FitResult:
     at_bound: list = dataclasses.field(default_factory=list)
     n_fitted: Optional[int] = None
     friction: str = "tanh"
+    weighting: str = "samples"
 
     def params_for_recording(self, i: int, rec, positions: Optional[dict] = None) -> Params:
         """The fitted damper as it ran recording `rec` (its overrides, e.g. p_gas, and its
@@ -488,6 +492,7 @@ class FitResult:
                                  for e in self.per_recording]
         out["at_bound"] = list(self.at_bound)
         out["friction"] = self.friction
+        out["weighting"] = self.weighting
         if self.n_fitted is not None and self.n_fitted != self.n_samples:
             out["n_fitted"] = self.n_fitted
         if provenance is not None:
@@ -514,6 +519,7 @@ UNUSED = {
     "valve-flow": _NOT_READ,
 }
 MAX_STARTS = 1000
+WEIGHTINGS = ("samples", "recordings")
 MAX_SAMPLE_EVERY = 1000
 
 
@@ -577,7 +583,8 @@ def fit_model(recordings, *, model: str = "quasi-static-valve", base: Optional[P
               extra_starts: Sequence[dict] = (), adjusters=None,
               positions: Optional[Sequence[dict]] = None, coef_start: Optional[dict] = None,
               sample_every: int = 1, max_cycles: Optional[float] = None,
-              friction: str = "tanh") -> FitResult:
+              friction: str = "tanh", weighting: str = "samples",
+              ftol: float = 1e-9) -> FitResult:
     """Fit `free` parameters of `model` to `recordings` (list of `Recording`).
 
     `base` holds the fixed parameters and the starting values of the free ones; each
@@ -592,6 +599,10 @@ def fit_model(recordings, *, model: str = "quasi-static-valve", base: Optional[P
     the free parameters, which are then the damper at the reference positions.
     `sample_every`/`max_cycles` subsample the fitted residual (`Problem`); the reported RMS,
     R² and per-recording numbers are always over every fitted sample.
+    `weighting`: `"samples"` (every sample alike: least squares in newtons) or `"recordings"`
+    (recording i's residuals divided by b_i·sqrt(n_i/n̄), b_i its own algebraic baseline RMS,
+    n_i its fitted samples: each recording's (RMS/baseline)² counts once, so a soft 100 N run
+    is not drowned by a stiff 1 kN one, nor a 10-cycle run by a 100-cycle one).
     """
     from jaxdamper.calibration.baseline import fit_baseline
 
@@ -628,8 +639,17 @@ def fit_model(recordings, *, model: str = "quasi-static-valve", base: Optional[P
         coef_names = tuple(f"c_{n}" for n in adjusters.names)
     mdl = model_by_name(model, separate_valves, friction)
     bases = [base.replace(**rec.overrides) if rec.overrides else base for rec in recordings]
+    if weighting not in WEIGHTINGS:
+        raise ValueError(f"weighting={weighting!r}: allowed are {', '.join(WEIGHTINGS)}")
+    baselines = [fit_baseline(rec) for rec in recordings]
+    weights = None
+    if weighting == "recordings":
+        n_mean = np.mean([rec.n_samples for rec in recordings])
+        weights = [1.0 / (max(b.rms, 1e-9) * math.sqrt(rec.n_samples / n_mean))
+                   for b, rec in zip(baselines, recordings)]
     prob = Problem(mdl, bases, free, recordings, rtol, atol, adjusters=adjusters,
-                   positions=pos_arrays, sample_every=sample_every, max_cycles=max_cycles)
+                   positions=pos_arrays, sample_every=sample_every, max_cycles=max_cycles,
+                   weights=weights)
     if log and prob.subsampled:
         log(f"fitting {prob.n_samples} of {sum(r.n_samples for r in recordings)} samples "
             f"(every {sample_every}th" + (f", first {max_cycles:g} cycles" if max_cycles else "")
@@ -671,7 +691,8 @@ def fit_model(recordings, *, model: str = "quasi-static-valve", base: Optional[P
                            initial_rms=math.sqrt(c / r.size) if ok else None,
                            status="ok" if ok else "solver failed at the start"))
         if log:
-            log(f"start {i}/{len(points)}: rms {math.sqrt(c / r.size):.4g} N "
+            log(f"start {i}/{len(points)}: rms {math.sqrt(c / r.size):.4g}"
+                f"{' (weighted)' if prob.weighted else ' N'} "
                 f"({time.time() - t_start:.0f} s)" if ok else
                 f"start {i}: the solver failed (reported, skipped)")
         if ok:
@@ -682,7 +703,7 @@ def fit_model(recordings, *, model: str = "quasi-static-valve", base: Optional[P
     best = None
     for _, i in sorted(screened)[: max(refine, 1)]:
         res = levenberg_marquardt(prob, points[i], lo, hi, max_iter=max_iter, log=log,
-                                  label=f"start {i} ", clock=t_start)
+                                  label=f"start {i} ", clock=t_start, ftol=ftol)
         report[i].update(final_rms=math.sqrt(res.cost / prob.n_samples) if res.r is not None
                          else None, converged=res.converged, iterations=res.iterations,
                          message=res.message)
@@ -716,11 +737,11 @@ def fit_model(recordings, *, model: str = "quasi-static-valve", base: Optional[P
             rr = out["force"][rec.mask] - meas if code == 0 else np.full(meas.size, np.nan)
         else:
             n = prob.n_valid[i]
-            rr = best.r[off:off + n]
+            rr = best.r[off:off + n] / prob.weights[i]
             off += n
         meas_all.append(meas)
         r_all.append(rr)
-        b = fit_baseline(rec)
+        b = baselines[i]
         rms_i = float(np.sqrt(np.mean(rr**2)))
         entry = dict(name=rec.name, rms=rms_i, rms_relative=rms_i / float(np.ptp(meas)),
                      r2=float(1 - np.sum(rr**2) / np.sum((meas - meas.mean())**2)),
@@ -760,7 +781,7 @@ def fit_model(recordings, *, model: str = "quasi-static-valve", base: Optional[P
                      starts=report, per_recording=per, seconds=time.time() - t_start,
                      warnings=warnings, separate_valves=bool(separate_valves), rtol=rtol,
                      atol=atol, adjusters=adj_json, at_bound=at_bound,
-                     n_fitted=prob.n_samples, friction=friction)
+                     n_fitted=prob.n_samples, friction=friction, weighting=weighting)
 
 
 def _segments(prob: Problem):

@@ -130,7 +130,9 @@ def run(args) -> int:
                     starts=starts, refine=cfg.refine, seed=cfg.seed,
                     max_iter=cfg.max_iter, separate_valves=sep, rtol=cfg.rtol, atol=cfg.atol,
                     progress=not args.quiet, adjusters=adjusters, positions=positions,
-                    sample_every=every, max_cycles=max_cycles, friction=cfg.friction)
+                    sample_every=every, max_cycles=max_cycles, friction=cfg.friction,
+                    weighting=cfg.weighting or ("recordings" if entries else "samples"),
+                    ftol=cfg.ftol or (1e-6 if entries else 1e-9))
     if args.quiet:  # warnings are not progress: always on stderr
         for w in res.warnings:
             _say("warning: " + w)
