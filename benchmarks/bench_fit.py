@@ -1,6 +1,11 @@
 """Issue 10's targets on the shared dyno recordings, measured: `python benchmarks/bench_fit.py`
 (writes benchmarks/results/fit.md and, with --figures, docs/figures/fit_*.png).
 
+Issue 18, the test log: `python benchmarks/bench_fit.py --log [--variants=tanh,dahl]
+[--no-loso] [--figures]` writes its section of fit.md (after the issue 10 part): the joint fit
+of `recordings.toml` per physics variant with wall and CPU time, each recording against its
+targets, leave-one-setting-out, and the 100-cycle prediction's time.
+
 Needs ../shared/data/dyno/ (the recordings may not be copied into the repository).
 Rows: fit RMS against the README's baseline for both settings, the 150 psi prediction with only
 p_gas changed, wall time of one `jaxdamper fit` command (cold process: import + compile + fit)
@@ -174,5 +179,178 @@ def main(figures: bool):
     print("\n".join(L))
 
 
+# ---- issue 18: the test log ------------------------------------------------------------------
+LOG = os.path.join(DYNO, "recordings.toml")
+MARK = "<!-- issue 18: test log (bench_fit.py --log) -->"
+VARIANTS = {  # name -> extra fit-config lines (the default log fit plus these)
+    "tanh": "",
+    "dahl": 'friction = "dahl"\nfree = ["d", "d_reb", "beta", "x_pre", "reb_x_pre", "d_v", '
+            '"reb_d_v", "A_rod", "f_c", "k_f"]\n',
+}
+
+
+def _timed(cmd):
+    """(wall s, CPU s of the child = user + sys, completed process)."""
+    import resource
+
+    r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    t0 = time.time()
+    cp = subprocess.run(cmd, capture_output=True, text=True)
+    wall = time.time() - t0
+    r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    cpu = (r1.ru_utime - r0.ru_utime) + (r1.ru_stime - r0.ru_stime)
+    if cp.returncode != 0:
+        raise RuntimeError(f"{' '.join(cmd)} failed: {cp.stderr[-2000:]}")
+    return wall, cpu, cp
+
+
+def _write_log(path, entries):
+    lines = []
+    for e in entries:
+        lines += ["[[recording]]", f"file = {json.dumps(e.file)}"]
+        if e.p_gas is not None:
+            lines.append(f"p_gas = {e.p_gas!r}")
+        lines += [f"{k} = {v!r}" for k, v in e.positions.items()] + [""]
+    with open(path, "w") as fh:
+        fh.write("\n".join(lines))
+
+
+def _fit_log(log, cfg_text, out, extra=()):
+    cfg = out + ".toml"
+    with open(cfg, "w") as fh:
+        fh.write(cfg_text)
+    wall, cpu, cp = _timed([sys.executable, "-m", "jaxdamper", "fit", "--recordings", log,
+                            "--config", cfg, "--out", out, *extra])
+    with open(os.path.join(out, "fit.json")) as fh:
+        return json.load(fh), wall, cpu, cp.stderr
+
+
+def log_main(variants, loso: bool, plot: bool):
+    """Joint fit of the shared log per variant (wall and CPU of the command), each recording
+    against its targets; leave-one-setting-out; a 100-cycle prediction's time."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    from jaxdamper.calibration.config import FitConfig, load_test_log, recording_config_for
+    from jaxdamper.calibration.predict import predict
+    from jaxdamper.calibration.recording import read_recording
+
+    entries = load_test_log(LOG)
+    tmp = tempfile.mkdtemp()
+    load0 = os.getloadavg()[0]
+    base_cfg = "starts = 2\nrefine = 1\nmax_iter = 30\n"
+    res = {}
+    for name in variants:
+        out = os.path.join(tmp, f"joint_{name}")
+        extra = ("--plot",) if plot and name == variants[0] else ()
+        fit, wall, cpu, err = _fit_log(LOG, base_cfg + VARIANTS[name], out, extra)
+        res[name] = dict(fit=fit, wall=wall, cpu=cpu, out=out)
+        if extra:
+            import shutil
+
+            shutil.copy(os.path.join(out, "fit_report.png"),
+                        os.path.join(ROOT, "docs", "figures", "fit_log_report.png"))
+    # leave one setting out: fit the others, predict the setting's recordings
+    settings = []
+    for e in entries:
+        key = tuple(e.positions[n] for n in ("hsc", "hsr", "lsc", "lsr"))
+        if key not in settings:
+            settings.append(key)
+    recs = {e.file: read_recording(e.file, dict(recording_config_for(FitConfig(), e.file, False),
+                                                set={"p_gas": e.p_gas})) for e in entries}
+    loso_rows = {}
+    if loso:
+        jobs = []
+        for name in variants:
+            for key in settings:
+                keep = [e for e in entries if tuple(e.positions[n] for n in
+                                                    ("hsc", "hsr", "lsc", "lsr")) != key]
+                lab = "_".join(f"{x:g}" for x in key)
+                log = os.path.join(tmp, f"loso_{name}_{lab}.toml")
+                _write_log(log, keep)
+                jobs.append((name, key, log, os.path.join(tmp, f"loso_{name}_{lab}")))
+        with ThreadPoolExecutor(2) as ex:  # two fits at a time on the 2-core machine
+            fits = list(ex.map(lambda j: _fit_log(j[2], base_cfg + VARIANTS[j[0]], j[3]), jobs))
+        for (name, key, _, _), (fit, wall, cpu, _) in zip(jobs, fits):
+            for e in entries:
+                if tuple(e.positions[n] for n in ("hsc", "hsr", "lsc", "lsr")) != key:
+                    continue
+                pr, _ = predict(fit, recs[e.file], dict(p_gas=e.p_gas, **e.positions))
+                loso_rows.setdefault(name, []).append(
+                    (os.path.basename(e.file), key, pr["rms"], pr["rms_relative"],
+                     pr["warnings"], cpu))
+    # the 100-cycle prediction, as a user runs it
+    f100 = os.path.join(DYNO, "t1_3_3_18_18_s5_n100_50psi.csv")
+    fj = os.path.join(res[variants[0]]["out"], "fit.json")
+    pw, pc, pcp = _timed([sys.executable, "-m", "jaxdamper", "predict", f100, "--fit", fj,
+                          "--set", "p_gas=344737.9", "--json"])
+    pred100 = json.loads(pcp.stdout)
+    load1 = os.getloadavg()[0]
+
+    def row(*c):
+        return "| " + " | ".join(str(x) for x in c) + " |"
+
+    L = [MARK, "", "# The test log: joint fits, adjusters, leave-one-setting-out (issue 18)", "",
+         f"Produced by `python benchmarks/bench_fit.py --log` on {platform.machine()}, "
+         f"{os.cpu_count()} CPU cores **shared with five other agents** (load average "
+         f"{load0:.1f} at the start, {load1:.1f} at the end): wall times are inflated by the "
+         "sharing, CPU times (user + sys of the command) are what the work costs. Log: "
+         "`../shared/data/dyno/recordings.toml` (six recordings, four settings, 55,400 samples). "
+         "Fit: `jaxdamper fit --recordings LOG.toml` with `starts = 2, refine = 1, max_iter = 30`"
+         " (defaults otherwise: quasi-static-valve, separate valves, the adjuster laws of "
+         "docs/calibration.md §9, weighting = recordings, ftol 1e-6). RMS over every sample.", ""]
+    for name in variants:
+        fit = res[name]["fit"]
+        L += [f"## Joint fit, variant `{name}`", "",
+              f"Command: wall **{res[name]['wall']:.0f} s**, CPU {res[name]['cpu']:.0f} s "
+              f"(read, compile, fit, write); converged {fit['converged']}; overall RMS "
+              f"{fit['rms']:.2f} N, R² {fit['r2']:.4f}. Warnings: "
+              + ("; ".join(fit["warnings"]) or "none") + ".", "",
+              row("recording", "set", "RMS", "% of p-p", "baseline (own fit)", "target",
+                  "met"), row(*["---"] * 7)]
+        for r in fit["recordings"]:
+            thr = max(r["baseline_rms"], 0.02 * r["rms"] / r["rms_relative"])
+            st = r["set"]
+            L.append(row(f"`{r['file']}`", f"{st['hsc']:g}/{st['hsr']:g}/{st['lsc']:g}/"
+                         f"{st['lsr']:g}, {st['p_gas'] / 6894.757:.0f} psi",
+                         f"{r['rms']:.2f} N", f"{100 * r['rms_relative']:.2f} %",
+                         f"{r['baseline_rms']:.2f} N",
+                         f"<= {r['baseline_rms']:.2f} N or < 2 % ({thr:.2f} N)",
+                         r["rms"] <= thr))
+        L += ["", "Adjusters: " + "; ".join(
+            f"{n}: {a['formula']}, c = {a['coefficient']:.4g} ± {a.get('stderr', 0):.2g}"
+            for n, a in fit["adjusters"].items()) + ".", "",
+              "Parameters at the reference setting: " + ", ".join(
+                  f"{n} = {fit['params'][n]:.4g}" for n in fit["free"] if n in fit["params"])
+              + ".", ""]
+    if loso:
+        L += ["## Leave one setting out (target: every held-out recording <= 5 % of p-p)", "",
+              row("variant", "held-out recording", "setting hsc/hsr/lsc/lsr", "RMS",
+                  "% of p-p", "<= 5 %", "extrapolated", "fit CPU"), row(*["---"] * 8)]
+        for name in variants:
+            for fname, key, rms, rel, warns, cpu in loso_rows[name]:
+                L.append(row(name, f"`{fname}`", "/".join(f"{x:g}" for x in key),
+                             f"{rms:.2f} N", f"{100 * rel:.2f} %", rel <= 0.05,
+                             "; ".join(w.split(" is outside")[0] for w in warns) or "–",
+                             f"{cpu:.0f} s"))
+        L.append("")
+    L += ["## Prediction of the 100-cycle recording", "",
+          f"`jaxdamper predict t1_3_3_18_18_s5_n100_50psi.csv --fit fit.json` (28,750 samples, "
+          f"96 s): wall **{pw:.1f} s**, CPU {pc:.1f} s (import, read with the smoothing spline, "
+          f"compile, solve); RMS {pred100['rms']:.2f} N ({100 * pred100['rms_relative']:.2f} "
+          "% of p-p). Target <= 30 s.", ""]
+    path = os.path.join(HERE, "results", "fit.md")
+    with open(path) as fh:
+        old = fh.read()
+    head = old.split(MARK)[0].rstrip() + "\n\n"
+    with open(path, "w") as fh:
+        fh.write(head + "\n".join(L) + "\n")
+    print("\n".join(L))
+
+
 if __name__ == "__main__":
-    main("--figures" in sys.argv)
+    if "--log" in sys.argv:
+        names = [a.split("=", 1)[1] for a in sys.argv if a.startswith("--variants=")]
+        log_main(names[0].split(",") if names else ["tanh", "dahl"],
+                 loso="--no-loso" not in sys.argv, plot="--figures" in sys.argv)
+    else:
+        main("--figures" in sys.argv)

@@ -106,3 +106,32 @@ def test_bad_adjuster_model_is_refused():
     with pytest.raises(ValueError, match="malformed"):
         adjuster_model_from_fit({"adjusters": {"lsc": {"law": "exp"}}})
     np.testing.assert_equal(AM.coef_bounds()[2], (-1.0, 1.0))
+
+
+def test_an_adjuster_moving_two_parameters_round_trips_through_fit_json():
+    am = AdjusterModel(names=("hsc", "hsc", "lsc"), targets=("x_pre", "d_v", "d"),
+                       laws=("linear", "exp", "exp"), reference=(2.0, 2.0, 21.0),
+                       lo=(1.0, 1.0, 18.0), hi=(3.0, 3.0, 24.0))
+    coef = [0.3, -0.2, -0.08]
+    fit = {"model": "quasi-static-valve", "params": params_as_dict(BASE),
+           "adjusters": am.as_json(coef)}
+    assert set(fit["adjusters"]) == {"hsc", "lsc"}
+    assert fit["adjusters"]["hsc"]["also"][0]["parameter"] == "d_v"
+    assert adjuster_model_from_fit(fit) == am and am.adjusters == ("hsc", "lsc")
+    p = adjusted_params(fit, {"hsc": 3.0})
+    assert float(p.x_pre) == pytest.approx(2e-3 * 1.3, rel=1e-6)
+    assert float(p.d_v) == pytest.approx(float(BASE.d_v) * math.exp(-0.2), rel=1e-12)
+    assert len(extrapolation_warnings(am, {"hsc": 4.0})) == 1  # one line per adjuster
+    assert am.coef_names() == ("c_hsc_x_pre", "c_hsc_d_v", "c_lsc")
+
+
+def test_adjuster_model_for_a_log_leaves_out_what_does_not_vary():
+    from jaxdamper.calibration.adjusters import adjuster_model_for_log
+    from jaxdamper.calibration.config import LogEntry
+
+    es = [LogEntry("a", 1e5, dict(hsc=1, hsr=1, lsc=18, lsr=18), {}),
+          LogEntry("b", 1e5, dict(hsc=3, hsr=1, lsc=24, lsr=18), {})]
+    am, pos, notes = adjuster_model_for_log(es, {"hsc": [("x_pre", "linear"), ("d_v", "exp")]})
+    assert am.names == ("hsc", "hsc", "lsc") and am.reference == (2.0, 2.0, 21.0)
+    assert pos == [{"hsc": 1, "lsc": 18}, {"hsc": 3, "lsc": 24}]
+    assert len(notes) == 2 and "hsr is at 1 in every run" in notes[0]

@@ -27,6 +27,10 @@ reference and c the fitted coefficient:
   the blow-off spring or shim stack moves its precompression by a fixed length per turn.
   Default for `hsc` (compression valve preload `x_pre`) and `hsr` (rebound `reb_x_pre`).
 
+An adjuster may move several parameters (each with its own law and coefficient; a parameter is
+moved by one adjuster at most): in `AdjusterModel` it then appears once per parameter in
+`names`; in fit.json its first law is at the top of its entry, the others under `"also"`.
+
 Coefficients are fitted as plain numbers (not log scales) within `COEF_BOUNDS`. The choice
 between laws is a config key (`[adjusters] lsc = {parameter = "d", law = "exp"}`) and was
 made on the leave-one-setting-out errors (docs/calibration.md §9).
@@ -35,7 +39,6 @@ made on the leave-one-setting-out errors (docs/calibration.md §9).
 from __future__ import annotations
 
 import dataclasses
-import math
 from typing import Mapping, Optional
 
 import jax.numpy as jnp
@@ -43,7 +46,8 @@ import jax.numpy as jnp
 from jaxdamper.params import Params
 
 __all__ = ["ADJUSTERS", "DEFAULT_LAWS", "LAWS", "AdjusterModel", "adjusted_params",
-           "adjuster_model_from_fit", "extrapolation_warnings", "positions_from_name",
+           "adjuster_model_from_fit", "adjuster_model_for_log", "extrapolation_warnings",
+           "positions_from_name",
            "COEF_BOUNDS", "split_positions"]
 
 ADJUSTERS = ("hsc", "hsr", "lsc", "lsr")
@@ -89,7 +93,19 @@ class AdjusterModel:
                 raise ValueError(f"adjuster {name}: law {law!r} is not allowed: use one of "
                                  f"{', '.join(LAWS)}")
         if len(set(self.targets)) != n:
-            raise ValueError("adjusters: each adjuster must move its own parameter")
+            raise ValueError("adjusters: each parameter can be moved by one adjuster only")
+
+    @property
+    def adjusters(self) -> tuple:
+        """The adjuster names, once each, in order (an adjuster may move several parameters:
+        it then appears once per parameter in `names`)."""
+        return tuple(dict.fromkeys(self.names))
+
+    def coef_names(self) -> tuple:
+        out = []
+        for n, t in zip(self.names, self.targets):
+            out.append(f"c_{n}" if self.names.count(n) == 1 else f"c_{n}_{t}")
+        return tuple(out)
 
     def apply(self, p: Params, coef, positions) -> Params:
         """`p` (the damper at the reference positions) moved to `positions` (a sequence in
@@ -112,15 +128,29 @@ class AdjusterModel:
         return [COEF_BOUNDS[law] for law in self.laws]
 
     def as_json(self, coef, stderr=None) -> dict:
+        """fit.json's `"adjusters"`: per adjuster its first law (`parameter`, `law`,
+        `coefficient`, …) and, when it moves more parameters, the others under `"also"`."""
         out = {}
         for i, (n, tgt, law, ref, lo, hi) in enumerate(zip(self.names, self.targets, self.laws,
                                                            self.reference, self.lo, self.hi)):
             formula = (f"{tgt} = {tgt}_ref * exp(c * ({n} - {ref:g}))" if law == "exp" else
                        f"{tgt} = {tgt}_ref * (1 + c * ({n} - {ref:g}))")
-            out[n] = dict(parameter=tgt, law=law, formula=formula, reference=float(ref),
-                          coefficient=float(coef[i]), fitted_range=[float(lo), float(hi)])
+            e = dict(parameter=tgt, law=law, formula=formula, coefficient=float(coef[i]))
             if stderr is not None:
-                out[n]["stderr"] = float(stderr[i])
+                e["stderr"] = float(stderr[i])
+            if n in out:
+                out[n].setdefault("also", []).append(e)
+            else:
+                out[n] = dict(e, reference=float(ref), fitted_range=[float(lo), float(hi)])
+        return out
+
+    def coefficients_from_json(self, adj: dict) -> list:
+        out, seen = [], {}
+        for n in self.names:
+            k = seen.get(n, 0)
+            seen[n] = k + 1
+            e = adj[n] if k == 0 else adj[n]["also"][k - 1]
+            out.append(float(e["coefficient"]))
         return out
 
 
@@ -129,17 +159,46 @@ def adjuster_model_from_fit(fit: dict) -> Optional[AdjusterModel]:
     adj = fit.get("adjusters")
     if not adj:
         return None
-    names = tuple(adj)
     try:
-        return AdjusterModel(
-            names=names, targets=tuple(adj[n]["parameter"] for n in names),
-            laws=tuple(adj[n]["law"] for n in names),
-            reference=tuple(float(adj[n]["reference"]) for n in names),
-            lo=tuple(float(adj[n]["fitted_range"][0]) for n in names),
-            hi=tuple(float(adj[n]["fitted_range"][1]) for n in names))
-    except (KeyError, TypeError, IndexError, ValueError) as e:
+        rows = []
+        for n, a in adj.items():
+            ref, lo, hi = (float(a["reference"]), float(a["fitted_range"][0]),
+                           float(a["fitted_range"][1]))
+            for e in [a] + list(a.get("also", [])):
+                rows.append((n, e["parameter"], e["law"], ref, lo, hi))
+        return AdjusterModel(*(tuple(c) for c in zip(*rows)))
+    except (KeyError, TypeError, IndexError, ValueError, AttributeError) as e:
         raise ValueError(f"fit.json \"adjusters\" is malformed ({e!r}): write it with "
                          "jaxdamper fit --recordings") from None
+
+
+def adjuster_model_for_log(entries, laws: Optional[Mapping] = None):
+    """The adjuster model of a test log (`config.load_test_log` entries): every adjuster the log
+    gives whose position varies, moving its `DEFAULT_LAWS` parameter or the ones `laws` names
+    (name → [(parameter, law), …]), the reference at the middle of the logged range.
+    Returns (AdjusterModel or None, positions per entry, notes on adjusters left out)."""
+    laws = dict(laws or {})
+    notes, use = [], []
+    for n in entries[0].positions:
+        vals = [e.positions[n] for e in entries]
+        if max(vals) == min(vals):
+            notes.append(f"adjuster {n} is at {vals[0]:g} in every run: not fitted (its law "
+                         "needs two positions)")
+            continue
+        if n not in DEFAULT_LAWS and n not in laws:
+            raise ValueError(f"adjuster {n!r} has no law: declare it in the config, [adjusters] "
+                             f"{n} = {{parameter = \"...\", law = \"exp\"}}")
+        use.append(n)
+    if not use:
+        return None, None, notes
+    rows = []
+    for n in use:
+        lo = min(e.positions[n] for e in entries)
+        hi = max(e.positions[n] for e in entries)
+        for t, law in laws.get(n, [DEFAULT_LAWS[n]]):
+            rows.append((n, t, law, 0.5 * (lo + hi), lo, hi))
+    am = AdjusterModel(*(tuple(c) for c in zip(*rows)))
+    return am, [{n: e.positions[n] for n in use} for e in entries], notes
 
 
 def split_positions(values: Mapping[str, float], adjusters=ADJUSTERS):
@@ -172,11 +231,11 @@ def adjusted_params(fit_or_model, positions: Mapping[str, object],
                                  "model (fit a test log: jaxdamper fit --recordings LOG.toml)")
             return params
         if coef is None:
-            coef = [float(fit_or_model["adjusters"][n]["coefficient"]) for n in am.names]
+            coef = am.coefficients_from_json(fit_or_model["adjusters"])
     bad = set(positions) - set(am.names)
     if bad:
         raise ValueError(f"adjuster {sorted(bad)[0]!r} is not in this fit's adjuster model: "
-                         f"it has {', '.join(am.names) or 'none'}")
+                         f"it has {', '.join(am.adjusters) or 'none'}")
     pos = [positions.get(n, ref) for n, ref in zip(am.names, am.reference)]
     return am.apply(params, coef, pos)
 
@@ -186,8 +245,10 @@ def extrapolation_warnings(am: Optional[AdjusterModel], positions: Mapping[str, 
     out = []
     if am is None:
         return out
+    seen = set()
     for n, lo, hi in zip(am.names, am.lo, am.hi):
-        if n in positions:
+        if n in positions and n not in seen:
+            seen.add(n)
             v = float(positions[n])
             if v < lo - 1e-9 or v > hi + 1e-9:
                 out.append(f"{n}={v:g} is outside the fitted range [{lo:g}, {hi:g}]: "
@@ -208,8 +269,3 @@ def positions_from_name(path: str) -> dict:
     return {n: float(v) for n, v in zip(ADJUSTERS, m.groups())}
 
 
-def _isfinite(v) -> bool:
-    try:
-        return math.isfinite(float(v))
-    except (TypeError, ValueError):
-        return False

@@ -166,24 +166,29 @@ def load_fit_config(path: Optional[str]) -> FitConfig:
 
 
 def check_adjusters_table(table, where: str) -> dict:
-    """`[adjusters] name = {parameter = "d", law = "exp"}`: name → (parameter, law)."""
+    """`[adjusters] name = {parameter = "d", law = "exp"}` (or a list of such tables: the
+    adjuster moves each): name → [(parameter, law), …]."""
     from jaxdamper.calibration.adjusters import LAWS
     from jaxdamper.params import ALL_NAMES
 
     if not isinstance(table, dict):
         raise ConfigError(f"{where} must be a table name = {{parameter = ..., law = ...}}")
     out = {}
-    for name, spec in table.items():
-        if not isinstance(spec, dict):
-            raise ConfigError(f"{where} {name}: must be a table {{parameter = ..., law = ...}}")
-        reject_unknown(where, spec, ("parameter", "law"), "key", f" of adjuster {name!r}")
-        par = spec.get("parameter")
-        law = spec.get("law", "exp")
-        if par not in ALL_NAMES:
-            raise ConfigError(f"{where} {name}: parameter={par!r} is not a parameter name")
-        if law not in LAWS:
-            raise ConfigError(f"{where} {name}: law={law!r}: allowed are {', '.join(LAWS)}")
-        out[name] = (par, law)
+    for name, specs in table.items():
+        specs = specs if isinstance(specs, list) else [specs]
+        out[name] = []
+        for spec in specs:
+            if not isinstance(spec, dict):
+                raise ConfigError(f"{where} {name}: must be a table {{parameter = ..., law = "
+                                  "...}} or a list of them")
+            reject_unknown(where, spec, ("parameter", "law"), "key", f" of adjuster {name!r}")
+            par = spec.get("parameter")
+            law = spec.get("law", "exp")
+            if par not in ALL_NAMES:
+                raise ConfigError(f"{where} {name}: parameter={par!r} is not a parameter name")
+            if law not in LAWS:
+                raise ConfigError(f"{where} {name}: law={law!r}: allowed are {', '.join(LAWS)}")
+            out[name].append((par, law))
     return out
 
 

@@ -636,7 +636,7 @@ def fit_model(recordings, *, model: str = "quasi-static-valve", base: Optional[P
                 raise ValueError(f"recording {rec.name!r} has no position for adjuster "
                                  f"{missing[0]!r}")
             pos_arrays.append([float(pos[n]) for n in adjusters.names])
-        coef_names = tuple(f"c_{n}" for n in adjusters.names)
+        coef_names = adjusters.coef_names()
     mdl = model_by_name(model, separate_valves, friction)
     bases = [base.replace(**rec.overrides) if rec.overrides else base for rec in recordings]
     if weighting not in WEIGHTINGS:
@@ -662,8 +662,7 @@ def fit_model(recordings, *, model: str = "quasi-static-valve", base: Optional[P
         i = int(np.argmax((theta0 < lo[:len(free)]) | (theta0 > hi[:len(free)])))
         raise ValueError(f"start value {free[i]}={math.exp(theta0[i])!r} is outside its bounds "
                          f"[{bounds[free[i]][0]}, {bounds[free[i]][1]}]")
-    c0 = np.array([float((coef_start or {}).get(n, 0.0)) for n in
-                   (adjusters.names if adjusters is not None else ())])
+    c0 = np.array([float((coef_start or {}).get(n, 0.0)) for n in coef_names])
     theta0 = np.concatenate([theta0, np.clip(c0, lo[len(free):], hi[len(free):])])
     is_log = np.array([True] * len(free) + [False] * n_adj)
     names_all = free + coef_names
@@ -748,7 +747,7 @@ def fit_model(recordings, *, model: str = "quasi-static-valve", base: Optional[P
                      baseline_rms=b.rms, n_samples=int(rec.n_samples), overrides=rec.overrides,
                      info={k: v for k, v in rec.info.items() if k != "source"})
         if adjusters is not None:
-            entry["positions"] = {n: float(positions[i][n]) for n in adjusters.names}
+            entry["positions"] = {n: float(positions[i][n]) for n in adjusters.adjusters}
         per.append(entry)
     meas_all = np.concatenate(meas_all)
     r_all = np.concatenate(r_all)

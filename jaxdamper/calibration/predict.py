@@ -76,7 +76,7 @@ def fitted_params(fit: dict, overrides: Optional[dict] = None) -> Params:
     log, adjuster positions `hsc`, `hsr`, `lsc`, `lsr`, moved by the fitted adjuster laws;
     positions left out stay at the reference). Positions may be traced JAX values."""
     am = adjuster_model_from_fit(fit)
-    names = am.names if am is not None else ()
+    names = am.adjusters if am is not None else ()
     ov = dict(overrides or {})
     pos = {k: ov.pop(k) for k in list(ov) if k in names}
     from jaxdamper.calibration.adjusters import ADJUSTERS
@@ -119,6 +119,6 @@ def predict(fit: dict, rec, overrides: Optional[dict] = None):
     res.update(model=fit["model"], recording=rec.name, p_gas=float(p.p_gas))
     if am is not None:
         res["positions"] = {n: float((overrides or {}).get(n, ref))
-                            for n, ref in zip(am.names, am.reference)}
+                            for n, ref in dict(zip(am.names, am.reference)).items()}
     res["warnings"] = warnings
     return res, out["force"]

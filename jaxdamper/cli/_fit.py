@@ -43,6 +43,7 @@ def _say(msg: str) -> None:
 
 def run(args) -> int:
     from jaxdamper._atomic import atomic_path
+    from jaxdamper.calibration.adjusters import adjuster_model_for_log
     from jaxdamper.calibration.config import (
         load_fit_config,
         load_test_log,
@@ -105,7 +106,10 @@ def run(args) -> int:
                              f"not given (given: {', '.join(os.path.basename(p) for p in paths)})")
     adjusters, positions = None, None
     if entries is not None:
-        adjusters, positions, notes = _adjuster_model(entries, cfg.adjusters, base)
+        try:
+            adjusters, positions, notes = adjuster_model_for_log(entries, cfg.adjusters)
+        except ValueError as e:
+            raise UsageError(str(e)) from None
         for n in notes:
             _say(n)
         if sep is None and adjusters is not None:
@@ -154,39 +158,6 @@ def run(args) -> int:
               f"baseline_rms={res.baseline_rms:.4g} N converged={res.converged} "
               f"out={os.path.join(out_dir, 'fit.json')}")
     return 0
-
-
-def _adjuster_model(entries, laws_cfg, base):
-    """The adjuster model of a log: every adjuster the log gives whose position varies, moving
-    its DEFAULT_LAWS target (or the config's), reference = mid of the logged range."""
-    from jaxdamper.calibration.adjusters import DEFAULT_LAWS, AdjusterModel
-
-    notes = []
-    names = [n for n in entries[0].positions]
-    use = []
-    for n in names:
-        vals = [e.positions[n] for e in entries]
-        if max(vals) == min(vals):
-            notes.append(f"adjuster {n} is at {vals[0]:g} in every run: not fitted (its law "
-                         "needs two positions)")
-            continue
-        if n not in DEFAULT_LAWS and n not in laws_cfg:
-            raise UsageError(f"adjuster {n!r} has no law: declare it in the config, [adjusters] "
-                             f"{n} = {{parameter = \"...\", law = \"exp\"}}")
-        use.append(n)
-    if not use:
-        return None, None, notes
-    targets, laws = [], []
-    for n in use:
-        t, law = laws_cfg.get(n, DEFAULT_LAWS.get(n))
-        targets.append(t)
-        laws.append(law)
-    lo = [min(e.positions[n] for e in entries) for n in use]
-    hi = [max(e.positions[n] for e in entries) for n in use]
-    am = AdjusterModel(names=tuple(use), targets=tuple(targets), laws=tuple(laws),
-                       reference=tuple(0.5 * (a + b) for a, b in zip(lo, hi)), lo=tuple(lo),
-                       hi=tuple(hi))
-    return am, [{n: e.positions[n] for n in use} for e in entries], notes
 
 
 def _plots(res, recs, positions, model, out_dir, log: bool, quiet: bool):

@@ -43,7 +43,7 @@ def run(args) -> int:
     am = adjuster_model_from_fit(fit)
     if am is not None:  # positions from the dyno file name where --set leaves them out
         named = {k: v for k, v in positions_from_name(args.recording).items()
-                 if k in am.names and k not in set_pairs}
+                 if k in am.adjusters and k not in set_pairs}
         if named:
             print("jaxdamper predict: adjuster positions from the file name: " + ", ".join(
                 f"{k}={v:g}" for k, v in named.items()), file=sys.stderr)
