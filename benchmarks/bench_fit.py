@@ -1,10 +1,11 @@
 """Issue 10's targets on the shared dyno recordings, measured: `python benchmarks/bench_fit.py`
 (writes benchmarks/results/fit.md and, with --figures, docs/figures/fit_*.png).
 
-Issue 18, the test log: `python benchmarks/bench_fit.py --log [--variants=tanh,dahl]
-[--no-loso] [--figures]` writes its section of fit.md (after the issue 10 part): the joint fit
-of `recordings.toml` per physics variant with wall and CPU time, each recording against its
-targets, leave-one-setting-out, and the 100-cycle prediction's time.
+Issue 18, the test log: `python benchmarks/bench_fit.py --log-variant NAME OUT.json` (one
+physics variant, VARIANTS: the joint fit and leave-one-setting-out, in one process; run the
+variants in parallel), then `python benchmarks/bench_fit.py --log tanh=A.json,dahl=B.json`
+(times the `fit --recordings` command and the 100-cycle `predict`, writes the report page and
+fit.md's section after the issue 10 part).
 
 Needs ../shared/data/dyno/ (the recordings may not be copied into the repository).
 Rows: fit RMS against the README's baseline for both settings, the 150 psi prediction with only
@@ -182,11 +183,22 @@ def main(figures: bool):
 # ---- issue 18: the test log ------------------------------------------------------------------
 LOG = os.path.join(DYNO, "recordings.toml")
 MARK = "<!-- issue 18: test log (bench_fit.py --log) -->"
-VARIANTS = {  # name -> extra fit-config lines (the default log fit plus these)
-    "tanh": "",
-    "dahl": 'friction = "dahl"\nfree = ["d", "d_reb", "beta", "x_pre", "reb_x_pre", "d_v", '
-            '"reb_d_v", "A_rod", "f_c", "k_f"]\n',
+BASE_CFG = "starts = 2\nrefine = 1\nmax_iter = 30\nmax_cycles = 20\n"
+DAHL_FREE = ('free = ["d", "d_reb", "beta", "x_pre", "reb_x_pre", "d_v", "reb_d_v", "A_rod", '
+             '"f_c", "k_f"]\n')
+VARIANTS = {  # name -> (what it adds, extra fit-config lines)
+    "tanh": ("seal friction f_c·tanh(v/v_f); hsc/hsr move the preloads, lsc/lsr the orifices",
+             'friction = "tanh"\nfree = ["d", "d_reb", "beta", "x_pre", "reb_x_pre", "d_v", '
+             '"reb_d_v", "A_rod", "f_c"]\n'),
+    "dahl": ("+ Dahl presliding seal friction (state F_f, k_f free)",
+             'friction = "dahl"\n' + DAHL_FREE),
+    "dahl2": ("+ Dahl, and hsc/hsr also move the valve's flow gain d_v / reb_d_v (exp)",
+              'friction = "dahl"\n' + DAHL_FREE + "[adjusters]\n"
+              'hsc = [{parameter = "x_pre", law = "linear"}, {parameter = "d_v", law = "exp"}]\n'
+              'hsr = [{parameter = "reb_x_pre", law = "linear"}, '
+              '{parameter = "reb_d_v", law = "exp"}]\n'),
 }
+SETTING = ("hsc", "hsr", "lsc", "lsr")
 
 
 def _timed(cmd):
@@ -204,140 +216,156 @@ def _timed(cmd):
     return wall, cpu, cp
 
 
-def _write_log(path, entries):
-    lines = []
-    for e in entries:
-        lines += ["[[recording]]", f"file = {json.dumps(e.file)}"]
-        if e.p_gas is not None:
-            lines.append(f"p_gas = {e.p_gas!r}")
-        lines += [f"{k} = {v!r}" for k, v in e.positions.items()] + [""]
-    with open(path, "w") as fh:
-        fh.write("\n".join(lines))
+def _cpu():
+    t = os.times()
+    return t.user + t.system
 
 
-def _fit_log(log, cfg_text, out, extra=()):
-    cfg = out + ".toml"
-    with open(cfg, "w") as fh:
-        fh.write(cfg_text)
-    wall, cpu, cp = _timed([sys.executable, "-m", "jaxdamper", "fit", "--recordings", log,
-                            "--config", cfg, "--out", out, *extra])
-    with open(os.path.join(out, "fit.json")) as fh:
-        return json.load(fh), wall, cpu, cp.stderr
+def _log_fit(recs, entries, cfg, keep):
+    from jaxdamper.calibration.adjusters import adjuster_model_for_log
+    from jaxdamper.calibration.config import start_params
+    from jaxdamper.calibration.fit import fit_model
+
+    es = [entries[i] for i in keep]
+    am, pos, _ = adjuster_model_for_log(es, cfg.adjusters)
+    return fit_model([recs[i] for i in keep], model=cfg.model, base=start_params(cfg),
+                     free=cfg.free, starts=cfg.starts, refine=cfg.refine, seed=cfg.seed,
+                     max_iter=cfg.max_iter, separate_valves=True, adjusters=am, positions=pos,
+                     max_cycles=cfg.max_cycles, friction=cfg.friction,
+                     weighting="recordings", ftol=1e-6, progress=False)
 
 
-def log_main(variants, loso: bool, plot: bool):
-    """Joint fit of the shared log per variant (wall and CPU of the command), each recording
-    against its targets; leave-one-setting-out; a 100-cycle prediction's time."""
-    from concurrent.futures import ThreadPoolExecutor
-
-    from jaxdamper.calibration.config import FitConfig, load_test_log, recording_config_for
+def log_variant(name, out_json):
+    """One physics variant in this process: the joint fit and leave-one-setting-out (fits
+    in-process: the recordings are read once, the kernels compile once per shape)."""
+    from jaxdamper.calibration.config import load_fit_config, load_test_log, recording_config_for
     from jaxdamper.calibration.predict import predict
     from jaxdamper.calibration.recording import read_recording
 
     entries = load_test_log(LOG)
+    cfg_path = os.path.join(tempfile.mkdtemp(), f"{name}.toml")
+    with open(cfg_path, "w") as fh:
+        fh.write(BASE_CFG + VARIANTS[name][1])
+    cfg = load_fit_config(cfg_path)
+    recs = [read_recording(e.file, dict(recording_config_for(cfg, e.file, False),
+                                        set={"p_gas": e.p_gas})) for e in entries]
+    c0 = _cpu()
+    t0 = time.time()
+    joint = _log_fit(recs, entries, cfg, range(len(entries)))
+    out = dict(name=name, joint=joint.as_json(), joint_wall=time.time() - t0,
+               joint_cpu=_cpu() - c0, loso=[])
+    settings = list(dict.fromkeys(tuple(e.positions[n] for n in SETTING) for e in entries))
+    for key in settings:
+        keep = [i for i, e in enumerate(entries) if tuple(e.positions[n] for n in SETTING) != key]
+        c0 = _cpu()
+        fit = _log_fit(recs, entries, cfg, keep).as_json()
+        cpu = _cpu() - c0
+        for i, e in enumerate(entries):
+            if i in keep:
+                continue
+            pr, _ = predict(fit, recs[i], dict(p_gas=e.p_gas, **e.positions))
+            out["loso"].append(dict(file=os.path.basename(e.file), setting=list(key),
+                                    rms=pr["rms"], rms_relative=pr["rms_relative"],
+                                    r2=pr["r2"], warnings=pr["warnings"], fit_cpu=cpu))
+        print(f"{name}: left out {key}: done", file=sys.stderr, flush=True)
+    with open(out_json, "w") as fh:
+        json.dump(out, fh, indent=1)
+
+
+def log_report(variants, results, default_cfg: str):
+    """The command as a user runs it (wall, CPU; --plot for the report page), the 100-cycle
+    prediction's time, and fit.md's section from `log_variant`'s JSON files."""
     tmp = tempfile.mkdtemp()
     load0 = os.getloadavg()[0]
-    base_cfg = "starts = 2\nrefine = 1\nmax_iter = 30\n"
-    res = {}
-    for name in variants:
-        out = os.path.join(tmp, f"joint_{name}")
-        extra = ("--plot",) if plot and name == variants[0] else ()
-        fit, wall, cpu, err = _fit_log(LOG, base_cfg + VARIANTS[name], out, extra)
-        res[name] = dict(fit=fit, wall=wall, cpu=cpu, out=out)
-        if extra:
-            import shutil
+    out = os.path.join(tmp, "joint")
+    cfg = out + ".toml"
+    with open(cfg, "w") as fh:
+        fh.write(default_cfg)
+    wall, cpu, cp = _timed([sys.executable, "-m", "jaxdamper", "fit", "--recordings", LOG,
+                            "--config", cfg, "--out", out, "--plot"])
+    with open(os.path.join(out, "fit.json")) as fh:
+        cli_fit = json.load(fh)
+    import shutil
 
-            shutil.copy(os.path.join(out, "fit_report.png"),
-                        os.path.join(ROOT, "docs", "figures", "fit_log_report.png"))
-    # leave one setting out: fit the others, predict the setting's recordings
-    settings = []
-    for e in entries:
-        key = tuple(e.positions[n] for n in ("hsc", "hsr", "lsc", "lsr"))
-        if key not in settings:
-            settings.append(key)
-    recs = {e.file: read_recording(e.file, dict(recording_config_for(FitConfig(), e.file, False),
-                                                set={"p_gas": e.p_gas})) for e in entries}
-    loso_rows = {}
-    if loso:
-        jobs = []
-        for name in variants:
-            for key in settings:
-                keep = [e for e in entries if tuple(e.positions[n] for n in
-                                                    ("hsc", "hsr", "lsc", "lsr")) != key]
-                lab = "_".join(f"{x:g}" for x in key)
-                log = os.path.join(tmp, f"loso_{name}_{lab}.toml")
-                _write_log(log, keep)
-                jobs.append((name, key, log, os.path.join(tmp, f"loso_{name}_{lab}")))
-        with ThreadPoolExecutor(2) as ex:  # two fits at a time on the 2-core machine
-            fits = list(ex.map(lambda j: _fit_log(j[2], base_cfg + VARIANTS[j[0]], j[3]), jobs))
-        for (name, key, _, _), (fit, wall, cpu, _) in zip(jobs, fits):
-            for e in entries:
-                if tuple(e.positions[n] for n in ("hsc", "hsr", "lsc", "lsr")) != key:
-                    continue
-                pr, _ = predict(fit, recs[e.file], dict(p_gas=e.p_gas, **e.positions))
-                loso_rows.setdefault(name, []).append(
-                    (os.path.basename(e.file), key, pr["rms"], pr["rms_relative"],
-                     pr["warnings"], cpu))
-    # the 100-cycle prediction, as a user runs it
+    shutil.copy(os.path.join(out, "fit_report.png"),
+                os.path.join(ROOT, "docs", "figures", "fit_log_report.png"))
     f100 = os.path.join(DYNO, "t1_3_3_18_18_s5_n100_50psi.csv")
-    fj = os.path.join(res[variants[0]]["out"], "fit.json")
-    pw, pc, pcp = _timed([sys.executable, "-m", "jaxdamper", "predict", f100, "--fit", fj,
-                          "--set", "p_gas=344737.9", "--json"])
+    pw, pc, pcp = _timed([sys.executable, "-m", "jaxdamper", "predict", f100, "--fit",
+                          os.path.join(out, "fit.json"), "--json"])
     pred100 = json.loads(pcp.stdout)
     load1 = os.getloadavg()[0]
+    res = {}
+    for v, path in zip(variants, results):
+        with open(path) as fh:
+            res[v] = json.load(fh)
 
     def row(*c):
         return "| " + " | ".join(str(x) for x in c) + " |"
 
+    def setting(st):
+        return f"{st['hsc']:g}/{st['hsr']:g}/{st['lsc']:g}/{st['lsr']:g}"
+
     L = [MARK, "", "# The test log: joint fits, adjusters, leave-one-setting-out (issue 18)", "",
          f"Produced by `python benchmarks/bench_fit.py --log` on {platform.machine()}, "
          f"{os.cpu_count()} CPU cores **shared with five other agents** (load average "
-         f"{load0:.1f} at the start, {load1:.1f} at the end): wall times are inflated by the "
-         "sharing, CPU times (user + sys of the command) are what the work costs. Log: "
-         "`../shared/data/dyno/recordings.toml` (six recordings, four settings, 55,400 samples). "
-         "Fit: `jaxdamper fit --recordings LOG.toml` with `starts = 2, refine = 1, max_iter = 30`"
-         " (defaults otherwise: quasi-static-valve, separate valves, the adjuster laws of "
-         "docs/calibration.md §9, weighting = recordings, ftol 1e-6). RMS over every sample.", ""]
-    for name in variants:
-        fit = res[name]["fit"]
-        L += [f"## Joint fit, variant `{name}`", "",
-              f"Command: wall **{res[name]['wall']:.0f} s**, CPU {res[name]['cpu']:.0f} s "
-              f"(read, compile, fit, write); converged {fit['converged']}; overall RMS "
-              f"{fit['rms']:.2f} N, R² {fit['r2']:.4f}. Warnings: "
-              + ("; ".join(fit["warnings"]) or "none") + ".", "",
-              row("recording", "set", "RMS", "% of p-p", "baseline (own fit)", "target",
-                  "met"), row(*["---"] * 7)]
-        for r in fit["recordings"]:
-            thr = max(r["baseline_rms"], 0.02 * r["rms"] / r["rms_relative"])
-            st = r["set"]
-            L.append(row(f"`{r['file']}`", f"{st['hsc']:g}/{st['hsr']:g}/{st['lsc']:g}/"
-                         f"{st['lsr']:g}, {st['p_gas'] / 6894.757:.0f} psi",
-                         f"{r['rms']:.2f} N", f"{100 * r['rms_relative']:.2f} %",
-                         f"{r['baseline_rms']:.2f} N",
-                         f"<= {r['baseline_rms']:.2f} N or < 2 % ({thr:.2f} N)",
-                         r["rms"] <= thr))
-        L += ["", "Adjusters: " + "; ".join(
-            f"{n}: {a['formula']}, c = {a['coefficient']:.4g} ± {a.get('stderr', 0):.2g}"
-            for n, a in fit["adjusters"].items()) + ".", "",
-              "Parameters at the reference setting: " + ", ".join(
-                  f"{n} = {fit['params'][n]:.4g}" for n in fit["free"] if n in fit["params"])
-              + ".", ""]
-    if loso:
-        L += ["## Leave one setting out (target: every held-out recording <= 5 % of p-p)", "",
-              row("variant", "held-out recording", "setting hsc/hsr/lsc/lsr", "RMS",
-                  "% of p-p", "<= 5 %", "extrapolated", "fit CPU"), row(*["---"] * 8)]
-        for name in variants:
-            for fname, key, rms, rel, warns, cpu in loso_rows[name]:
-                L.append(row(name, f"`{fname}`", "/".join(f"{x:g}" for x in key),
-                             f"{rms:.2f} N", f"{100 * rel:.2f} %", rel <= 0.05,
-                             "; ".join(w.split(" is outside")[0] for w in warns) or "–",
-                             f"{cpu:.0f} s"))
-        L.append("")
-    L += ["## Prediction of the 100-cycle recording", "",
-          f"`jaxdamper predict t1_3_3_18_18_s5_n100_50psi.csv --fit fit.json` (28,750 samples, "
-          f"96 s): wall **{pw:.1f} s**, CPU {pc:.1f} s (import, read with the smoothing spline, "
-          f"compile, solve); RMS {pred100['rms']:.2f} N ({100 * pred100['rms_relative']:.2f} "
-          "% of p-p). Target <= 30 s.", ""]
+         f"{load0:.1f} at the start of the timed command, {load1:.1f} at its end): wall times "
+         "are inflated by the sharing; CPU times (user + sys) are what the work costs. Log: "
+         "`../shared/data/dyno/recordings.toml` (six recordings, four settings, 55,400 "
+         "samples). Every fit: quasi-static-valve, separate valves, adjuster laws of "
+         "docs/calibration.md §9, `weighting = \"recordings\"`, `starts = 2, refine = 1, "
+         "max_iter = 30, ftol = 1e-6`, `max_cycles = 20` (the 100-cycle run is fitted on its "
+         "first 20 cycles; **every RMS below is over all samples**).", "",
+         "## The command", "",
+         f"`jaxdamper fit --recordings recordings.toml --plot` with the default log config "
+         f"(`{default_cfg.strip()}`): wall **{wall:.0f} s**, CPU {cpu:.0f} s (reading with "
+         "the smoothing spline, compiling, fitting, plotting the report); converged "
+         f"{cli_fit['converged']}, RMS {cli_fit['rms']:.2f} N over {cli_fit['n_samples']} "
+         "samples. Target <= 10 min.", "",
+         f"`jaxdamper predict t1_3_3_18_18_s5_n100_50psi.csv --fit fit.json` (28,750 samples, "
+         f"96 s, positions from the file name): wall **{pw:.1f} s**, CPU {pc:.1f} s; RMS "
+         f"{pred100['rms']:.2f} N ({100 * pred100['rms_relative']:.2f} % of p-p). Target "
+         "<= 30 s.", "",
+         "![report](../../docs/figures/fit_log_report.png)", ""]
+    L += ["## Joint fit per physics variant (targets: each recording <= its own baseline or "
+          "< 2 % of its p-p)", "",
+          row("recording", "hsc/hsr/lsc/lsr, psi", "baseline (own fit)",
+              *[f"`{v}` RMS (% p-p)" for v in variants]), row(*["---"] * (3 + len(variants)))]
+    first = res[variants[0]]["joint"]["recordings"]
+    for i, r in enumerate(first):
+        cells = []
+        for v in variants:
+            q = res[v]["joint"]["recordings"][i]
+            thr = max(q["baseline_rms"], 0.02 * q["rms"] / q["rms_relative"])
+            cells.append(f"{q['rms']:.2f} N ({100 * q['rms_relative']:.2f} %) "
+                         + ("met" if q["rms"] <= thr else "**not met**"))
+        L.append(row(f"`{r['file']}`", f"{setting(r['set'])}, {r['set']['p_gas'] / 6894.757:.0f}",
+                     f"{r['baseline_rms']:.2f} N", *cells))
+    L.append(row("all samples", "", "", *[f"{res[v]['joint']['rms']:.2f} N, CPU "
+                                          f"{res[v]['joint_cpu']:.0f} s" for v in variants]))
+    L += ["", "Variants: " + "; ".join(f"`{v}`: {VARIANTS[v][0]}" for v in variants) + ".", ""]
+    for v in variants:
+        j = res[v]["joint"]
+        L.append(f"* `{v}` adjusters: " + "; ".join(
+            f"{n}: {a['formula']}, c = {a['coefficient']:.4g}" + "".join(
+                f", {b['formula']}, c = {b['coefficient']:.4g}" for b in a.get("also", []))
+            for n, a in j["adjusters"].items()) + ". Parameters at the reference: " + ", ".join(
+            f"{n} = {j['params'][n]:.4g}" for n in j["free"] if n in j["params"]) + ". Warnings: "
+            + ("; ".join(j["warnings"]) or "none") + ".")
+    L += ["", "## Leave one setting out (target: every held-out recording <= 5 % of p-p)", "",
+          "Each setting's recordings are left out of the fit in turn and predicted at their own "
+          "positions and gas pressure.", "",
+          row("held-out recording", "setting", *[f"`{v}` RMS (% p-p)" for v in variants],
+              "extrapolated"), row(*["---"] * (3 + len(variants)))]
+    for i, r in enumerate(res[variants[0]]["loso"]):
+        cells = []
+        for v in variants:
+            q = res[v]["loso"][i]
+            cells.append(f"{q['rms']:.2f} N ({100 * q['rms_relative']:.2f} %) "
+                         + ("met" if q["rms_relative"] <= 0.05 else "**not met**"))
+        ex = "; ".join(sorted({w.split(" is outside")[0] for w in r["warnings"]
+                               if "outside" in w})) or "–"
+        L.append(row(f"`{r['file']}`", "/".join(f"{x:g}" for x in r["setting"]), *cells, ex))
+    L.append("")
     path = os.path.join(HERE, "results", "fit.md")
     with open(path) as fh:
         old = fh.read()
@@ -348,9 +376,13 @@ def log_main(variants, loso: bool, plot: bool):
 
 
 if __name__ == "__main__":
-    if "--log" in sys.argv:
-        names = [a.split("=", 1)[1] for a in sys.argv if a.startswith("--variants=")]
-        log_main(names[0].split(",") if names else ["tanh", "dahl"],
-                 loso="--no-loso" not in sys.argv, plot="--figures" in sys.argv)
+    if "--log-variant" in sys.argv:  # python bench_fit.py --log-variant NAME OUT.json
+        i = sys.argv.index("--log-variant")
+        log_variant(sys.argv[i + 1], sys.argv[i + 2])
+    elif "--log" in sys.argv:  # python bench_fit.py --log tanh=A.json,dahl=B.json
+        i = sys.argv.index("--log")
+        pairs = [p.split("=", 1) for p in sys.argv[i + 1].split(",")]
+        log_report([p[0] for p in pairs], [p[1] for p in pairs],
+                   BASE_CFG.replace("max_cycles = 20\n", "") + "max_cycles = 20\n")
     else:
         main("--figures" in sys.argv)
