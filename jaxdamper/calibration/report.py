@@ -17,19 +17,21 @@ __all__ = ["cycle_peaks", "report_figure"]
 
 
 def cycle_peaks(rec, force) -> dict:
-    """Per cycle of `rec` (fitted samples only): peak compression (+) and rebound (−)
-    velocity [m/s] and the force extremes in the same cycle [N]."""
+    """Per complete cycle of `rec` (between upward mid-stroke crossings, fitted samples only):
+    peak compression (+) and rebound (−) velocity [m/s] and the force extremes in the same
+    cycle [N]."""
     y = rec.y_smooth
     v = rec.velocity()
     amp = 0.5 * np.ptp(y)
-    cuts, armed = [0], False
+    cuts, armed = [], False
     for i in range(1, y.size):
         if y[i] < -0.25 * amp:
             armed = True
         if armed and y[i - 1] < 0 <= y[i]:
             cuts.append(i)
             armed = False
-    cuts.append(y.size)
+    if len(cuts) < 2:  # no complete cycle: the whole record as one
+        cuts = [0, y.size]
     F = np.asarray(force)
     out = {k: [] for k in ("v_comp", "f_comp", "v_reb", "f_reb")}
     for a, b in zip(cuts[:-1], cuts[1:]):
