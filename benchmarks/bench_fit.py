@@ -183,7 +183,7 @@ def main(figures: bool):
 # ---- issue 18: the test log ------------------------------------------------------------------
 LOG = os.path.join(DYNO, "recordings.toml")
 MARK = "<!-- issue 18: test log (bench_fit.py --log) -->"
-BASE_CFG = "starts = 2\nrefine = 1\nmax_iter = 30\nmax_cycles = 20\n"
+BASE_CFG = "starts = 2\nrefine = 1\nmax_iter = 30\nmax_cycles = 3\n"
 DAHL_FREE = ('free = ["d", "d_reb", "beta", "x_pre", "reb_x_pre", "d_v", "reb_d_v", "A_rod", '
              '"f_c", "k_f"]\n')
 VARIANTS = {  # name -> (what it adds, extra fit-config lines)
@@ -296,6 +296,8 @@ def log_report(variants, results, default_cfg: str):
     load1 = os.getloadavg()[0]
     res = {}
     for v, path in zip(variants, results):
+        while not os.path.exists(path):  # the variants may still be running
+            time.sleep(20)
         with open(path) as fh:
             res[v] = json.load(fh)
 
@@ -313,11 +315,13 @@ def log_report(variants, results, default_cfg: str):
          "`../shared/data/dyno/recordings.toml` (six recordings, four settings, 55,400 "
          "samples). Every fit: quasi-static-valve, separate valves, adjuster laws of "
          "docs/calibration.md §9, `weighting = \"recordings\"`, `starts = 2, refine = 1, "
-         "max_iter = 30, ftol = 1e-6`, `max_cycles = 20` (the 100-cycle run is fitted on its "
-         "first 20 cycles; **every RMS below is over all samples**).", "",
+         "max_iter = 30, ftol = 1e-6`, `max_cycles = 3` (every run is fitted on its first 3 "
+         "cycles, 4,900 of the 55,400 samples, for speed; **every RMS below is over all "
+         "samples**).", "",
          "## The command", "",
-         f"`jaxdamper fit --recordings recordings.toml --plot` with the default log config "
-         f"(`{default_cfg.strip()}`): wall **{wall:.0f} s**, CPU {cpu:.0f} s (reading with "
+         f"`jaxdamper fit --recordings recordings.toml --plot`, every sample fitted, defaults "
+         "(Dahl friction, k_f free) with "
+         f"`{default_cfg.strip()}`: wall **{wall:.0f} s**, CPU {cpu:.0f} s (reading with "
          "the smoothing spline, compiling, fitting, plotting the report); converged "
          f"{cli_fit['converged']}, RMS {cli_fit['rms']:.2f} N over {cli_fit['n_samples']} "
          "samples. Target <= 10 min.", "",
@@ -373,6 +377,7 @@ def log_report(variants, results, default_cfg: str):
     with open(path, "w") as fh:
         fh.write(head + "\n".join(L) + "\n")
     print("\n".join(L))
+    print(json.dumps(cli_fit["recordings"], indent=1))
 
 
 if __name__ == "__main__":
@@ -383,6 +388,6 @@ if __name__ == "__main__":
         i = sys.argv.index("--log")
         pairs = [p.split("=", 1) for p in sys.argv[i + 1].split(",")]
         log_report([p[0] for p in pairs], [p[1] for p in pairs],
-                   BASE_CFG.replace("max_cycles = 20\n", "") + "max_cycles = 20\n")
+                   BASE_CFG.replace("max_cycles = 3\n", ""))
     else:
         main("--figures" in sys.argv)

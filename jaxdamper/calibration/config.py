@@ -67,7 +67,7 @@ class FitConfig:
     adjusters: dict = dataclasses.field(default_factory=dict)
     sample_every: int = 1
     max_cycles: Optional[float] = None
-    friction: str = "tanh"
+    friction: Optional[str] = None  # None: "tanh", "dahl" for a test log (docs §10)
     weighting: Optional[str] = None
     ftol: Optional[float] = None
     source: Optional[str] = None

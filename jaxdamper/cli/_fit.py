@@ -71,11 +71,13 @@ def run(args) -> int:
     model = args.model or cfg.model
     if model not in FIT_MODELS:
         raise UsageError(f"--model {model!r}: allowed are {', '.join(FIT_MODELS)}")
-    if cfg.friction != "tanh" and model != "quasi-static-valve":
+    if cfg.friction not in (None, "tanh") and model != "quasi-static-valve":
         raise UsageError(f"friction = {cfg.friction!r} is available for the quasi-static-valve "
                          f"model only, not {model}")
+    # a test log fits seal friction with presliding by default (docs/calibration.md §10)
+    friction = cfg.friction or ("dahl" if args.log and model == "quasi-static-valve" else "tanh")
     free = tuple(s.strip() for s in args.free.split(",") if s.strip()) if args.free else (
-        cfg.free or DEFAULT_FREE[model])
+        cfg.free or DEFAULT_FREE[model] + (("k_f",) if friction == "dahl" else ()))
     starts = args.starts if args.starts is not None else cfg.starts
     every = args.sample_every if args.sample_every is not None else cfg.sample_every
     max_cycles = args.max_cycles if args.max_cycles is not None else cfg.max_cycles
@@ -117,7 +119,7 @@ def run(args) -> int:
     if sep is None:
         sep = any(n.startswith("reb_") for n in free)
     check_free(free, base.with_rebound_valve() if sep else base,
-               dict(DEFAULT_BOUNDS, **cfg.bounds), model, cfg.friction)
+               dict(DEFAULT_BOUNDS, **cfg.bounds), model, friction)
     recs = []
     for i, path in enumerate(paths):
         if not args.quiet and entries is not None:
@@ -134,7 +136,7 @@ def run(args) -> int:
                     starts=starts, refine=cfg.refine, seed=cfg.seed,
                     max_iter=cfg.max_iter, separate_valves=sep, rtol=cfg.rtol, atol=cfg.atol,
                     progress=not args.quiet, adjusters=adjusters, positions=positions,
-                    sample_every=every, max_cycles=max_cycles, friction=cfg.friction,
+                    sample_every=every, max_cycles=max_cycles, friction=friction,
                     weighting=cfg.weighting or ("recordings" if entries else "samples"),
                     ftol=cfg.ftol or (1e-6 if entries else 1e-9))
     if args.quiet:  # warnings are not progress: always on stderr
