@@ -319,8 +319,8 @@ def log_report(variants, results, default_cfg: str):
          "cycles, 4,900 of the 55,400 samples, for speed; **every RMS below is over all "
          "samples**).", "",
          "## The command", "",
-         f"`jaxdamper fit --recordings recordings.toml --plot`, every sample fitted, defaults "
-         "(Dahl friction, k_f free) with "
+         "`jaxdamper fit --recordings recordings.toml --plot`, defaults (Dahl friction, k_f "
+         "free) with "
          f"`{default_cfg.strip()}`: wall **{wall:.0f} s**, CPU {cpu:.0f} s (reading with "
          "the smoothing spline, compiling, fitting, plotting the report); converged "
          f"{cli_fit['converged']}, RMS {cli_fit['rms']:.2f} N over {cli_fit['n_samples']} "
@@ -388,6 +388,7 @@ if __name__ == "__main__":
         i = sys.argv.index("--log")
         pairs = [p.split("=", 1) for p in sys.argv[i + 1].split(",")]
         log_report([p[0] for p in pairs], [p[1] for p in pairs],
-                   BASE_CFG.replace("max_cycles = 3\n", ""))
+                   BASE_CFG if "--full" not in sys.argv else BASE_CFG.replace(
+                       "max_cycles = 3\n", ""))
     else:
         main("--figures" in sys.argv)
