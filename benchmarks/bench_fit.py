@@ -1,6 +1,12 @@
 """Issue 10's targets on the shared dyno recordings, measured: `python benchmarks/bench_fit.py`
 (writes benchmarks/results/fit.md and, with --figures, docs/figures/fit_*.png).
 
+Issue 18, the test log: `python benchmarks/bench_fit.py --log-variant NAME OUT.json` (one
+physics variant, VARIANTS: the joint fit and leave-one-setting-out, in one process; run the
+variants in parallel), then `python benchmarks/bench_fit.py --log tanh=A.json,dahl=B.json`
+(times the `fit --recordings` command and the 100-cycle `predict`, writes the report page and
+fit.md's section after the issue 10 part).
+
 Needs ../shared/data/dyno/ (the recordings may not be copied into the repository).
 Rows: fit RMS against the README's baseline for both settings, the 150 psi prediction with only
 p_gas changed, wall time of one `jaxdamper fit` command (cold process: import + compile + fit)
@@ -174,5 +180,215 @@ def main(figures: bool):
     print("\n".join(L))
 
 
+# ---- issue 18: the test log ------------------------------------------------------------------
+LOG = os.path.join(DYNO, "recordings.toml")
+MARK = "<!-- issue 18: test log (bench_fit.py --log) -->"
+BASE_CFG = "starts = 2\nrefine = 1\nmax_iter = 30\nmax_cycles = 3\n"
+DAHL_FREE = ('free = ["d", "d_reb", "beta", "x_pre", "reb_x_pre", "d_v", "reb_d_v", "A_rod", '
+             '"f_c", "k_f"]\n')
+VARIANTS = {  # name -> (what it adds, extra fit-config lines)
+    "tanh": ("seal friction f_c·tanh(v/v_f); hsc/hsr move the preloads, lsc/lsr the orifices",
+             'friction = "tanh"\nfree = ["d", "d_reb", "beta", "x_pre", "reb_x_pre", "d_v", '
+             '"reb_d_v", "A_rod", "f_c"]\n'),
+    "dahl": ("+ Dahl presliding seal friction (state F_f, k_f free)",
+             'friction = "dahl"\n' + DAHL_FREE),
+    "dahl2": ("+ Dahl, and hsc/hsr also move the valve's flow gain d_v / reb_d_v (exp)",
+              'friction = "dahl"\n' + DAHL_FREE + "[adjusters]\n"
+              'hsc = [{parameter = "x_pre", law = "linear"}, {parameter = "d_v", law = "exp"}]\n'
+              'hsr = [{parameter = "reb_x_pre", law = "linear"}, '
+              '{parameter = "reb_d_v", law = "exp"}]\n'),
+}
+SETTING = ("hsc", "hsr", "lsc", "lsr")
+
+
+def _timed(cmd):
+    """(wall s, CPU s of the child = user + sys, completed process)."""
+    import resource
+
+    r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    t0 = time.time()
+    cp = subprocess.run(cmd, capture_output=True, text=True)
+    wall = time.time() - t0
+    r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    cpu = (r1.ru_utime - r0.ru_utime) + (r1.ru_stime - r0.ru_stime)
+    if cp.returncode != 0:
+        raise RuntimeError(f"{' '.join(cmd)} failed: {cp.stderr[-2000:]}")
+    return wall, cpu, cp
+
+
+def _cpu():
+    t = os.times()
+    return t.user + t.system
+
+
+def _log_fit(recs, entries, cfg, keep):
+    from jaxdamper.calibration.adjusters import adjuster_model_for_log
+    from jaxdamper.calibration.config import start_params
+    from jaxdamper.calibration.fit import fit_model
+
+    es = [entries[i] for i in keep]
+    am, pos, _ = adjuster_model_for_log(es, cfg.adjusters)
+    return fit_model([recs[i] for i in keep], model=cfg.model, base=start_params(cfg),
+                     free=cfg.free, starts=cfg.starts, refine=cfg.refine, seed=cfg.seed,
+                     max_iter=cfg.max_iter, separate_valves=True, adjusters=am, positions=pos,
+                     max_cycles=cfg.max_cycles, friction=cfg.friction,
+                     weighting="recordings", ftol=1e-6, progress=False)
+
+
+def log_variant(name, out_json):
+    """One physics variant in this process: the joint fit and leave-one-setting-out (fits
+    in-process: the recordings are read once, the kernels compile once per shape)."""
+    from jaxdamper.calibration.config import load_fit_config, load_test_log, recording_config_for
+    from jaxdamper.calibration.predict import predict
+    from jaxdamper.calibration.recording import read_recording
+
+    entries = load_test_log(LOG)
+    cfg_path = os.path.join(tempfile.mkdtemp(), f"{name}.toml")
+    with open(cfg_path, "w") as fh:
+        fh.write(BASE_CFG + VARIANTS[name][1])
+    cfg = load_fit_config(cfg_path)
+    recs = [read_recording(e.file, dict(recording_config_for(cfg, e.file, False),
+                                        set={"p_gas": e.p_gas})) for e in entries]
+    c0 = _cpu()
+    t0 = time.time()
+    joint = _log_fit(recs, entries, cfg, range(len(entries)))
+    out = dict(name=name, joint=joint.as_json(), joint_wall=time.time() - t0,
+               joint_cpu=_cpu() - c0, loso=[])
+    settings = list(dict.fromkeys(tuple(e.positions[n] for n in SETTING) for e in entries))
+    for key in settings:
+        keep = [i for i, e in enumerate(entries) if tuple(e.positions[n] for n in SETTING) != key]
+        c0 = _cpu()
+        fit = _log_fit(recs, entries, cfg, keep).as_json()
+        cpu = _cpu() - c0
+        for i, e in enumerate(entries):
+            if i in keep:
+                continue
+            pr, _ = predict(fit, recs[i], dict(p_gas=e.p_gas, **e.positions))
+            out["loso"].append(dict(file=os.path.basename(e.file), setting=list(key),
+                                    rms=pr["rms"], rms_relative=pr["rms_relative"],
+                                    r2=pr["r2"], warnings=pr["warnings"], fit_cpu=cpu))
+        print(f"{name}: left out {key}: done", file=sys.stderr, flush=True)
+    with open(out_json, "w") as fh:
+        json.dump(out, fh, indent=1)
+
+
+def log_report(variants, results, default_cfg: str):
+    """The command as a user runs it (wall, CPU; --plot for the report page), the 100-cycle
+    prediction's time, and fit.md's section from `log_variant`'s JSON files."""
+    tmp = tempfile.mkdtemp()
+    load0 = os.getloadavg()[0]
+    out = os.path.join(tmp, "joint")
+    cfg = out + ".toml"
+    with open(cfg, "w") as fh:
+        fh.write(default_cfg)
+    wall, cpu, cp = _timed([sys.executable, "-m", "jaxdamper", "fit", "--recordings", LOG,
+                            "--config", cfg, "--out", out, "--plot"])
+    with open(os.path.join(out, "fit.json")) as fh:
+        cli_fit = json.load(fh)
+    import shutil
+
+    shutil.copy(os.path.join(out, "fit_report.png"),
+                os.path.join(ROOT, "docs", "figures", "fit_log_report.png"))
+    f100 = os.path.join(DYNO, "t1_3_3_18_18_s5_n100_50psi.csv")
+    pw, pc, pcp = _timed([sys.executable, "-m", "jaxdamper", "predict", f100, "--fit",
+                          os.path.join(out, "fit.json"), "--json"])
+    pred100 = json.loads(pcp.stdout)
+    load1 = os.getloadavg()[0]
+    res = {}
+    for v, path in zip(variants, results):
+        while not os.path.exists(path):  # the variants may still be running
+            time.sleep(20)
+        with open(path) as fh:
+            res[v] = json.load(fh)
+
+    def row(*c):
+        return "| " + " | ".join(str(x) for x in c) + " |"
+
+    def setting(st):
+        return f"{st['hsc']:g}/{st['hsr']:g}/{st['lsc']:g}/{st['lsr']:g}"
+
+    L = [MARK, "", "# The test log: joint fits, adjusters, leave-one-setting-out (issue 18)", "",
+         f"Produced by `python benchmarks/bench_fit.py --log` on {platform.machine()}, "
+         f"{os.cpu_count()} CPU cores **shared with five other agents** (load average "
+         f"{load0:.1f} at the start of the timed command, {load1:.1f} at its end): wall times "
+         "are inflated by the sharing; CPU times (user + sys) are what the work costs. Log: "
+         "`../shared/data/dyno/recordings.toml` (six recordings, four settings, 55,400 "
+         "samples). Every fit: quasi-static-valve, separate valves, adjuster laws of "
+         "docs/calibration.md §9, `weighting = \"recordings\"`, `starts = 2, refine = 1, "
+         "max_iter = 30, ftol = 1e-6`, `max_cycles = 3` (every run is fitted on its first 3 "
+         "cycles, 4,900 of the 55,400 samples, for speed; **every RMS below is over all "
+         "samples**).", "",
+         "## The command", "",
+         "`jaxdamper fit --recordings recordings.toml --plot`, defaults (Dahl friction, k_f "
+         "free) with "
+         f"`{default_cfg.strip()}`: wall **{wall:.0f} s**, CPU {cpu:.0f} s (reading with "
+         "the smoothing spline, compiling, fitting, plotting the report); converged "
+         f"{cli_fit['converged']}, RMS {cli_fit['rms']:.2f} N over {cli_fit['n_samples']} "
+         "samples. Target <= 10 min.", "",
+         f"`jaxdamper predict t1_3_3_18_18_s5_n100_50psi.csv --fit fit.json` (28,750 samples, "
+         f"96 s, positions from the file name): wall **{pw:.1f} s**, CPU {pc:.1f} s; RMS "
+         f"{pred100['rms']:.2f} N ({100 * pred100['rms_relative']:.2f} % of p-p). Target "
+         "<= 30 s.", "",
+         "![report](../../docs/figures/fit_log_report.png)", ""]
+    L += ["## Joint fit per physics variant (targets: each recording <= its own baseline or "
+          "< 2 % of its p-p)", "",
+          row("recording", "hsc/hsr/lsc/lsr, psi", "baseline (own fit)",
+              *[f"`{v}` RMS (% p-p)" for v in variants]), row(*["---"] * (3 + len(variants)))]
+    first = res[variants[0]]["joint"]["recordings"]
+    for i, r in enumerate(first):
+        cells = []
+        for v in variants:
+            q = res[v]["joint"]["recordings"][i]
+            thr = max(q["baseline_rms"], 0.02 * q["rms"] / q["rms_relative"])
+            cells.append(f"{q['rms']:.2f} N ({100 * q['rms_relative']:.2f} %) "
+                         + ("met" if q["rms"] <= thr else "**not met**"))
+        L.append(row(f"`{r['file']}`", f"{setting(r['set'])}, {r['set']['p_gas'] / 6894.757:.0f}",
+                     f"{r['baseline_rms']:.2f} N", *cells))
+    L.append(row("all samples", "", "", *[f"{res[v]['joint']['rms']:.2f} N, CPU "
+                                          f"{res[v]['joint_cpu']:.0f} s" for v in variants]))
+    L += ["", "Variants: " + "; ".join(f"`{v}`: {VARIANTS[v][0]}" for v in variants) + ".", ""]
+    for v in variants:
+        j = res[v]["joint"]
+        L.append(f"* `{v}` adjusters: " + "; ".join(
+            f"{n}: {a['formula']}, c = {a['coefficient']:.4g}" + "".join(
+                f", {b['formula']}, c = {b['coefficient']:.4g}" for b in a.get("also", []))
+            for n, a in j["adjusters"].items()) + ". Parameters at the reference: " + ", ".join(
+            f"{n} = {j['params'][n]:.4g}" for n in j["free"] if n in j["params"]) + ". Warnings: "
+            + ("; ".join(j["warnings"]) or "none") + ".")
+    L += ["", "## Leave one setting out (target: every held-out recording <= 5 % of p-p)", "",
+          "Each setting's recordings are left out of the fit in turn and predicted at their own "
+          "positions and gas pressure.", "",
+          row("held-out recording", "setting", *[f"`{v}` RMS (% p-p)" for v in variants],
+              "extrapolated"), row(*["---"] * (3 + len(variants)))]
+    for i, r in enumerate(res[variants[0]]["loso"]):
+        cells = []
+        for v in variants:
+            q = res[v]["loso"][i]
+            cells.append(f"{q['rms']:.2f} N ({100 * q['rms_relative']:.2f} %) "
+                         + ("met" if q["rms_relative"] <= 0.05 else "**not met**"))
+        ex = "; ".join(sorted({w.split(" is outside")[0] for w in r["warnings"]
+                               if "outside" in w})) or "–"
+        L.append(row(f"`{r['file']}`", "/".join(f"{x:g}" for x in r["setting"]), *cells, ex))
+    L.append("")
+    path = os.path.join(HERE, "results", "fit.md")
+    with open(path) as fh:
+        old = fh.read()
+    head = old.split(MARK)[0].rstrip() + "\n\n"
+    with open(path, "w") as fh:
+        fh.write(head + "\n".join(L) + "\n")
+    print("\n".join(L))
+    print(json.dumps(cli_fit["recordings"], indent=1))
+
+
 if __name__ == "__main__":
-    main("--figures" in sys.argv)
+    if "--log-variant" in sys.argv:  # python bench_fit.py --log-variant NAME OUT.json
+        i = sys.argv.index("--log-variant")
+        log_variant(sys.argv[i + 1], sys.argv[i + 2])
+    elif "--log" in sys.argv:  # python bench_fit.py --log tanh=A.json,dahl=B.json
+        i = sys.argv.index("--log")
+        pairs = [p.split("=", 1) for p in sys.argv[i + 1].split(",")]
+        log_report([p[0] for p in pairs], [p[1] for p in pairs],
+                   BASE_CFG if "--full" not in sys.argv else BASE_CFG.replace(
+                       "max_cycles = 3\n", ""))
+    else:
+        main("--figures" in sys.argv)
