@@ -23,7 +23,7 @@ LAYERS = [
     {"solve"},
     {"metrics"},
     {"batch"},
-    {"sweep", "derivatives"},
+    {"sweep", "derivatives", "dyno"},
     {"design"},
     {"figures", "calibration"},
     {"vehicle"},

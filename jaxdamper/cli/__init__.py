@@ -25,6 +25,7 @@ SUBCOMMANDS = {
     "fit": "._fit",
     "predict": "._predict",
     "vehicle": "._vehicle",
+    "dyno": "._dyno",
 }
 
 
