@@ -103,7 +103,27 @@ def fitted_damper(fit_path: str, overrides: dict):
     from jaxdamper.calibration.predict import fitted_params, load_fit
 
     fit = load_fit(fit_path)
+    overrides = dict(overrides)
+    positions = {}
+    if fit.get("adjusters"):
+        try:
+            from jaxdamper.calibration.adjusters import adjusted_params, split_positions
+        except ImportError:  # pragma: no cover - a tree without the adjuster model
+            adjusted_params = None
+        if adjusted_params is not None:
+            positions, overrides = split_positions(overrides, tuple(fit["adjusters"]))
     p = fitted_params(fit, overrides)
+    if positions:
+        import sys
+
+        from jaxdamper.calibration.adjusters import (
+            adjuster_model_from_fit,
+            extrapolation_warnings,
+        )
+
+        for line in extrapolation_warnings(adjuster_model_from_fit(fit), positions):
+            print(f"jaxdamper: warning: {line}", file=sys.stderr)
+        p = adjusted_params(fit, positions, params=p)
     sep = bool(fit.get("separate_valves", p.rebound is not None))
     return model_by_name(fit["model"], sep), p, fit
 

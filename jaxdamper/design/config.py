@@ -226,7 +226,7 @@ def _load_target(path: str, cfg: dict, d: dict, base: Optional[Params]) -> dict:
                 params=params_from_mapping(cfg.get("params", {}), base=base),
                 model=d.get("model", "full"), options=options,
                 starts=int(o.get("starts", 4)), seed=int(o.get("seed", 0)),
-                max_iter=int(o.get("max_steps", 40)), tol=float(o.get("tol", 1e-10)),
+                max_iter=int(o.get("max_steps", 40)), tol=float(o.get("tol", 1e-6)),
                 mu=float(o.get("mu", 1e3)), exhaustive_limit=int(o.get("exhaustive_limit", 20000)),
                 top=int(o.get("top", 5)), chunk=int(o.get("chunk", 256)),
                 stroke=float(stroke), cycles=cycles)

@@ -309,7 +309,7 @@ def _full(r, g, jr, jg, mu):
 def fit_curve(problem: CurveProblem, params: Optional[Params] = None, *, model="full",
               param_map: Optional[Callable] = None, options: Optional[SolveOptions] = None,
               starts: int = 4, seed: int = 0, x0: Optional[np.ndarray] = None,
-              max_iter: int = 40, tol: float = 1e-10, mu: float = 1e3,
+              max_iter: int = 40, tol: float = 1e-6, mu: float = 1e3,
               evaluator: Optional[CurveEvaluator] = None,
               callback: Optional[Callable] = None) -> dict:
     """Find the variables whose dyno curve matches `problem.target` (module doc), from
