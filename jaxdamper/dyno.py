@@ -31,7 +31,8 @@ which the solver saves (diffrax's dense output at those instants, not a nearest 
 **A measured recording** (`recording_curve`): cycles are the upward mid-stroke crossings of the
 smoothed displacement; in each complete cycle the compression peak force (largest F while
 ẏ > 0) and peak speed (largest ẏ), the rebound peak force (smallest F while ẏ < 0) and peak
-speed, and the energy ∮F dy (trapezoid over the samples). The first cycle (start-up) is left out
+speed, and the energy ∮F dy (trapezoid over the samples, between the crossing instants
+interpolated between samples). The first cycle (start-up) is left out
 and the others are averaged, in the JSON shape of the model's curve so that the two overlay.
 """
 
@@ -325,14 +326,18 @@ def recording_curve(t, y, ydot, force, *, skip_cycles: int = 1, name: str = "rec
         if armed and y[i - 1] < 0 <= y[i]:
             up.append(i)
             armed = False
+    # the crossing instants, linearly interpolated between samples, and the cumulative work
+    tc = [t[i - 1] + (0.0 - y[i - 1]) / (y[i] - y[i - 1]) * (t[i] - t[i - 1]) for i in up]
+    work = np.concatenate([[0.0], np.cumsum(0.5 * (f[1:] * v[1:] + f[:-1] * v[:-1])
+                                            * np.diff(t))])
     cyc = []
-    for a, b in zip(up[:-1], up[1:]):
+    for (a, b), (ta, tb) in zip(zip(up[:-1], up[1:]), zip(tc[:-1], tc[1:])):
         sl = slice(a, b + 1)
         vv, ff = v[sl], f[sl]
         pos, neg = vv > 0, vv < 0
         if not (pos.any() and neg.any()):
             continue
-        e = float(np.sum(0.5 * (ff[1:] * vv[1:] + ff[:-1] * vv[:-1]) * np.diff(t[sl])))
+        e = float(np.interp(tb, t, work) - np.interp(ta, t, work))
         cyc.append((float(vv.max()), float(-vv.min()), float(ff[pos].max()),
                     float(ff[neg].min()), e))
     cyc = cyc[skip_cycles:] if len(cyc) > skip_cycles else cyc
