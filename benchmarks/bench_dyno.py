@@ -1,0 +1,327 @@
+"""Issue 19's targets, measured: `python benchmarks/bench_dyno.py [--only a,b,…]` writes
+benchmarks/results/dyno.json and renders benchmarks/results/dyno.md from it.
+
+Parts: `reference` the dyno curve of the paper's full model (reference set) against the
+event-located SciPy M7 of tests/scipy_reference.py at five speeds; `speed` a 4-speed dyno of one
+design after compile; `recovery` a target made by the model at hidden (d, k, X_c) recovered
+from four starts; `unreachable` the same target with d held above its true value; `clicks` a
+10 000-setting exhaustive click sweep of a four-way adjustable quasi-static-valve damper
+(synthetic adjuster map); `brute` the click search against a brute force of plain re-solves on
+a small grid. Wall and CPU seconds (this process, all threads) for each; the machine is shared.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import statistics
+import sys
+import time
+
+import numpy as np
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+ROOT = os.path.dirname(HERE)
+sys.path.insert(0, ROOT)
+
+import jax  # noqa: E402
+
+jax.config.update("jax_enable_x64", True)
+
+import jaxdamper as jd  # noqa: E402
+from jaxdamper.design.clicks import search_clicks  # noqa: E402
+from jaxdamper.design.target import (  # noqa: E402
+    CurveEvaluator,
+    CurveProblem,
+    TargetCurve,
+    Variable,
+    curve_report,
+    fit_curve,
+)
+from jaxdamper.dyno import DEFAULT_SPEEDS, dyno  # noqa: E402
+
+STROKE, CYCLES = 0.02, 2
+SPEEDS = (0.05, 0.13, 0.26, 0.52, 1.05)
+HIDDEN = dict(d=3.0e-3, k=1.5e5, x_pre=1.2e-3)
+
+
+class Clock:
+    def __enter__(self):
+        self.w, self.c = time.perf_counter(), time.process_time()
+        return self
+
+    def __exit__(self, *a):
+        self.wall = time.perf_counter() - self.w
+        self.cpu = time.process_time() - self.c
+
+
+def part_reference():
+    sys.path.insert(0, ROOT)
+    from tests.scipy_reference import REF
+    from tests.test_dyno import _reference_curve
+
+    with Clock() as c:
+        cur = dyno(jd.Params(), stroke=STROKE, speeds=SPEEDS, cycles=CYCLES)
+    rows = []
+    with Clock() as cr:
+        for i, v in enumerate(SPEEDS):
+            ref = _reference_curve(REF, STROKE, v, cycles=CYCLES)
+            rows.append(dict(speed=v, **{k: dict(jaxdamper=float(getattr(cur, k)[i]),
+                                                  reference=ref[k],
+                                                  rel=float(getattr(cur, k)[i]) / ref[k] - 1)
+                                         for k in ("force_compression", "force_rebound",
+                                                   "energy")},
+                             openings=int(cur.extra["valve_openings"][i])))
+    return dict(rows=rows, wall=c.wall, cpu=c.cpu, ref_wall=cr.wall)
+
+
+def part_speed():
+    with Clock() as c0:
+        dyno(jd.Params(), speeds=DEFAULT_SPEEDS)
+    walls, cpus = [], []
+    for f in (1.1, 1.2, 0.9, 0.8, 1.05):
+        with Clock() as c:
+            r = dyno(jd.Params().replace(d=5e-4 * f, k=2e5 / f), speeds=DEFAULT_SPEEDS)
+        assert np.all(r.extra["status"] == 0)
+        walls.append(c.wall)
+        cpus.append(c.cpu)
+    return dict(first_wall=c0.wall, first_cpu=c0.cpu, median_wall=statistics.median(walls),
+                median_cpu=statistics.median(cpus), steps=[int(v) for v in r.extra["n_steps"]],
+                speeds=list(DEFAULT_SPEEDS), stroke=0.05, cycles=3)
+
+
+def _hidden_target():
+    c = dyno(jd.Params().replace(**HIDDEN), stroke=STROKE, speeds=SPEEDS, cycles=CYCLES,
+             rtol=1e-9, atol=1e-11)
+    return TargetCurve(SPEEDS, tuple(c.force_compression), tuple(c.force_rebound),
+                       stroke=STROKE, cycles=CYCLES)
+
+
+def part_recovery():
+    t = _hidden_target()
+    pb = CurveProblem(t, (Variable("d", 1e-3, 5e-3), Variable("k", 5e4, 8e5),
+                          Variable("x_pre", 2e-4, 3e-3)))
+    with Clock() as c:
+        res = fit_curve(pb, starts=4, seed=1, max_iter=25)
+    b = res["best"]
+    rep = curve_report(pb, res["x"][b], {k: v[b] for k, v in res["evaluation"]["aux"].items()})
+    starts = []
+    for s in range(res["x"].shape[0]):
+        e = curve_report(pb, res["x"][s], {k: v[s] for k, v in
+                                            res["evaluation"]["aux"].items()})
+        starts.append(dict(x=[float(v) for v in res["x"][s]],
+                           rms=e["curve_rms_relative"]))
+    return dict(wall=c.wall, cpu=c.cpu, iterations=res["iterations"], best=b,
+                rms=rep["curve_rms_relative"], x=[float(v) for v in res["x"][b]],
+                param_err={n: float(res["x"][b, j] / HIDDEN[n] - 1)
+                           for j, n in enumerate(pb.names)}, starts=starts)
+
+
+def part_unreachable():
+    t = _hidden_target()
+    pb = CurveProblem(t, (Variable("d", 3.6e-3, 5e-3), Variable("x_pre", 2e-4, 3e-3)))
+    with Clock() as c:
+        res = fit_curve(pb, jd.Params().replace(k=HIDDEN["k"]), starts=2, seed=3, max_iter=20)
+    b = res["best"]
+    rep = curve_report(pb, res["x"][b], {k: v[b] for k, v in res["evaluation"]["aux"].items()},
+                       u=res["u"][b], grad=res["grad"][b])
+    return dict(wall=c.wall, cpu=c.cpu, rms=rep["curve_rms_relative"],
+                max_err=rep["max_relative_error"], binding=rep["binding_bounds"],
+                x=[float(v) for v in res["x"][b]], errors=rep["relative_errors"])
+
+
+def qs_map(base, x):
+    """A synthetic four-way adjuster law (the shape of the calibration's: exp for the bleeds,
+    linear for the preloads): lsc → d, lsr → d_reb, hsc → x_pre, hsr → reb_x_pre."""
+    return base.replace(d=2e-3 * jax.numpy.exp(0.08 * (x[2] - 4.5)),
+                        d_reb=1.8e-3 * jax.numpy.exp(0.08 * (x[3] - 4.5)),
+                        x_pre=0.8e-3 * (1 + 0.1 * (x[0] - 4.5)),
+                        reb_x_pre=1.0e-3 * (1 + 0.1 * (x[1] - 4.5)))
+
+
+def _qs_problem():
+    from jaxdamper.calibration.fit import model_by_name
+
+    model = model_by_name("quasi-static-valve", separate_valves=True)
+    base = jd.Params().with_rebound_valve()
+    ref = dyno(qs_map(base, np.array([3.0, 6.0, 2.0, 7.0])), model=model, stroke=0.05,
+               speeds=DEFAULT_SPEEDS, cycles=2)
+    bump = np.array([1.01, 0.99, 1.02, 0.995])
+    t = TargetCurve(DEFAULT_SPEEDS, tuple(ref.force_compression * bump),
+                    tuple(ref.force_rebound * bump[::-1]), stroke=0.05, cycles=2)
+    var = tuple(Variable(n, 0, 9, integer=True, scale="linear")
+                for n in ("hsc", "hsr", "lsc", "lsr"))
+    return CurveProblem(t, var), model, base, ref
+
+
+def part_clicks():
+    pb, model, base, ref = _qs_problem()
+    ev = CurveEvaluator(pb, base, model=model, param_map=qs_map)
+    with Clock() as c0:  # compile + one chunk
+        ev.evaluate(np.zeros((256, 4)) + 0.5)
+    with Clock() as c:
+        res = search_clicks(pb, ev, top=5, exhaustive_limit=10_000, chunk=256)
+    with Clock() as cl:  # the same problem by relaxation + rounding + local search
+        loc = search_clicks(pb, ev, top=5, exhaustive_limit=0, starts=4, max_iter=15)
+    return dict(settings=res["grid_size"], method=res["method"], wall=c.wall, cpu=c.cpu,
+                compile_wall=c0.wall, steps=[int(v) for v in ref.extra["n_steps"]],
+                top=[dict(x=[int(v) for v in t["x"]], cost=t["cost"]) for t in res["top"]],
+                local=dict(wall=cl.wall, cpu=cl.cpu, evaluated=loc["evaluated"],
+                           top=[dict(x=[int(v) for v in t["x"]], cost=t["cost"])
+                                for t in loc["top"][:3]]))
+
+
+def part_brute():
+    from tests.test_clicks import SPEEDS as SP2
+    from tests.test_clicks import STROKE as S2
+    from tests.test_clicks import synthetic_map
+
+    ref = dyno(synthetic_map(jd.Params(), np.array([2.0, 1.0])), stroke=S2, speeds=SP2,
+               cycles=2)
+    bump = np.array([1.02, 0.99, 1.01])
+    t = TargetCurve(SP2, tuple(ref.force_compression * bump),
+                    tuple(ref.force_rebound * bump[::-1]), stroke=S2, cycles=2)
+    pb = CurveProblem(t, (Variable("lsc", 0, 5, integer=True, scale="linear"),
+                          Variable("hsc", 0, 4, integer=True, scale="linear")))
+    ev = CurveEvaluator(pb, jd.Params(), param_map=synthetic_map)
+    brute = {}
+    with Clock() as cb:
+        for lsc in range(6):
+            for hsc in range(5):
+                c = dyno(synthetic_map(jd.Params(), np.array([lsc, hsc], float)), stroke=S2,
+                         speeds=SP2, cycles=2)
+                e = np.concatenate([c.force_compression / np.array(t.force_compression) - 1,
+                                    c.force_rebound / np.array(t.force_rebound) - 1])
+                brute[(lsc, hsc)] = float(np.mean(e**2))
+    with Clock() as ce:
+        ex = search_clicks(pb, ev, top=30)
+    with Clock() as cl:
+        loc = search_clicks(pb, ev, top=3, exhaustive_limit=0, starts=3, max_iter=10)
+    order = sorted(brute, key=brute.get)
+    got = [tuple(int(v) for v in r["x"]) for r in ex["top"]]
+    return dict(grid=30, brute_best=list(order[0]), exhaustive_best=list(got[0]),
+                ranking_equal=got == order,
+                max_cost_rel=float(max(abs(r["cost"] / brute[g] - 1)
+                                       for r, g in zip(ex["top"], got))),
+                local_best=[int(v) for v in loc["top"][0]["x"]], local_evaluated=loc["evaluated"],
+                wall=dict(brute=cb.wall, exhaustive=ce.wall, local=cl.wall))
+
+
+PARTS = dict(reference=part_reference, speed=part_speed, recovery=part_recovery,
+             unreachable=part_unreachable, clicks=part_clicks, brute=part_brute)
+
+
+def render(res: dict) -> str:
+    L = ["# Dyno, target curve and click search (issue 19)", "",
+         f"Made by `benchmarks/bench_dyno.py` on {res.get('host', '?')} (2 cores shared with "
+         "other jobs: wall times are noisy; CPU seconds of this process beside them).", ""]
+    r = res.get("reference")
+    if r:
+        L += ["## Dyno curve of the paper's full model against the event-located reference",
+              "", f"Reference set, stroke {STROKE * 1e3:g} mm, {CYCLES} cycles, the last "
+              "evaluated; jaxdamper at its defaults (rtol 1e-6, atol 1e-8, one vmapped batch); "
+              "reference SciPy DOP853 with the seat by event location, rtol 1e-10 "
+              "(tests/scipy_reference.py). Target: within 0.5 % at every speed.", "",
+              "| speed [m/s] | F_c jaxdamper [N] | F_c ref [N] | rel | F_r rel | energy rel | "
+              "openings |", "|---:|---:|---:|---:|---:|---:|---:|"]
+        for row in r["rows"]:
+            fc, fr, e = row["force_compression"], row["force_rebound"], row["energy"]
+            L.append(f"| {row['speed']:g} | {fc['jaxdamper']:.1f} | {fc['reference']:.1f} | "
+                     f"{fc['rel']:+.2e} | {fr['rel']:+.2e} | {e['rel']:+.2e} | "
+                     f"{row['openings']} |")
+        worst = max(abs(row[k]["rel"]) for row in r["rows"]
+                    for k in ("force_compression", "force_rebound", "energy"))
+        L += ["", f"Largest deviation {worst:.2e} "
+              f"({'met' if worst <= 5e-3 else 'NOT met'}). jaxdamper: {r['wall']:.1f} s wall "
+              f"with compile; the reference {r['ref_wall']:.0f} s.", ""]
+    s = res.get("speed")
+    if s:
+        L += ["## A 4-speed dyno of one design", "",
+              f"Speeds {s['speeds']} m/s, stroke {s['stroke'] * 1e3:g} mm, {s['cycles']} cycles, "
+              f"full model: first call {s['first_wall']:.1f} s wall ({s['first_cpu']:.1f} CPU-s, "
+              f"compile included); then, new parameters each call (no recompile), median of 5: "
+              f"**{s['median_wall']:.3f} s wall, {s['median_cpu']:.3f} CPU-s** (target ≤ 2 s: "
+              f"{'met' if s['median_wall'] <= 2 else 'NOT met'}). Solver steps per speed "
+              f"{s['steps']}.", ""]
+    r = res.get("recovery")
+    if r:
+        ok = (r["rms"] <= 1e-2 and max(abs(v) for v in r["param_err"].values()) <= 3e-2
+              and r["wall"] <= 120)
+        L += ["## A target made by the model at hidden parameters", "",
+              f"Hidden d = 3 mm, k = 1.5·10⁵ N/m, X_c = 1.2 mm; target = their curve at "
+              f"{SPEEDS} m/s (rtol 1e-9); free d ∈ [1, 5] mm, k ∈ [5·10⁴, 8·10⁵], X_c ∈ "
+              f"[0.2, 3] mm from 4 starts (start 0 the reference set, 3 seeded draws), "
+              f"projected Levenberg–Marquardt, {r['iterations']} iterations: best start "
+              f"{r['best']}, curve RMS **{r['rms']:.2e}**, parameter errors "
+              + ", ".join(f"{n} {v:+.2e}" for n, v in r["param_err"].items())
+              + f"; **{r['wall']:.0f} s wall, {r['cpu']:.0f} CPU-s** with compile (target "
+              f"≤ 1 %, ≤ 3 %, ≤ 2 min: "
+              f"{'met' if ok else 'NOT met'}).",
+              "", "| start | d [m] | k [N/m] | X_c [m] | curve RMS |", "|---:|---:|---:|---:|---:|"]
+        for i, st in enumerate(r["starts"]):
+            L.append(f"| {i} | {st['x'][0]:.4g} | {st['x'][1]:.4g} | {st['x'][2]:.4g} | "
+                     f"{st['rms']:.2e} |")
+        L += ["", "The other starts end in local minima of the relative least squares (a "
+              "larger orifice with a stiffer preload mimics the knee): the multi-start is "
+              "needed.", ""]
+    u = res.get("unreachable")
+    if u:
+        L += ["## An unreachable target", "",
+              f"The same target with d held to [3.6, 5] mm (true 3 mm), X_c free, k at its true "
+              f"value: the answer d = {u['x'][0]:.4g} m, X_c = {u['x'][1]:.4g} m, curve RMS "
+              f"{u['rms']:.3f} (largest point {u['max_err']:.3f}); binding bounds: "
+              + ", ".join(f"{b['name']} at its {b['bound']} bound {b['value']:g} "
+                          f"(∂J/∂u = {b['sensitivity']:.3g})" for b in u["binding"])
+              + f". {u['wall']:.0f} s wall, {u['cpu']:.0f} CPU-s.", ""]
+    c = res.get("clicks")
+    if c:
+        L += ["## A 10 000-setting click sweep", "",
+              f"Four-way adjustable quasi-static-valve damper (separate valves), synthetic "
+              f"adjuster map (exp law of the bleed orifices for lsc/lsr, linear preloads for "
+              f"hsc/hsr), positions 0–9 each: {c['settings']} settings × 4 speeds (stroke 50 mm, "
+              f"2 cycles) exhaustively, chunks of 256 settings (1024 lanes) in one compiled "
+              f"kernel: **{c['wall']:.1f} s wall, {c['cpu']:.1f} CPU-s** after a "
+              f"{c['compile_wall']:.1f} s compile + first chunk (target ≤ 2 min: "
+              f"{'met' if c['wall'] <= 120 else 'NOT met'}). Steps per speed at the target "
+              f"setting {c['steps']}.", "",
+              "Top settings (hsc, hsr, lsc, lsr; target made at (3, 6, 2, 7) and perturbed by "
+              "1–2 %): " + "; ".join(f"{t['x']} J = {t['cost']:.2e}" for t in c["top"]) + ".",
+              "", f"Relaxation + rounding + local search on the same problem: "
+              f"{c['local']['evaluated']} settings solved, best "
+              f"{c['local']['top'][0]['x']} (J = {c['local']['top'][0]['cost']:.2e}), "
+              f"{c['local']['wall']:.0f} s wall with its Jacobian compile.", ""]
+    b = res.get("brute")
+    if b:
+        L += ["## Click search against brute force", "",
+              f"Synthetic map (lsc → d, hsc → X_c, linear), 6 × 5 = {b['grid']} settings, full "
+              f"model: brute force by {b['grid']} plain `dyno()` re-solves, best "
+              f"{b['brute_best']}; exhaustive search best {b['exhaustive_best']}, the whole "
+              f"ranking equal: {b['ranking_equal']}, costs within {b['max_cost_rel']:.1e}; "
+              f"relaxation + rounding + local search best {b['local_best']} after "
+              f"{b['local_evaluated']} settings.", ""]
+    return "\n".join(L) + "\n"
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--only", default=",".join(PARTS))
+    ap.add_argument("--render-only", action="store_true")
+    a = ap.parse_args()
+    path = os.path.join(HERE, "results", "dyno.json")
+    res = json.load(open(path)) if os.path.exists(path) else {}
+    if not a.render_only:
+        for name in a.only.split(","):
+            print(f"--- {name}", flush=True)
+            res[name] = PARTS[name]()
+            print(json.dumps(res[name], default=str)[:2000], flush=True)
+            res["host"] = f"{platform.node()} ({platform.processor() or platform.machine()})"
+            with open(path, "w") as fh:
+                json.dump(res, fh, indent=1, default=float)
+    with open(os.path.join(HERE, "results", "dyno.md"), "w") as fh:
+        fh.write(render(res))
+
+
+if __name__ == "__main__":
+    main()
