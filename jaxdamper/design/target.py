@@ -193,6 +193,7 @@ class CurveEvaluator:
         self.problem = problem
         self.base = params if params is not None else Params()
         self.param_map = param_map if param_map is not None else names_map(problem.names)
+        self.custom_map = param_map is not None
         self.model = model_for(model, self.base, problem.names if param_map is None else ()) \
             if isinstance(model, str) else model
         opts = _tangent_solver(options or SolveOptions())
@@ -329,7 +330,7 @@ def fit_curve(problem: CurveProblem, params: Optional[Params] = None, *, model="
         if int(starts) < 1:
             raise ValueError(f"starts={starts!r} is invalid: must be an integer >= 1")
         first = []
-        if param_map is None:
+        if not ev.custom_map:
             first = [np.clip(problem.to_unit([effective_value(base, v.name)
                                               for v in problem.variables]), 0.0, 1.0)]
         U = np.vstack(first + [rng.random(n) for _ in range(int(starts) - len(first))])
