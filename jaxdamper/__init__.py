@@ -12,6 +12,8 @@ from jaxdamper.derivatives import sensitivity as sensitivity
 from jaxdamper.derivatives import sensitivity_batch as sensitivity_batch
 from jaxdamper.design import optimum as optimum  # noqa: E402
 from jaxdamper.design import work_per_cycle as work_per_cycle
+from jaxdamper.dyno import DynoCurve as DynoCurve  # noqa: E402
+from jaxdamper.dyno import dyno_curve as dyno_curve
 from jaxdamper.figures import figure_data as figure_data  # noqa: E402
 from jaxdamper.figures import make_figures as make_figures
 from jaxdamper.groups import DimensionlessParams as DimensionlessParams  # noqa: E402

@@ -64,8 +64,9 @@ from jaxdamper.solve import (
 )
 
 __all__ = ["DEFAULT_SPEEDS", "DEFAULT_STROKE", "DEFAULT_CYCLES", "CURVE_COLUMNS", "DynoCurve",
-           "dyno", "dyno_batch", "dyno_drive", "cycle_metrics", "curve_metrics", "dyno_loops",
-           "continuous_profile", "recording_curve", "check_test", "curve_rms_relative"]
+           "dyno", "dyno_curve", "dyno_batch", "dyno_drive", "cycle_metrics", "curve_metrics",
+           "dyno_loops", "continuous_profile", "recording_curve", "concat_curves", "check_test",
+           "curve_rms_relative", "plot_dyno"]
 
 # An OEM speed set (m/s) and a common dyno stroke (peak-to-peak, m).
 DEFAULT_SPEEDS = (0.13, 0.26, 0.52, 1.05)
@@ -226,6 +227,9 @@ def dyno(params: Optional[Params] = None, *, model="full", stroke: float = DEFAU
                      energy=r["energy"], extra=extra,
                      info=dict(protocol="sine", cycles=cycles,
                                model=getattr(m, "name", type(m).__name__)))
+
+
+dyno_curve = dyno  # the name the package exports (`jaxdamper.dyno` is this module)
 
 
 @eqx.filter_jit

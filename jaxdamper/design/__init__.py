@@ -1,6 +1,9 @@
-"""Design: gradient-based damper design (optax, constraints by augmented Lagrangian) and the
-closed-form optimum of the paper's section 6 (eq 43–47)."""
+"""Design: gradient-based damper design (optax, constraints by augmented Lagrangian), design to
+a target damper curve (`target`: least squares through the dyno batch) and the best click
+setting of an adjustable damper (`clicks`), and the closed-form optimum of the paper's
+section 6 (eq 43–47)."""
 
+from jaxdamper.design.clicks import click_grid, grid_size, search_clicks
 from jaxdamper.design.config import load_config
 from jaxdamper.design.optimize import DesignProblem, check_design, optimise_design
 from jaxdamper.design.optimizer import Optimizer, OptimizerSettings
@@ -14,10 +17,19 @@ from jaxdamper.design.optimum_linear import (
     work_per_quarter,
 )
 from jaxdamper.design.report import final_json, history_rows, plot_history
+from jaxdamper.design.target import (
+    CurveEvaluator,
+    CurveProblem,
+    TargetCurve,
+    Variable,
+    curve_report,
+    fit_curve,
+)
 
 __all__ = [
     "DesignProblem", "Optimizer", "OptimizerSettings", "check_design", "load_config",
     "optimise_design", "final_json", "history_rows", "plot_history", "PAPER_D1_HIGH",
     "PAPER_D1_LOW", "PAPER_OPTIMUM", "gradient_ascent", "optimum", "work_per_cycle",
-    "work_per_quarter",
+    "work_per_quarter", "CurveEvaluator", "CurveProblem", "TargetCurve", "Variable",
+    "curve_report", "fit_curve", "click_grid", "grid_size", "search_clicks",
 ]
