@@ -355,7 +355,22 @@ def run_target(args) -> int:
         ov = [("target", dict(out["target"]))]
         for i, t in enumerate(out.get("top_settings", [])[1:4]):
             ov.append((", ".join(f"{k}={v}" for k, v in t["params"].items()), t["curve"]))
+        loops = None
+        try:  # the loops of the answer's last cycles, for the picture
+            from jaxdamper.batch import with_values
+            from jaxdamper.dyno import dyno_loops
+
+            xb = np.array([float(out["params"][n]) for n in problem.names])
+            pb = (pmap(base, xb) if pmap is not None
+                  else with_values(base, problem.names, xb))
+            t = problem.target
+            loops = dyno_loops(pb, model=model, stroke=t.stroke, speeds=t.speeds,
+                               cycles=t.cycles, rtol=cfg["options"].rtol,
+                               atol=cfg["options"].atol)
+        except (ValueError, RuntimeError):  # the picture without loops rather than none
+            loops = None
         plot_dyno(os.path.join(args.out, "curve.png"), curve=out["curve"], overlays=ov,
+                  loops=loops,
                   title=f"target curve: RMS {100 * out['curve_rms_relative']:.2f} %  "
                   + ", ".join(f"{k}={v:.4g}" for k, v in out["params"].items()))
     if args.json:
