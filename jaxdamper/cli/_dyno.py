@@ -46,8 +46,9 @@ def add_parser(sub):
                         "from rest, the whole F–v trace")
     p.add_argument("--rtol", type=float, default=None, help="relative tolerance (default 1e-6)")
     p.add_argument("--atol", type=float, default=None, help="absolute tolerance (default 1e-8)")
-    p.add_argument("--overlay", action="append", default=[], metavar="RECORDING.csv",
-                   help="draw a measured recording's curve over the model's (repeatable)")
+    p.add_argument("--overlay", action="append", default=[], metavar="FILE",
+                   help="draw another curve over the model's: a recording (.csv), a dyno "
+                        "curve.json or an optimize result.json's target (repeatable)")
     p.add_argument("--config", metavar="FIT.toml",
                    help="[recording] keys to read recordings (columns, sign, skip_cycles)")
     p.add_argument("--json", action="store_true", help="print the curve as one JSON object")
@@ -96,6 +97,33 @@ def _recording_curves(paths, config_path):
     return out
 
 
+def _overlays(paths, config_path) -> list:
+    """(label, curve JSON) per `--overlay`: a recording (.csv), or a JSON file — a dyno curve
+    (`curve.json`) or an optimize `result.json` (its `target`)."""
+    out, csvs = [], []
+    for path in paths:
+        if path.endswith(".json"):
+            try:
+                with open(path, encoding="utf-8") as fh:
+                    obj = json.load(fh)
+            except (OSError, ValueError) as e:
+                raise UsageError(f"--overlay {path!r} is not a readable JSON file: {e}") from None
+            label = os.path.basename(path)
+            if isinstance(obj, dict) and isinstance(obj.get("target"), dict):
+                obj, label = obj["target"], "target"
+            if not (isinstance(obj, dict) and all(k in obj for k in (
+                    "speeds", "force_compression", "force_rebound"))):
+                raise UsageError(f"--overlay {path!r}: needs speeds, force_compression, "
+                                 "force_rebound (a dyno curve.json or an optimize result.json)")
+            out.append((label, obj))
+        else:
+            csvs.append(path)
+    if csvs:
+        out += [(c.info["recording"][0], c.to_json()) for c in _recording_curves(csvs,
+                                                                                config_path)]
+    return out
+
+
 def fitted_damper(fit_path: str, overrides: dict):
     """(model object, Params) of a fitted damper with `overrides` (parameters, or adjuster
     positions where the fit has an adjuster model)."""
@@ -133,7 +161,8 @@ def run(args) -> int:
 
     for path in list(args.recordings) + list(args.overlay):
         if not os.path.isfile(path):
-            raise UsageError(f"recording {path!r} not found")
+            raise UsageError(f"{'--overlay ' if path in args.overlay else 'recording '}"
+                             f"{path!r} not found")
     if args.plot:
         check_output_file(args.plot, "--plot", ".png")
     if args.out:
@@ -173,8 +202,7 @@ def run(args) -> int:
 
             model = model_for(name, p)
         label = name
-    overlays = [(c.info["recording"][0], c.to_json())
-                for c in _recording_curves(args.overlay, args.config)] if args.overlay else []
+    overlays = _overlays(args.overlay, args.config)
     from jaxdamper.dyno import continuous_profile, dyno, dyno_loops
 
     kw = dict(model=model, stroke=stroke, rtol=rtol, atol=atol)
