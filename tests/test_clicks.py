@@ -87,3 +87,28 @@ def test_relaxation_then_local_search_agrees_with_brute_force(setup):
     res = search_clicks(problem, ev, top=3, exhaustive_limit=0, starts=2, max_iter=8)
     assert res["continuous"] is not None
     assert tuple(res["top"][0]["x"]) == min(brute, key=brute.get)
+
+
+def test_fit_adjuster_map_is_the_calibration_law():
+    """The optimize CLI's map from a fit.json's adjuster model (issue 18's
+    `calibration.adjusters`) gives the laws' parameters and traces in the positions."""
+    pytest.importorskip("jaxdamper.calibration.adjusters")
+    import jax
+
+    from jaxdamper.cli._optimize import adjuster_map
+
+    p = jd.Params().replace(d=2e-3, x_pre=1e-3)
+    fit = dict(model="quasi-static-valve", params=jd.params_as_dict(p), adjusters=dict(
+        lsc=dict(parameter="d", law="exp", reference=18.0, coefficient=0.05,
+                 fitted_range=[18.0, 24.0]),
+        hsc=dict(parameter="x_pre", law="linear", reference=1.0, coefficient=0.2,
+                 fitted_range=[1.0, 3.0])))
+    pmap = adjuster_map(fit, ("lsc", "hsc", "k"))
+    q = pmap(p, np.array([20.0, 2.0, 1.5e5]))
+    assert float(q.d) == pytest.approx(2e-3 * np.exp(0.05 * 2.0), rel=1e-12)
+    assert float(q.x_pre) == pytest.approx(1e-3 * 1.2, rel=1e-6)
+    assert float(q.k) == 1.5e5
+    g = jax.grad(lambda x: pmap(p, x).d)(jax.numpy.array([20.0, 2.0, 1.5e5]))
+    assert float(g[0]) == pytest.approx(0.05 * float(q.d), rel=1e-9)
+    with pytest.raises(Exception, match="neither a parameter"):
+        adjuster_map(fit, ("hsr",))

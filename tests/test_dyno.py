@@ -184,3 +184,23 @@ def test_real_recordings_give_a_rising_curve(capsys):
     js = json.loads(capsys.readouterr().out)
     assert js["speeds"][0] < 0.05 < js["speeds"][1]
     assert js["force_compression"][1] > js["force_compression"][0]
+
+
+def test_cli_fit_json_is_the_fitted_damper(tmp_path, capsys):
+    """`--fit fit.json` runs the fit's model with its parameters (+ `--set`), as `--model` with
+    the same parameters does."""
+    p = jd.Params().replace(d=2e-3, p_gas=5e5, A_rod=2e-4)
+    fit = dict(model="quasi-static-valve", params=jd.params_as_dict(p))
+    path = tmp_path / "fit.json"
+    path.write_text(json.dumps(fit))
+    common = ["--stroke", "0.04", "--speeds", "0.1,0.5", "--cycles", "2", "--json"]
+    assert main(["dyno", "--fit", str(path), "--set", "x_pre=8e-4", *common]) == 0
+    a = json.loads(capsys.readouterr().out)
+    assert main(["dyno", "--model", "quasi-static-valve", "--set", "d=2e-3", "--set",
+                 "p_gas=5e5", "--set", "A_rod=2e-4", "--set", "x_pre=8e-4", *common]) == 0
+    b = json.loads(capsys.readouterr().out)
+    np.testing.assert_allclose(a["force_compression"], b["force_compression"], rtol=1e-12)
+    np.testing.assert_allclose(a["force_rebound"], b["force_rebound"], rtol=1e-12)
+    # the gas force A_rod·p_gas = 100 N shifts both peaks up
+    assert a["force_compression"][0] + a["force_rebound"][0] > 0
+    assert main(["dyno", "--fit", str(path), "--params", str(path)]) == 2
