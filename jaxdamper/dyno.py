@@ -388,7 +388,7 @@ def curve_rms_relative(fc, fr, target_fc, target_fr) -> float:
 
 def plot_dyno(path: str, curve: Optional[dict] = None, loops: Optional[dict] = None,
               overlays: Sequence[tuple] = (), trace: Optional[dict] = None,
-              title: Optional[str] = None) -> None:
+              title: Optional[str] = None, label: str = "model") -> None:
     """One page: the peak-force curve (compression and rebound against peak speed; `overlays`
     more curves as `(label, dyno JSON dict)`, e.g. a recording or a target), the F–x and F–v
     loops of every speed (`loops` from `dyno_loops`), or the continuous profile's F–v `trace`."""
@@ -399,15 +399,15 @@ def plot_dyno(path: str, curve: Optional[dict] = None, loops: Optional[dict] = N
     ax = axes[0]
     styles = [("o-", "C0")] + [(m, c) for m, c in zip(("s--", "^:", "d-.", "x--"),
                                                       ("C3", "C2", "C4", "C5"))]
-    for (label, cj), (mk, col) in zip([("model", curve)] * (curve is not None) + list(overlays),
-                                      styles):
+    for (name, cj), (mk, col) in zip([(label, curve)] * (curve is not None) + list(overlays),
+                                     styles):
         if cj is None:
             continue
         v = np.asarray(cj["speeds"], float)
         ax.plot(v, np.asarray(cj["force_compression"]) / 1e3, mk, color=col,
-                label=f"{label}: compression")
+                label=f"{name}: compression")
         ax.plot(v, -np.asarray(cj["force_rebound"]) / 1e3, mk, color=col, mfc="none",
-                label=f"{label}: rebound (|F|)")
+                label=f"{name}: rebound (|F|)")
     ax.set(xlabel="peak speed [m/s]", ylabel="peak force [kN]", title="damper curve")
     ax.legend(fontsize=7)
     ax.grid(alpha=0.3)

@@ -241,6 +241,7 @@ def _emit(args, obj, curve, loops, trace, overlays, label="recording") -> int:
         is_model = label != "recording"
         plot_dyno(args.plot, curve=obj if obj.get("protocol") != "continuous" else None,
                   loops=loops, overlays=overlays, trace=trace,
+                  label="model" if is_model else "measured",
                   title=f"jaxdamper dyno: {label}, stroke {obj['stroke'] * 1e3:.1f} mm"
                   + ("" if is_model else " (measured)"))
     if args.json:

@@ -370,7 +370,7 @@ def run_target(args) -> int:
         except (ValueError, RuntimeError):  # the picture without loops rather than none
             loops = None
         plot_dyno(os.path.join(args.out, "curve.png"), curve=out["curve"], overlays=ov,
-                  loops=loops,
+                  loops=loops, label="design",
                   title=f"target curve: RMS {100 * out['curve_rms_relative']:.2f} %  "
                   + ", ".join(f"{k}={v:.4g}" for k, v in out["params"].items()))
     if args.json:
