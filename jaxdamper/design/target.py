@@ -33,6 +33,7 @@ relative errors and the largest one say how far the target is from the reachable
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import time
 from typing import Callable, Optional, Sequence
@@ -47,6 +48,7 @@ from jaxdamper.batch import SolveOptions, check_names, model_for, with_values
 from jaxdamper.derivatives.sensitivity import _tangent_solver, as_arrays, effective_value
 from jaxdamper.dyno import DEFAULT_CYCLES, DEFAULT_STROKE, check_test, curve_metrics
 from jaxdamper.params import Params
+from jaxdamper.solve import default_solver
 
 __all__ = ["TargetCurve", "Variable", "CurveProblem", "CurveEvaluator", "fit_curve",
            "curve_report"]
@@ -198,23 +200,29 @@ class CurveEvaluator:
             if isinstance(model, str) else model
         opts = _tangent_solver(options or SolveOptions())
         self.opts = opts
+        # plain evaluations (the click sweep) take the primal solver, Tsit5 with its stages
+        # written out (`solve.default_solver`): the same method, cheaper a step under vmap
+        self.primal_solver = (options.solver if options is not None and options.solver
+                              is not None else default_solver())
         t = problem.target
         self.data = (as_arrays(self.base), jnp.asarray(t.stroke), jnp.asarray(t.speeds),
                      jnp.asarray(t.force_compression), jnp.asarray(t.force_rebound),
                      jnp.sqrt(jnp.asarray(t.w / (2.0 * t.w.sum()))), jnp.asarray(opts.rtol),
                      jnp.asarray(opts.atol))
         self.n_traces = 0
-        self._eval = eqx.filter_jit(jax.vmap(self._pieces, in_axes=(0, None)))
+        self._eval = eqx.filter_jit(jax.vmap(functools.partial(self._pieces, primal=True),
+                                             in_axes=(0, None)))
         self._jac = eqx.filter_jit(jax.vmap(self._pieces_jac, in_axes=(0, None)))
 
-    def _pieces(self, u, data):
+    def _pieces(self, u, data, primal: bool = False):
         self.n_traces += 1  # Python side effect: counts tracings only
         base, stroke, speeds, tfc, tfr, sw, rtol, atol = data
         pb = self.problem
         p = self.param_map(base, pb.from_unit(u))
         m = curve_metrics(self.model, p, stroke, speeds, pb.target.cycles,
-                          solver=self.opts.solver, rtol=rtol, atol=atol,
-                          max_steps=self.opts.max_steps, adjoint=diffrax.ForwardMode())
+                          solver=self.primal_solver if primal else self.opts.solver,
+                          rtol=rtol, atol=atol, max_steps=self.opts.max_steps,
+                          adjoint=None if primal else diffrax.ForwardMode())
         fc, fr = m["force_compression"], m["force_rebound"]
         r = jnp.concatenate([sw * (fc / tfc - 1.0), sw * (fr / tfr - 1.0)])
         g = []
