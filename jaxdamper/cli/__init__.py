@@ -26,6 +26,7 @@ SUBCOMMANDS = {
     "fit": "._fit",
     "predict": "._predict",
     "vehicle": "._vehicle",
+    "dyno": "._dyno",
 }
 
 
