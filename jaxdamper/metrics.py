@@ -16,6 +16,10 @@ not read off an output grid, so they do not depend on any sampling density:
   on its seat at the start of a step and off it later in the step; with separate compression
   and rebound valves both count). 1 or 2 is regular blow-off, more is chatter.
 * `valve_travel_max` [m]: largest valve lift in the last period.
+* `valve_impacts` [1/period]: landings of a valve on its seat in the last period, bounces
+  included (docs/models.md §10; `valve_openings` counts only lift-offs after a rest).
+* `valve_impact_velocity_max` [m/s]: largest closing speed at a landing in the last period
+  (the speed at the end of the step that located the landing, before the seat's projection).
 * `n_steps`, `status`: accepted solver steps; 0 = success, else diffrax's result code.
 
 `force_max`/`force_min`/`valve_travel_max` are maxima over steps and differentiate like
@@ -40,9 +44,10 @@ from jaxdamper.solve import (
 )
 
 METRICS = ("energy", "force_max", "force_min", "valve_open_fraction", "valve_openings",
-           "valve_travel_max")
+           "valve_travel_max", "valve_impacts", "valve_impact_velocity_max")
 UNITS = {"energy": "J", "force_max": "N", "force_min": "N", "valve_open_fraction": "1",
-         "valve_openings": "1/period", "valve_travel_max": "m", "n_steps": "1", "status": "1"}
+         "valve_openings": "1/period", "valve_travel_max": "m", "valve_impacts": "1/period",
+         "valve_impact_velocity_max": "m/s", "n_steps": "1", "status": "1"}
 
 
 def last_period_times(period, periods, n_per_period: int):
@@ -82,7 +87,8 @@ def period_metrics(model, params, drive, *, periods: float = 2.0,
     res = dict(energy=(y_end[-1] - mon["w_start"]) * args.work_scale,
                force_max=mon["f_max"], force_min=mon["f_min"],
                valve_open_fraction=mon["open_time"] / period,
-               valve_openings=mon["openings"], valve_travel_max=mon["x_max"])
+               valve_openings=mon["openings"], valve_travel_max=mon["x_max"],
+               valve_impacts=mon["impacts"], valve_impact_velocity_max=mon["v_impact"])
     res["n_steps"] = stats["n_steps"]
     res["status"] = stats["result"]
     return res

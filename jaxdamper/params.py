@@ -56,6 +56,17 @@ _RULES = {
     "eta_T": "nonneg",
     "T_ref": "pos",
     "E_eta": "nonneg",
+    # docs/models.md §10 (what the paper leaves for later; None / e_seat = 0 switch them off)
+    "e_seat": "nonneg",
+    "D_c": "pos",
+    "t_c": "pos",
+    "E_c": "pos",
+    "p_vap": "nonneg",
+    "p_atm": "pos",
+    "C_th": "pos",
+    "hA_th": "nonneg",
+    "T_amb": "pos",
+    "T0": "pos",
     **_VALVE_RULES,
 }
 
@@ -257,6 +268,18 @@ class Params(eqx.Module):
     eta_T: Any = 0.0
     T_ref: Any = 311.15
     E_eta: Any = 2140.0
+    # docs/models.md §10: the terms the paper leaves for later, every one off by default (None,
+    # or e_seat = 0): valve-seat restitution, casing compliance, cavitation, self-heating.
+    e_seat: Optional[Any] = None
+    D_c: Optional[Any] = None
+    t_c: Optional[Any] = None
+    E_c: Optional[Any] = None
+    p_vap: Optional[Any] = None
+    p_atm: Optional[Any] = None
+    C_th: Optional[Any] = None
+    hA_th: Optional[Any] = None
+    T_amb: Optional[Any] = None
+    T0: Optional[Any] = None
     rebound: Optional[ValveParams] = None
 
     def __check_init__(self):
@@ -265,6 +288,7 @@ class Params(eqx.Module):
         for name, (lo, hi, unit) in _VALVE_RANGES.items():
             check_range(name, getattr(self, name), lo, hi, unit)
         _check_physics(self)
+        _check_extensions(self)
 
     # ---- rig terms (docs/models.md §8) -------------------------------------------------------
     def rig_force(self, y, ydot):
@@ -285,6 +309,52 @@ class Params(eqx.Module):
         terms out of the computation altogether, so earlier results stay bit-identical."""
         return not all(_is_concrete(v) and np.all(np.asarray(v) == 0)
                        for v in (self.A_rod, self.f_c))
+
+    # ---- what the paper leaves for later (docs/models.md §10) ------------------------------
+    @property
+    def has_bounce(self) -> bool:
+        """True unless `e_seat` is None or a concrete 0 (the paper's inelastic seat, untouched)."""
+        return not _absent_or_zero(self.e_seat)
+
+    @property
+    def has_casing(self) -> bool:
+        """True when the casing's bore, wall and modulus (`D_c`, `t_c`, `E_c`) are given."""
+        return self.D_c is not None
+
+    @property
+    def beta_eff(self):
+        """β + D_c/(t_c·E_c) [1/Pa]: the oil's compressibility plus the thin-walled casing's
+        (docs/models.md §10; the paper's ref [8]); `beta` itself without a casing."""
+        if not self.has_casing:
+            return self.beta
+        return self.beta + self.D_c / (self.t_c * self.E_c)
+
+    @property
+    def has_cavitation(self) -> bool:
+        """True when a vapour pressure `p_vap` is given."""
+        return self.p_vap is not None
+
+    @property
+    def atmosphere(self):
+        """p_atm [Pa]: the field, or the standard atmosphere 101325 Pa when it is None."""
+        return P_ATM if self.p_atm is None else self.p_atm
+
+    @property
+    def has_heating(self) -> bool:
+        """True when a heat capacity `C_th` is given (self-heating, docs/models.md §10)."""
+        return self.C_th is not None
+
+    def thermal(self):
+        """(C_th, hA_th, T_amb, T0) with the defaults of docs/models.md §10 resolved: no
+        hA_th = adiabatic (0), no T_amb = T_ref, no T0 = T_amb."""
+        hA = 0.0 if self.hA_th is None else self.hA_th
+        T_amb = self.T_ref if self.T_amb is None else self.T_amb
+        T0 = T_amb if self.T0 is None else self.T0
+        return self.C_th, hA, T_amb, T0
+
+    def andrade_factor(self, T):
+        """η(T)/η(T_ref) = exp(E_eta·(1/T − 1/T_ref)) (Andrade, docs/models.md §8; eq 48)."""
+        return jnp.exp(self.E_eta * (1.0 / T - 1.0 / self.T_ref))
 
     def viscosity_factor(self, T):
         """η(T)/η (Andrade, docs/models.md §8): exp(E_eta·(1/T − 1/T_ref)) if eta_T > 0, else 1."""
@@ -366,6 +436,37 @@ ALL_NAMES = PARAM_FIELDS + REBOUND_FIELDS
 
 
 P_ATM = 101325.0  # Pa, the atmosphere the gas gauge pressure p_gas is read against
+
+
+def _absent_or_zero(v) -> bool:
+    return v is None or (_is_concrete(v) and bool(np.all(np.asarray(v) == 0)))
+
+
+_CASING = ("D_c", "t_c", "E_c")
+_THERMAL_ONLY = ("hA_th", "T_amb", "T0")
+
+
+def _check_extensions(p) -> None:
+    """Consistency of the §10 terms' fields (docs/models.md §10) for concrete values."""
+    given = [n for n in _CASING if getattr(p, n) is not None]
+    if given and len(given) != 3:
+        missing = [n for n in _CASING if n not in given]
+        raise ValueError(f"parameter {missing[0]} is missing: the casing compliance needs all "
+                         f"of D_c, t_c, E_c (given: {', '.join(given)})")
+    if p.C_th is None:
+        extra = [n for n in _THERMAL_ONLY if getattr(p, n) is not None]
+        if extra:
+            raise ValueError(f"parameter {extra[0]} is given without C_th: self-heating needs "
+                             f"the heat capacity C_th > 0 [J/K]")
+    e = _concrete_array(p.e_seat)
+    if e is not None and np.any(e >= 1.0):
+        raise ValueError(f"parameter e_seat={float(np.ravel(e)[0])!r} is invalid: the "
+                         f"coefficient of restitution must be in [0, 1)")
+    pv, pa = _concrete_array(p.p_vap), _concrete_array(p.atmosphere)
+    pg = _concrete_array(p.p_gas)
+    if pv is not None and pa is not None and pg is not None and np.any(pv >= pg + pa):
+        raise ValueError(f"parameter p_vap={float(np.ravel(pv)[0])!r} is invalid: the vapour "
+                         f"pressure must lie below the absolute mean pressure p_gas + p_atm")
 
 
 def laminar_D1(eta, l, d):

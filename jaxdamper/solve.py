@@ -316,7 +316,9 @@ def _trajectory(name, m, args, ts, solver, rtol, atol, max_steps) -> Trajectory:
     _, out, stats = solve_ode(m, args, ts, solver, jnp.asarray(rtol), jnp.asarray(atol),
                               int(max_steps))
     data = {k: np.asarray(v) for k, v in out.items()}
-    return Trajectory(model=name, data=data, columns=m.columns, n_steps=int(stats["n_steps"]),
+    # the §10 terms' extra columns (docs/models.md §10), when they are on
+    columns = m.columns_for(args) if hasattr(m, "columns_for") else m.columns
+    return Trajectory(model=name, data=data, columns=columns, n_steps=int(stats["n_steps"]),
                       n_rejected=int(stats["n_rejected"]), status=int(stats["result"]))
 
 

@@ -26,7 +26,21 @@ import equinox as eqx
 import jax.numpy as jnp
 
 from jaxdamper.groups import DimensionlessParams, scales
-from jaxdamper.models.compressible import add_rig_force, at_oil_temperature, orifice_flow_by_sign
+from jaxdamper.models.compressible import (
+    add_rig_force,
+    at_state_temperature,
+    cavitation_args,
+    chamber_z,
+    check_thermal_layout,
+    extension_columns,
+    extension_outputs,
+    friction_power,
+    orifice_flow_by_sign,
+    thermal_args,
+    thermal_initial,
+    thermal_rhs,
+    with_casing,
+)
 from jaxdamper.models.driven import prescribed_rhs
 from jaxdamper.models.flow import safe_sqrt_abs, valve_flow, valve_R
 from jaxdamper.models.seat import seat_acceleration
@@ -45,6 +59,10 @@ class FullArgs(eqx.Module):
     x_ref: tuple
     v_ref: tuple
     rig: bool = eqx.field(static=True, default=True)
+    # docs/models.md §10 terms; None = off (the computation then does not contain them at all)
+    cav: object = None
+    th: object = None
+    e_seat: object = None
 
 
 class FullModel(eqx.Module):
@@ -65,7 +83,13 @@ class FullModel(eqx.Module):
     def valves(self, p: Params):
         return (p.valve, p.rebound_valve) if self.separate_valves else (p.valve,)
 
+    @property
+    def n_base(self):
+        """Damper states without the thermal ones: Z and (X̂, V̂) per valve."""
+        return self.n_state - 1
+
     def make_args(self, p: Params, drive):
+        p = with_casing(p)
         s = scales(p)
         D1c, D2c = p.orifice_D(False)
         D1r, D2r = p.orifice_D(True)
@@ -73,10 +97,14 @@ class FullModel(eqx.Module):
         x_ref = tuple(v.A_v * s.xi / v.k for v in vs)
         v_ref = tuple(xr * jnp.sqrt(v.k / v.m_v) for xr, v in zip(x_ref, vs))
         return FullArgs(p=p, drive=drive, xi=s.xi, work_scale=s.f * s.nu, D1c=D1c, D2c=D2c,
-                        D1r=D1r, D2r=D2r, x_ref=x_ref, v_ref=v_ref, rig=p.has_rig_terms)
+                        D1r=D1r, D2r=D2r, x_ref=x_ref, v_ref=v_ref, rig=p.has_rig_terms,
+                        cav=cavitation_args(p), th=thermal_args(p),
+                        e_seat=p.e_seat if p.has_bounce else None)
 
     def initial_state(self, args):
-        return jnp.zeros(self.n_state)
+        if args.th is None:
+            return jnp.zeros(self.n_state)
+        return jnp.concatenate([thermal_initial(args, self.n_base), jnp.zeros(1)])
 
     def _valve_states(self, s, args):
         n = len(args.x_ref)
@@ -86,7 +114,7 @@ class FullModel(eqx.Module):
 
     def _flows(self, s, args):
         p = args.p
-        z = args.xi * s[0]
+        z = chamber_z(args.xi * s[0], args)
         qo = orifice_flow_by_sign(z, args)
         xs, vs = self._valve_states(s, args)
         R = sum(valve_R(v, x, p.rho) for v, x in zip(self.valves(p), xs))
@@ -99,7 +127,7 @@ class FullModel(eqx.Module):
         by a vehicle that carries the damper (force-driven use)."""
         p = args.p
         _, ydot, _ = kin
-        z, qo, qv, xs, vs = self._flows(sd, at_oil_temperature(args, t))
+        z, qo, qv, xs, vs = self._flows(sd, at_state_temperature(args, t, sd, self.n_base))
         dz = (1.0 + p.zeta) / (p.beta * p.V) * (p.A * ydot - qo - qv)
         out = [dz / args.xi]
         if self.separate_valves:
@@ -110,11 +138,19 @@ class FullModel(eqx.Module):
             acc = (valve.A_v * push - valve.delta * v - valve.k * (x + valve.x_pre)) / valve.m_v
             acc = seat_acceleration(x, v, acc)
             out += [v / args.x_ref[i], acc / args.v_ref[i]]
+        if args.th is not None:
+            check_thermal_layout(sd, self.n_base, args)
+            out += thermal_rhs(sd, args, self.n_base, z * (qo + qv) + friction_power(args, kin))
         return jnp.stack(out)
 
     def damper_force(self, t, sd, args, kin):
         """Force the damper exerts, F = A·z (+ m·ÿ, eq 38) + gas spring and friction (§8)."""
-        return add_rig_force(args.p.A * (args.xi * sd[0]) + args.p.m * kin[2], args, kin)
+        z = chamber_z(args.xi * sd[0], args)
+        return add_rig_force(args.p.A * z + args.p.m * kin[2], args, kin)
+
+    def valve_speed_scales(self, args):
+        """Physical speed [m/s] of one unit of each valve's scaled velocity state."""
+        return tuple(args.v_ref)
 
     def valve_lifts(self, sd, args):
         """Valve lifts X [m], one per valve (for the metrics of `metrics.py`)."""
@@ -126,13 +162,17 @@ class FullModel(eqx.Module):
     def outputs(self, t, s, args):
         p = args.p
         y, ydot, yddot = args.drive(t)
-        z, qo, qv, xs, vs = self._flows(s, args)
+        fa = args if args.th is None else at_state_temperature(args, t, s, self.n_base)
+        z, qo, qv, xs, vs = self._flows(s, fa)
         force = add_rig_force(p.A * z + p.m * yddot, args, (y, ydot))
         out = dict(t=t, y=y, ydot=ydot, force=force, z=z, x=xs[0], xdot=vs[0],
                    q_orifice=qo, q_valve=qv, work=s[-1] * args.work_scale)
         if self.separate_valves:
             out.update(x_rebound=xs[1], xdot_rebound=vs[1])
-        return out
+        return extension_outputs(out, s, args, self.n_base)
+
+    def columns_for(self, args):
+        return self.columns + extension_columns(args)
 
 
 class ScaledDrive(eqx.Module):

@@ -149,12 +149,14 @@ class PeriodMonitor(eqx.Module):
         z = jnp.zeros((), y0.dtype)
         n = len(self.model.seats)
         return dict(f_max=z - _BIG, f_min=z + _BIG, openings=z, open_time=z, x_max=z,
-                    f_now=self._force(t0, y0, args), landed=(z,) * n, armed=(z,) * n)
+                    f_now=self._force(t0, y0, args), landed=(z,) * n, armed=(z,) * n,
+                    impacts=z, v_impact=z)
 
-    def update(self, m: dict, t0, t1, y0, y1, interior, landed, args) -> dict:
+    def update(self, m: dict, t0, t1, y0, y1, interior, landed, args, impact=None) -> dict:
         """New running values after the accepted-or-not step [t0, t1] (y1 after the seat
         projection, `interior` the interpolated states at `THETAS`, `landed` a tuple with
-        1.0 for each valve projected onto its seat at t1, else 0.0)."""
+        1.0 for each valve projected onto its seat at t1, else 0.0, `impact` a tuple with each
+        valve's closing speed at t1 before the projection, in units of its scaled velocity)."""
         h = t1 - t0
         thetas = THETAS[self.samples]
         ys = [y0, *interior, y1]
@@ -171,6 +173,9 @@ class PeriodMonitor(eqx.Module):
         one = jnp.ones((), h.dtype)
         zero = jnp.zeros((), h.dtype)
         new_landed, new_armed, lifted, off = [], [], zero, [False] * len(ys)
+        impacts, v_impact = m["impacts"], m["v_impact"]
+        scales = getattr(self.model, "valve_speed_scales", None)
+        scales = scales(args) if scales is not None else (one,) * len(self.lift_thr)
         for i, thr in enumerate(self.lift_thr):
             xs = [lift[i] for lift in lifts]
             up = functools.reduce(jnp.logical_or, [x > thr for x in xs[1:]])
@@ -179,6 +184,11 @@ class PeriodMonitor(eqx.Module):
             # rounding blip at a pressure grazing the preload: no landing)
             was_off = functools.reduce(jnp.logical_or, [x > 0.0 for x in xs[:-1]])
             new_landed.append(jnp.where(was_off, landed[i], zero))
+            # every landing counts, bounces included (valve_impacts), with its closing speed
+            impacts = impacts + new_landed[-1]
+            if impact is not None:
+                v_impact = jnp.maximum(v_impact, jnp.where(new_landed[-1] > 0.0,
+                                                           impact[i] * scales[i], zero))
             armed = (m["armed"][i] > 0.0) | ((xs[0] == 0.0) & (m["landed"][i] == 0.0))
             lifted = lifted + jnp.where(armed & up, one, zero)
             new_armed.append(jnp.where(armed & ~up, one, zero))
@@ -190,7 +200,7 @@ class PeriodMonitor(eqx.Module):
         x_step = refined_max([functools.reduce(jnp.maximum, lift) for lift in lifts])
         out.update(openings=m["openings"] + lifted, open_time=m["open_time"] + t_off,
                    x_max=jnp.maximum(m["x_max"], x_step), landed=tuple(new_landed),
-                   armed=tuple(new_armed))
+                   armed=tuple(new_armed), impacts=impacts, v_impact=v_impact)
         return out
 
 
@@ -297,6 +307,17 @@ class SeatedSolver(diffrax.AbstractAdaptiveSolver, diffrax.AbstractWrappedSolver
                 # the seat's reaction switching on in the stages below the seat) has no say
                 err = jnp.where(jnp.asarray(_onehot(n, vi)) & hit, 0.0, err)
         y1p = jnp.where(reset, 0.0, y1) if self.seats else y1
+        # closing speed of each valve at its landing (scaled units), before the projection
+        closing = tuple(jnp.maximum(-y1[vi], 0.0) for _, vi in self.seats)
+        e = seat_restitution(args)
+        if e is not None and self.seats:
+            # restitution (docs/models.md §10): the valve leaves its seat at e times its
+            # closing speed; a rebound slower than BOUNCE_MIN (scaled) lands inelastically,
+            # which ends every bounce train after finitely many bounces (no Zeno)
+            for (_, vi), hit, c in zip(self.seats, hits, closing):
+                up = e * c
+                up = jnp.where(up >= BOUNCE_MIN, up, 0.0)
+                y1p = jnp.where(jnp.asarray(_onehot(n, vi)) & hit, up, y1p)
         dense_info = _replace_y1(dense_info, y1p)
         solver_state = _invalidate_fsal(solver_state, landed)
         if self.monitor is not None:
@@ -304,9 +325,24 @@ class SeatedSolver(diffrax.AbstractAdaptiveSolver, diffrax.AbstractWrappedSolver
             interior = _interior_states(interp, dense_info, t0, t1 - t0,
                                         THETAS[self.monitor.samples])
             hit_f = tuple(jnp.where(hit, 1.0, 0.0).astype(y1.dtype) for hit in hits)
-            values = self.monitor.update(values, t0, t1, y0, y1p, interior, hit_f, args)
+            values = self.monitor.update(values, t0, t1, y0, y1p, interior, hit_f, args,
+                                         closing)
             solver_state = (solver_state, values)
         return y1p, err, dense_info, solver_state, result
+
+
+# the slowest rebound (in units of the valve's scaled velocity, v_ref = x_ref·ω_v) that a
+# seat with restitution lets the valve leave with; a slower one lands inelastically
+BOUNCE_MIN = 1e-3
+
+
+def seat_restitution(args):
+    """The coefficient of restitution `e_seat` a model's args carry (a host's args carry the
+    damper's as `dargs`), or None: the paper's inelastic seat, left untouched."""
+    e = getattr(args, "e_seat", None)
+    if e is None and hasattr(args, "dargs"):
+        e = getattr(args.dargs, "e_seat", None)
+    return e
 
 
 # where a landing is aimed: this fraction of the travel's tolerance past the seat

@@ -49,6 +49,7 @@ class ValveFlowArgs(eqx.Module):
     v_ref: object
     work_scale: object
     rig: bool = eqx.field(static=True, default=True)
+    e_seat: object = None  # docs/models.md §10 seat restitution; None = the inelastic seat
 
 
 class ValveFlowModel(eqx.Module):
@@ -66,7 +67,8 @@ class ValveFlowModel(eqx.Module):
                              B1=laminar_D1(p.eta, p.l_b, p.d_b),
                              B2=head_loss_D2(p.c_h, p.rho, p.d_b),
                              x_ref=x_ref, v_ref=x_ref * jnp.sqrt(p.k / p.m_v),
-                             work_scale=s.f * s.nu, rig=p.has_rig_terms)
+                             work_scale=s.f * s.nu, rig=p.has_rig_terms,
+                             e_seat=p.e_seat if p.has_bounce else None)
 
     def initial_state(self, args):
         return jnp.zeros(3)
@@ -101,6 +103,10 @@ class ValveFlowModel(eqx.Module):
 
     def valve_lifts(self, sd, args):
         return (args.x_ref * sd[0],)
+
+    def valve_speed_scales(self, args):
+        """Physical speed [m/s] of one unit of the scaled valve velocity state."""
+        return (args.v_ref,)
 
     def rhs(self, t, s, args):
         return prescribed_rhs(self, t, s, args)
