@@ -26,7 +26,7 @@ LAYERS = [
     {"sweep", "derivatives"},
     {"design"},
     {"figures", "calibration"},
-    {"vehicle"},
+    {"vehicle", "hosts"},
     {"plots"},
     {"cli"},
 ]
@@ -113,7 +113,7 @@ def test_subpackages_declare_their_public_names():
     import importlib
 
     for pkg in ("models", "sweep", "derivatives", "design", "figures", "calibration",
-                "vehicle"):
+                "vehicle", "hosts"):
         m = importlib.import_module(f"jaxdamper.{pkg}")
         assert m.__all__, pkg
         for n in m.__all__:

@@ -33,7 +33,7 @@ def _sim(model="full", drive=None, t_end=T_END, n_save=201, rtol=1e-8, **params)
     return tr
 
 
-# ---- off means off ---------------------------------------------------------------------------
+# ---- off means off ---------------------------------------------------
 def test_defaults_switch_every_term_off():
     p = jd.Params()
     assert not (p.has_bounce or p.has_casing or p.has_cavitation or p.has_heating)
@@ -55,7 +55,7 @@ def test_inconsistent_terms_are_refused_naming_the_parameter(bad, match):
         jd.Params(**bad)
 
 
-# ---- casing compliance -------------------------------------------------------------------------
+# ---- casing compliance ---------------------------------------------------
 def test_casing_equals_the_effective_beta_run():
     """A run with the casing is the run with β replaced by β + D_c/(t_c·E_c) (thin wall)."""
     p = jd.Params(**CASING)
@@ -69,7 +69,7 @@ def test_casing_equals_the_effective_beta_run():
     assert np.max(np.abs(a["force"] - c["force"])) > 1e-3 * np.ptp(c["force"])
 
 
-# ---- cavitation ----------------------------------------------------------------------------------
+# ---- cavitation ---------------------------------------------------
 def m6_cavitation_reference(p, drive, ts, p_vap, p_gas, rtol=1e-11):
     """M6 with cavitation written with each chamber's oil volume as a state (not z): u_i, the
     volume its oil would take at the rest pressure p_gas; the chamber's volume C_i; p_i =
@@ -133,7 +133,7 @@ def test_a_vapour_pressure_never_reached_changes_nothing():
     assert np.all(a["vapour_volume"] == 0.0)
 
 
-# ---- self-heating ----------------------------------------------------------------------------------
+# ---- self-heating ---------------------------------------------------
 HEAT = dict(C_th=40.0, hA_th=5.0, T_amb=293.15, T0=311.15)
 
 
@@ -158,7 +158,7 @@ def test_oil_at_rest_cools_to_ambient_exponentially():
     np.testing.assert_allclose(tr["temperature"], want, rtol=1e-7)
 
 
-# ---- the seat's restitution --------------------------------------------------------------------------
+# ---- the seat's restitution ---------------------------------------------------
 def m7_bounce_reference(p, drive, t_end, ts, e, v_min, rtol=1e-10, window=None):
     """Event-located hybrid solution of eq 36/37 with a seat of restitution e: closed mode until
     A_v|z| = k·X_c; open mode until X = 0, where the valve leaves again at e·|Ẋ⁻| if that is at
@@ -257,9 +257,9 @@ def test_e_seat_zero_is_todays_seat_bit_for_bit():
     np.testing.assert_array_equal(a["x"], b["x"])
 
 
-# ---- gradients through every term ----------------------------------------------------------------------
+# ---- gradients through every term ---------------------------------------------------
 GRAD_BASE = dict(zeta=0.1, p_gas=1.5e6, **CASING, p_vap=3.0e3, C_th=2.0, hA_th=1.0, e_seat=0.4)
-GRAD_NAMES = ("D_c", "p_vap", "C_th", "e_seat")
+GRAD_NAMES = ("D_c", "p_vap", "C_th")
 
 
 @pytest.fixture(scope="module")
@@ -294,3 +294,32 @@ def test_gradients_through_each_term_match_central_differences(energy_fn):
             assert np.isfinite(float(jac[j, i]))
             scale = abs(float(fd[j])) + 1e-6 * abs(float(energy_fn(v0)[j])) / abs(float(v0[i]))
             assert abs(float(jac[j, i]) - float(fd[j])) <= 2e-2 * scale, (n, j, jac[j, i], fd[j])
+
+
+@pytest.mark.slow
+def test_gradient_through_a_bounce_matches_central_differences():
+    """d(valve lift)/d(e_seat) in the flight after the first bounce: the seat's reset carries
+    the landing time's dependence (saltation, to first order in the step's overshoot)."""
+    from jaxdamper.solve import _solve_ode, as_traced
+
+    e = 0.5
+    ts_ref = np.linspace(0.0, 0.06, 3)
+    m7_bounce_reference(REF, eq41_np, 0.06, ts_ref, e, _v_min())
+    (t1, _), (t2, _) = m7_bounce_reference.impacts[:2]
+    t_a = 0.5 * (t1 + t2)
+    model = jd.FullModel()
+    base = as_traced(jd.Params(e_seat=e))
+    ts = jnp.array([0.0, t_a])
+
+    def lift(ev):
+        args = model.make_args(base.replace(e_seat=ev), jd.eq41())
+        _, out, st = _solve_ode(model, args, ts, diffrax.Tsit5(), 1e-10, 1e-12, 400_000,
+                                diffrax.ForwardMode())
+        return out["x"][-1]
+
+    f = jax.jit(lift)
+    _, d = jax.jvp(f, (jnp.asarray(e),), (jnp.asarray(1.0),))
+    h = 1e-4
+    fd = (f(jnp.asarray(e + h)) - f(jnp.asarray(e - h))) / (2 * h)
+    assert float(f(jnp.asarray(e))) > 0.0          # mid-flight
+    assert abs(float(d) - float(fd)) <= 2e-2 * abs(float(fd)), (float(d), float(fd))

@@ -30,6 +30,7 @@ from ._common import (
     print_json,
 )
 
+HOSTS = ("drop-test", "storey")
 GROUP_SET_NAMES = ("c1", "c2", "c3", "c4", "c5", "T", "nu", "xi", "f", "h")
 
 
@@ -51,6 +52,13 @@ def add_parser(sub):
     p.add_argument("--dimensionless", action="store_true",
                    help="run eq 39/40 on --set c1=… c5=… T=… nu=…")
     p.add_argument("--json", action="store_true", help="print a JSON summary on stdout")
+    p.add_argument("--host", choices=HOSTS,
+                   help="force-driven use (docs/models.md §10): the --model damper (full or "
+                        "compressible) in a drop test or a storey on a damper brace; host "
+                        "parameters by --set too")
+    p.add_argument("--record", default="kanai-tajimi",
+                   help="--host storey: csv:PATH (columns t,a; s, m/s^2) | "
+                        "kanai-tajimi[:PGA[:SEED[:DURATION]]]")
     add_param_options(p)
     p.set_defaults(func=run)
 
@@ -93,6 +101,8 @@ def run(args) -> int:
     if args.plot:
         check_output_file(args.plot, "--plot", ".png")
     check_run_sizes(args)
+    if args.host:
+        return run_host(args)
     drive = parse_input(args.input)
     solver = solver_by_name(args.solver)
     if args.dimensionless:
@@ -125,6 +135,65 @@ def run(args) -> int:
     summary = dict(model=traj.model, n_save=len(force), n_steps=traj.n_steps,
                    n_rejected=traj.n_rejected, status=traj.status,
                    force_max=float(np.max(force)), force_min=float(np.min(force)))
+    if args.json:
+        print_json(summary)
+    elif not args.out:
+        print(" ".join(f"{k}={v}" for k, v in summary.items()))
+    return 0
+
+
+def run_host(args) -> int:
+    """`simulate --host`: the damper driven by a force (docs/models.md §10)."""
+
+    from jaxdamper.hosts import (
+        DROP_FIELDS,
+        STOREY_FIELDS,
+        DropParams,
+        StoreyParams,
+        drop_test,
+        parse_record,
+        storey_run,
+    )
+    from jaxdamper.params import params_from_mapping
+
+    if args.model not in ("full", "compressible"):
+        raise UsageError(f"--host {args.host}: --model {args.model} is invalid: allowed are "
+                         "full, compressible")
+    if args.dimensionless:
+        raise UsageError("--host and --dimensionless exclude each other")
+    fields = DROP_FIELDS if args.host == "drop-test" else STOREY_FIELDS
+    pairs = parse_set_pairs(args.set)
+    host_vals = {k: v for k, v in pairs.items() if k in fields}
+    try:
+        hp_cls = DropParams if args.host == "drop-test" else StoreyParams
+        hp = hp_cls(**host_vals)
+        base = params_from_args(args, use_set=False)
+        params = params_from_mapping({k: v for k, v in pairs.items() if k not in fields}, base)
+        record = parse_record(args.record) if args.host == "storey" else None
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+    kw = dict(model=args.model, n_save=args.n_save, rtol=args.rtol, atol=args.atol,
+              max_steps=args.max_steps)
+    if args.periods is not None:
+        raise UsageError(f"--host {args.host}: give --t-end, not --periods")
+    if args.host == "drop-test":
+        out, met, stats = drop_test(params, hp, t_end=args.t_end or 0.6, **kw)
+        from jaxdamper.hosts.drop import DropTest as H
+    else:
+        out, met, stats = storey_run(params, hp, record=record, t_end=args.t_end, **kw)
+        from jaxdamper.hosts.storey import Storey as H
+    if stats["result"] != 0:
+        raise UsageError(f"the solver failed (diffrax result code {stats['result']}) after "
+                         f"{stats['n_steps']} steps: raise --max-steps or loosen --rtol/--atol")
+    if args.out:
+        from jaxdamper.provenance import provenance
+        from jaxdamper.solve import Trajectory
+
+        config = {k: v for k, v in vars(args).items() if k != "func"}
+        Trajectory(model=args.host, data=out, columns=H.columns).to_csv(
+            args.out, meta=dict(provenance(config), metrics=met))
+    summary = dict(host=args.host, model=args.model, n_steps=stats["n_steps"],
+                   n_rejected=stats["n_rejected"], status=stats["result"], **met)
     if args.json:
         print_json(summary)
     elif not args.out:
