@@ -313,26 +313,11 @@ class SeatedSolver(diffrax.AbstractAdaptiveSolver, diffrax.AbstractWrappedSolver
         if e is not None and self.seats:
             # restitution (docs/models.md §10): the valve leaves its seat at e times its
             # closing speed; a rebound slower than BOUNCE_MIN (scaled) lands inelastically,
-            # which ends every bounce train after finitely many bounces (no Zeno). The step
-            # ends a time τ after the landing (τ from the travel, linear between its ends);
-            # the state at t1 is the bounced one carried on for τ, to first order in τ:
-            # X⁺ = −e·X⁻ (the reflected overshoot) and Ẋ⁺ = −e·Ẋ* + a·τ with the landing speed
-            # Ẋ* = Ẋ⁻ − a·τ (a: the acceleration at t0, the first stage). This also carries
-            # the landing time's dependence on the parameters into derivatives (saltation).
-            h = t1 - t0
-            new_closing = []
-            for (xi, vi), hit, c in zip(self.seats, hits, closing):
-                x0, x1, v1 = y0[xi], y1[xi], y1[vi]
-                ok = hit & (x0 > x1)
-                tau = h * jnp.where(ok, -x1 / jnp.where(ok, x0 - x1, 1.0), 0.0)
-                acc = 0.0 if ks is None else ks[0][vi] / jnp.where(h > 0, h, 1.0)
-                v_land = jnp.minimum(v1 - acc * tau, 0.0)
-                up = -e * v_land
-                bounce = hit & (up >= BOUNCE_MIN)
-                y1p = jnp.where(jnp.asarray(_onehot(n, vi)) & bounce, up + acc * tau, y1p)
-                y1p = jnp.where(jnp.asarray(_onehot(n, xi)) & bounce, -e * x1, y1p)
-                new_closing.append(jnp.where(hit, -v_land, c))
-            closing = tuple(new_closing)
+            # which ends every bounce train after finitely many bounces (no Zeno)
+            for (_, vi), hit, c in zip(self.seats, hits, closing):
+                up = e * c
+                up = jnp.where(up >= BOUNCE_MIN, up, 0.0)
+                y1p = jnp.where(jnp.asarray(_onehot(n, vi)) & hit, up, y1p)
         dense_info = _replace_y1(dense_info, y1p)
         solver_state = _invalidate_fsal(solver_state, landed)
         if self.monitor is not None:
