@@ -323,3 +323,20 @@ def test_gradient_through_a_bounce_matches_central_differences():
     fd = (f(jnp.asarray(e + h)) - f(jnp.asarray(e - h))) / (2 * h)
     assert float(f(jnp.asarray(e))) > 0.0          # mid-flight
     assert abs(float(d) - float(fd)) <= 2e-2 * abs(float(fd)), (float(d), float(fd))
+
+
+@pytest.mark.slow
+def test_terms_in_a_batch_and_a_sensitivity():
+    """A fade map (a batch over C_th, traced) and a sensitivity w.r.t. hA_th with its own
+    central-difference check (jaxdamper.sensitivity's fd_check)."""
+    from jaxdamper.batch import SolveOptions, batch_metrics
+
+    opts = SolveOptions(periods=1.0, rtol=1e-7, atol=1e-9)
+    base = jd.Params(C_th=5.0, hA_th=1.0, p_vap=3.0e3, zeta=0.1, p_gas=1.5e6)
+    drive = jd.sine(0.01, 30.0)
+    res = batch_metrics(["C_th"], [[2.0], [5.0], [50.0]], base, drive, options=opts, chunk=3)
+    assert np.all(res["status"] == 0)
+    assert res["energy"][0] < res["energy"][1] < res["energy"][2]   # hotter oil, less energy
+    s = jd.sensitivity("energy", ["hA_th", "p_vap"], base, drive, options=opts, fd_check=True)
+    assert "fd_mismatch" not in s.flags and "nonfinite_gradient" not in s.flags, s.flags
+    assert s.gradient["hA_th"] != 0.0 and s.gradient["p_vap"] != 0.0

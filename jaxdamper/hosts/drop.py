@@ -17,7 +17,9 @@ strut force ∫F_s·ẏ dt and of the damper alone ∫F_damper·ẏ dt.
 What a landing-gear engineer reads off (`drop_metrics`): peak acceleration of the mass [g],
 stroke used (the largest y), peak strut force, energy absorbed by the strut up to the largest
 stroke E = ∫₀^{y_max} F_s dy, and the shock-absorber efficiency η = E/(F_s,max·y_max) (1 for
-an ideal square force–stroke diagram; oleo-pneumatic struts reach 0.75–0.9).
+an ideal square force–stroke diagram; oleo-pneumatic struts reach 0.75–0.9). y_max is the
+largest stroke of the run: with L = 1 (the default) that is the first compression's; a free drop
+(L = 0) on a soft air spring sinks on after it, so end such a run at the first compression.
 """
 
 from __future__ import annotations
@@ -36,7 +38,9 @@ DROP_UNITS = dict(M="kg", m_w="kg", v_sink="m/s", k_h="N/m", F_h0="N", k_t="N/m"
 
 class DropParams(eqx.Module):
     """Drop-test parameters (SI). Defaults: a light-aircraft main gear share (400 kg) landing at
-    the 3.05 m/s (10 ft/s) limit sink speed, on a 30 kg wheel and a 0.4 MN/m tyre, no lift."""
+    the 3.05 m/s (10 ft/s) limit sink speed, on a 30 kg wheel and a 0.4 MN/m tyre, with wing
+    lift equal to the weight (L = 1, as the certification drop tests assume; L = 0 is a free
+    drop, whose mass then settles on the air spring k_h after the impact)."""
 
     M: Any = 400.0
     m_w: Any = 30.0
@@ -45,7 +49,7 @@ class DropParams(eqx.Module):
     F_h0: Any = 0.0
     k_t: Any = 4.0e5
     c_t: Any = 500.0
-    L: Any = 0.0
+    L: Any = 1.0
 
     def __check_init__(self):
         from jaxdamper.params import check_value

@@ -24,6 +24,12 @@ to 0. jaxdamper treats the two halves of this differently:
   location by step rejection; its error against event-located references is measured in the
   tests (tests/test_references.py, tests/test_metrics_exact.py) and in docs/metrics.md.
 
+**Restitution** (docs/models.md §10, `e_seat`, off unless the model's args carry it): the
+landing step's end state is put on the seat with the velocity reversed, Ẋ⁺ = −e·Ẋ⁻, instead of
+at rest; a rebound slower than `BOUNCE_MIN` (scaled) lands inelastically, so a bounce train is
+finite (no Zeno). The seat's right-hand side needs nothing new: a valve on its seat moving away
+from it is in free flight. With `e_seat` absent (or a concrete 0) the code above is untouched.
+
 For derivatives this is benign: the post-impact state (0, 0) does not depend on the parameters,
 and the valve flow R(X) vanishes continuously at X = 0, so the solution is Lipschitz in the
 parameters through a landing; the discrete projection is differentiated like any `where`.
@@ -132,7 +138,10 @@ class PeriodMonitor(eqx.Module):
       (docs/metrics.md measures the counts);
     * `open_time`: time with any valve off its seat (trapezoid of the indicator over the
       samples; an error of at most a fraction of the step at each lift-off and landing);
-    * `x_max`: largest valve lift (samples + parabola).
+    * `x_max`: largest valve lift (samples + parabola);
+    * `impacts`, `v_impact`: landings (every projection onto the seat of a valve that was off
+      it in the step, bounces included) and the largest closing speed at one [m/s], from the
+      step's end velocity before the projection (docs/models.md §10).
 
     Every update is elementwise (no stacking, no reductions over arrays), so that under vmap it
     fuses into a few XLA kernels per step (benchmarks/results/sweep_profile_after.md).
