@@ -128,7 +128,7 @@ def p3_heating(path):
                label="η(T)/η(T0): the laminar (bleed) coefficient A²·D1")
     ax[0].set(xlabel="t [s]", ylabel="oil temperature [°C]", title="self-heating on eq 41")
     ax[1].set(xlabel="cycle", ylabel="relative to cycle 2",
-              title="fade: the valve and the exit loss hold the energy")
+              title="fade at the reference set")
     ax[1].legend(fontsize=5)
     _save(fig, path)
 
