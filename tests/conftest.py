@@ -1,12 +1,104 @@
+"""Test-session setup: float64, one host device, and what keeps the suite fast.
+
+* **A persistent compilation cache** (issue 21): JAX writes every executable that took over
+  `MIN_COMPILE_S` to compile to `.jax_cache/` in the repository (git-ignored), or to
+  `$JAXDAMPER_TEST_JAX_CACHE` (empty: off). The sweep workers, CLI subprocesses and Dask workers
+  the tests start get the same directory (`JAXDAMPER_JAX_CACHE`), so a kernel compiled once —
+  by an xdist worker, a spawned sweep worker, or an earlier run — is loaded, not recompiled.
+  The key is JAX's own (the HLO, the compile options, the jax/jaxlib versions and the device),
+  so a cached executable is the one a fresh compile would make.
+* **Groups for xdist**: `-n 2` runs as `--dist loadgroup` (set below unless `--dist` is given).
+  The process-spawning tests (local sweep workers, signals sent to subprocesses, the Dask
+  cluster) form one group, `procs`, run one after another by one xdist worker, so two
+  multi-process tests never fight over the two cores (and the signal tests' timeouts hold);
+  every other module is a group of its own (`_group`), handed out costliest first.
+* `JAXDAMPER_TEST_CPU=FILE` writes the CPU seconds of every test (this process and its reaped
+  children, setup and teardown included) to `FILE.<worker>.json`: the shared machine's load
+  moves wall times more than CPU times (benchmarks/results/tests.md).
+"""
+
+import json
 import os
+import pathlib
+import resource
+import time
+
+import pytest
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+MIN_COMPILE_S = 0.2
 
 os.environ.setdefault("XLA_FLAGS", "--xla_force_host_platform_device_count=1")
+_CACHE = os.environ.get("JAXDAMPER_TEST_JAX_CACHE", str(ROOT / ".jax_cache"))
+if _CACHE:
+    # sweep workers, CLI subprocesses and Dask workers started by the tests (sweep/chunk.py)
+    os.environ.setdefault("JAXDAMPER_JAX_CACHE", _CACHE)
 
 import jax  # noqa: E402
 
 jax.config.update("jax_enable_x64", True)
 jax.config.update("jax_numpy_rank_promotion", "raise")
+if _CACHE:
+    os.makedirs(_CACHE, exist_ok=True)
+    jax.config.update("jax_compilation_cache_dir", _CACHE)
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", MIN_COMPILE_S)
 
 import matplotlib  # noqa: E402
 
 matplotlib.use("Agg")
+
+# Modules whose tests start processes that compute (sweep workers, subprocess sweeps sent
+# signals, a Dask cluster): one xdist group, run by one worker, one test at a time.
+PROCESS_MODULES = ("test_distributed.py", "test_hardening_signals.py")
+# Single tests elsewhere that start worker processes (module file name, test name prefix).
+PROCESS_TESTS = (("test_sweep.py", "test_worker_processes_give_identical_values"),)
+# Every other test is grouped by its module: a module's compiled kernels, module-scoped
+# fixtures and stored references are made once, by one worker (under `--dist load` a module's
+# tests were spread over both workers, and each compiled them and built the fixtures). Modules
+# go to the workers costliest first (CPU seconds of the default selection measured in
+# benchmarks/results/tests.md), so the last group to start is a short one; a module not
+# listed goes after these.
+COST_ORDER = ()
+
+
+def _group(item) -> str:
+    name = item.path.name
+    if name in PROCESS_MODULES or any(name == m and item.name.startswith(t)
+                                       for m, t in PROCESS_TESTS):
+        return "procs"
+    return name
+
+
+@pytest.hookimpl(tryfirst=True)  # before xdist reads the groups (3.3: in this hook)
+def pytest_collection_modifyitems(config, items):
+    rank = {n: i for i, n in enumerate(COST_ORDER)}
+    for item in items:
+        item.add_marker(pytest.mark.xdist_group(_group(item)))
+    # stable: collection order inside a group; xdist hands the groups out in this order
+    items.sort(key=lambda it: rank.get(_group(it), len(rank)))
+
+
+_CPU = {}
+
+
+def _cpu_now() -> float:
+    ch = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return time.process_time() + ch.ru_utime + ch.ru_stime
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_protocol(item, nextitem):
+    if not os.environ.get("JAXDAMPER_TEST_CPU"):
+        yield
+        return
+    c0, w0 = _cpu_now(), time.perf_counter()
+    yield
+    _CPU[item.nodeid] = (_cpu_now() - c0, time.perf_counter() - w0)
+
+
+def pytest_sessionfinish(session, exitstatus):
+    path = os.environ.get("JAXDAMPER_TEST_CPU")
+    if path and _CPU:
+        worker = os.environ.get("PYTEST_XDIST_WORKER", "main")
+        with open(f"{path}.{worker}.json", "w") as fh:
+            json.dump(_CPU, fh, indent=0)

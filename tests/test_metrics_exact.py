@@ -11,7 +11,9 @@ beyond that spread (`reference_spread`).
 The points span β ∈ [1e-10, 1e-8], d ∈ [0.1, 2.5] mm, k, δ, X_c, with chatter points, and
 include the issue's table (β = 1e-10; β = 3e-10, d = 0.4 mm; β = 2e-10, d = 1.5 mm; β × k with
 δ = 60, X_c = 1.1 mm). Six representative points and the issue's table run in the default
-suite, the rest under `slow`; the references are computed once per session.
+suite, the rest under `slow`. The references (and their spreads) are computed once by
+tests/make_references.py and stored in tests/data/m7_period_metrics.json (issue 21); the slow
+selection recomputes every one and compares (`test_stored_metric_references_are_current`).
 """
 
 from __future__ import annotations
@@ -20,6 +22,7 @@ import functools
 
 import jax
 import jax.numpy as jnp
+import make_references as mr
 import numpy as np
 import pytest
 from scipy_reference import m7_period_metrics
@@ -29,33 +32,8 @@ from jaxdamper.metrics import period_metrics
 
 RTOL, ATOL = 1e-5, 1e-7  # the sweep's defaults (jaxdamper.sweep.config.DEFAULTS)
 
-# name -> parameter change from the reference set (SI)
-POINTS = {
-    "reference": {},
-    "beta=1e-10 (issue)": dict(beta=1e-10),
-    "beta=3e-10,d=0.4mm (issue)": dict(beta=3e-10, d=4e-4),
-    "beta=2e-10,d=1.5mm (issue)": dict(beta=2e-10, d=1.5e-3),
-    "beta=1e-10,k=1e5,delta=60,x_pre=1.1mm": dict(beta=1e-10, k=1e5, delta=60.0, x_pre=1.1e-3),
-    "beta=3e-10,k=4e5,delta=60,x_pre=1.1mm": dict(beta=3e-10, k=4e5, delta=60.0, x_pre=1.1e-3),
-    "beta=1e-9,k=8e5,delta=60,x_pre=1.1mm": dict(beta=1e-9, k=8e5, delta=60.0, x_pre=1.1e-3),
-    "beta=3e-9,k=5e4,delta=60,x_pre=1.1mm": dict(beta=3e-9, k=5e4, delta=60.0, x_pre=1.1e-3),
-    "beta=1e-8,k=2e5,delta=60,x_pre=1.1mm": dict(beta=1e-8, k=2e5, delta=60.0, x_pre=1.1e-3),
-    "beta=1e-8": dict(beta=1e-8),
-    "d=0.1mm": dict(d=1e-4),
-    "d=2.5mm": dict(d=2.5e-3),
-    "beta=1e-8,d=2.5mm": dict(beta=1e-8, d=2.5e-3),
-    "beta=1e-10,d=0.1mm": dict(beta=1e-10, d=1e-4),
-    "beta=1e-10,d=2.5mm": dict(beta=1e-10, d=2.5e-3),
-    "delta=20": dict(delta=20.0),
-    "delta=100": dict(delta=100.0),
-    "k=1e5": dict(k=1e5),
-    "k=8e5": dict(k=8e5),
-    "x_pre=0.5mm": dict(x_pre=5e-4),
-    "x_pre=2mm": dict(x_pre=2e-3),
-    "beta=5e-10,d=1mm": dict(beta=5e-10, d=1e-3),
-    "beta=1e-9,delta=10": dict(beta=1e-9, delta=10.0),
-    "beta=2e-9,d=0.3mm,x_pre=1.5mm": dict(beta=2e-9, d=3e-4, x_pre=1.5e-3),
-}
+# name -> parameter change from the reference set (SI); their references are stored
+POINTS = mr.METRIC_POINTS
 # Six representative points run in the default suite (one of the issue's chatter points).
 DEFAULT = ("reference", "beta=3e-10,d=0.4mm (issue)", "beta=1e-8,d=2.5mm", "d=0.1mm",
            "beta=1e-9,k=8e5,delta=60,x_pre=1.1mm", "delta=20")
@@ -64,22 +42,49 @@ NAMES = ("beta", "d", "k", "delta", "x_pre")
 # train that amplifies perturbations: at β = 5e-10, d = 1 mm the reference's force_min moves by
 # 0.38 %), a solver error below that is not meaningful; the target is then 0.5 % beyond the
 # reference's own spread over β·(1 ± 1e-6), computed only where the plain target fails.
-BETA_PERTURBATION = 1e-6
+BETA_PERTURBATION = mr.BETA_PERTURBATION
+
+
+def _stored(name):
+    """The stored reference of `name` (tests/data/m7_period_metrics.json), None where the file
+    has none (points of the slow selection may be left out: computed below)."""
+    return mr.stored_metric_points().get(name)
 
 
 @functools.lru_cache(maxsize=None)
 def reference(name):
-    return m7_period_metrics(POINTS[name])
+    """The event-located reference's period metrics at `name`."""
+    st = _stored(name)
+    return st["metrics"] if st is not None else m7_period_metrics(POINTS[name])
 
 
 @functools.lru_cache(maxsize=None)
 def reference_spread(name, metric):
     """Largest change of the reference's `metric` over β·(1 ± BETA_PERTURBATION)."""
+    st = _stored(name)
+    if st is not None:
+        return st["spread"][metric]
     change = dict(POINTS[name])
     beta = change.get("beta", jd.Params().beta)
     r0 = reference(name)[metric]
     return max(abs(m7_period_metrics(dict(change, beta=beta * (1 + s * BETA_PERTURBATION)))
                    [metric] - r0) for s in (1.0, -1.0))
+
+
+def test_the_default_selection_uses_stored_references():
+    """Every point the default selection checks has its reference stored (no SciPy run of
+    seconds to minutes in the default selection)."""
+    assert all(_stored(n) is not None for n in DEFAULT + ISSUE_TABLE)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", list(mr.stored_metric_points()))
+def test_stored_metric_references_are_current(name):
+    """The stored reference and spread of `name` equal a fresh computation by their generator
+    (tests/make_references.py: three event-located SciPy integrations) to 1e-9 relative (an
+    ill-conditioned metric: within its own spread); the counts exactly."""
+    fresh = mr.metric_point(name)
+    assert mr.compare_metric_point(name, fresh, mr.stored_metric_point(name)) == []
 
 
 @functools.lru_cache(maxsize=None)
