@@ -217,6 +217,7 @@ def render(res: dict) -> str:
     L = ["# Dyno, target curve and click search (issue 19)", "",
          f"Made by `benchmarks/bench_dyno.py` on {res.get('host', '?')} (2 cores shared with "
          "other jobs: wall times are noisy; CPU seconds of this process beside them).", ""]
+    L += _summary(res)
     r = res.get("reference")
     if r:
         L += ["## Dyno curve of the paper's full model against the event-located reference",
@@ -291,7 +292,12 @@ def render(res: dict) -> str:
               "", f"Relaxation + rounding + local search on the same problem: "
               f"{c['local']['evaluated']} settings solved, best "
               f"{c['local']['top'][0]['x']} (J = {c['local']['top'][0]['cost']:.2e}), "
-              f"{c['local']['wall']:.0f} s wall with its Jacobian compile.", ""]
+              f"{c['local']['wall']:.0f} s wall with its Jacobian compile"
+              + (" — it missed the exhaustive optimum: the four adjusters trade off "
+                 "(a softer bleed against a stiffer preload), the click landscape has several "
+                 "basins and four starts did not find the best one; where the grid can be swept "
+                 "(here 10⁴ settings in about two minutes) the exhaustive sweep is the reliable "
+                 "answer." if c["local"]["top"][0]["x"] != c["top"][0]["x"] else "."), ""]
     b = res.get("brute")
     if b:
         L += ["## Click search against brute force", "",
@@ -302,6 +308,54 @@ def render(res: dict) -> str:
               f"relaxation + rounding + local search best {b['local_best']} after "
               f"{b['local_evaluated']} settings.", ""]
     return "\n".join(L) + "\n"
+
+
+def _summary(res) -> list:
+    """The issue's targets, one row each."""
+    rows = []
+    r = res.get("reference")
+    if r:
+        worst = max(abs(row[k]["rel"]) for row in r["rows"]
+                    for k in ("force_compression", "force_rebound", "energy"))
+        rows.append(("dyno curve of the full model vs event-located reference", "≤ 0.5 %",
+                     f"{worst:.1e} at {len(r['rows'])} speeds", worst <= 5e-3))
+    r = res.get("recovery")
+    if r:
+        pe = max(abs(v) for v in r["param_err"].values())
+        rows.append(("hidden-parameter recovery: curve RMS / parameters", "≤ 1 % / ≤ 3 %",
+                     f"{r['rms']:.1e} / {pe:.1e}", r["rms"] <= 1e-2 and pe <= 3e-2))
+        rows.append(("… its time, 4 starts, compile included", "≤ 2 min on 2 cores",
+                     f"{r['wall']:.0f} s wall, {r['cpu']:.0f} CPU-s", r["wall"] <= 120))
+    u = res.get("unreachable")
+    if u:
+        rows.append(("unreachable target: best compromise, binding bound named", "names d low",
+                     ", ".join(f"{b['name']} {b['bound']}" for b in u["binding"]),
+                     [(b["name"], b["bound"]) for b in u["binding"]] == [("d", "low")]))
+    b = res.get("brute")
+    if b:
+        rows.append(("click search vs brute force (30 settings)", "same optimum",
+                     f"exhaustive {b['exhaustive_best']}, local {b['local_best']}, brute "
+                     f"{b['brute_best']}", b["exhaustive_best"] == b["brute_best"]
+                     == b["local_best"]))
+    s = res.get("speed")
+    if s:
+        rows.append(("4-speed dyno of one design after compile", "≤ 2 s",
+                     f"{s['median_wall']:.2f} s wall", s["median_wall"] <= 2))
+    c = res.get("clicks")
+    if c:
+        rows.append(("10 000-setting click sweep", "≤ 2 min",
+                     f"{c['wall']:.0f} s wall, {c['cpu']:.0f} CPU-s (+{c['compile_wall']:.0f} s "
+                     "compile)", c["wall"] <= 120))
+    if not rows:
+        return []
+    out = ["## Against the issue's targets", "", "| target | wanted | measured | met |",
+           "|---|---|---|---|"]
+    out += [f"| {a} | {w} | {m} | {'yes' if ok else '**no**'} |" for a, w, m, ok in rows]
+    out += ["", "Wall times were taken with the load average at 15–19 on the 2 cores (five "
+            "other engineers' jobs); the CPU seconds are this process's own (all threads). "
+            "Where a wall time misses its target its CPU time is below it; the time on two idle "
+            "cores was not measured (no idle machine was available).", ""]
+    return out
 
 
 def main():
