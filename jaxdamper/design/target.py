@@ -318,12 +318,14 @@ def _full(r, g, jr, jg, mu):
 def fit_curve(problem: CurveProblem, params: Optional[Params] = None, *, model="full",
               param_map: Optional[Callable] = None, options: Optional[SolveOptions] = None,
               starts: int = 4, seed: int = 0, x0: Optional[np.ndarray] = None,
-              max_iter: int = 40, tol: float = 1e-6, mu: float = 1e3,
+              max_iter: int = 40, tol: float = 1e-6, mu: float = 1e3, cost_tol: float = 1e-12,
               evaluator: Optional[CurveEvaluator] = None,
               callback: Optional[Callable] = None) -> dict:
     """Find the variables whose dyno curve matches `problem.target` (module doc), from
     `starts` starts (start 0 the base values, or `x0` `[S, n]`; the others seeded uniform draws
     in the unit box), integer variables treated as continuous (see `jaxdamper.design.clicks`).
+    Stops when every start has stalled (no step lowering J by more than `tol`, relative, three
+    times running) or a feasible start has J ≤ `cost_tol` (an exact match: RMS 1e-6).
 
     **Returns:** dict `x` `[S, n]` final points, `cost` `[S]`, `feasible` `[S]`, `best`,
     `evaluation` (residuals and curve at the final points), `history` (per iteration: cost,
@@ -387,7 +389,10 @@ def fit_curve(problem: CurveProblem, params: Optional[Params] = None, *, model="
         history.append(rec)
         if callback is not None:
             callback(rec)
-        if np.all((stall >= 3) | (lam >= 1e12)):
+        done = (stall >= 3) | (lam >= 1e12)
+        hit = np.isfinite(cost) & (np.sum(r**2, axis=1) <= cost_tol) & ev.feasible(
+            dict(r=r, g=g, aux=aux))
+        if np.all(done) or hit.any():
             converged = True
             break
     final = dict(r=r, g=g, aux=aux)
