@@ -204,3 +204,24 @@ def test_cli_fit_json_is_the_fitted_damper(tmp_path, capsys):
     # the gas force A_rod·p_gas = 100 N shifts both peaks up
     assert a["force_compression"][0] + a["force_rebound"][0] > 0
     assert main(["dyno", "--fit", str(path), "--params", str(path)]) == 2
+
+
+def test_cli_fit_with_adjusters_moves_the_parameter_by_its_law(tmp_path, capsys):
+    """`--fit fit.json --set lsc=…` (issue 18's adjuster model): the same curve as the
+    parameter the law gives, set directly; a position outside the fitted range warns."""
+    pytest.importorskip("jaxdamper.calibration.adjusters")
+    p = jd.Params().replace(d=2e-3, x_pre=1e-3)
+    fit = dict(model="quasi-static-valve", params=jd.params_as_dict(p), adjusters=dict(
+        lsc=dict(parameter="d", law="exp", reference=18.0, coefficient=0.05,
+                 fitted_range=[18.0, 24.0])))
+    path = tmp_path / "fit.json"
+    path.write_text(json.dumps(fit))
+    common = ["--stroke", "0.04", "--speeds", "0.1,0.5", "--cycles", "2", "--json"]
+    assert main(["dyno", "--fit", str(path), "--set", "lsc=26", *common]) == 0
+    out = capsys.readouterr()
+    assert "outside the fitted range" in out.err
+    a = json.loads(out.out)
+    assert main(["dyno", "--model", "quasi-static-valve", "--set",
+                 f"d={2e-3 * math.exp(0.05 * 8)}", "--set", "x_pre=1e-3", *common]) == 0
+    b = json.loads(capsys.readouterr().out)
+    np.testing.assert_allclose(a["force_compression"], b["force_compression"], rtol=1e-12)
