@@ -18,6 +18,7 @@ the no-valve M6 fit, the temperature-following viscosity, and the residual autoc
 from __future__ import annotations
 
 import json
+import math
 import os
 import platform
 import statistics
@@ -272,26 +273,59 @@ def log_variant(name, out_json):
         json.dump(out, fh, indent=1)
 
 
-def log_report(variants, results, default_cfg: str):
-    """The command as a user runs it (wall, CPU; --plot for the report page), the 100-cycle
-    prediction's time, and fit.md's section from `log_variant`'s JSON files."""
+def _report_from_fit(fit_json):
+    """The report page (calibration/report.py) of an existing log fit.json."""
+    from jaxdamper.calibration.config import FitConfig, load_test_log, recording_config_for
+    from jaxdamper.calibration.predict import predict
+    from jaxdamper.calibration.recording import read_recording
+    from jaxdamper.calibration.report import report_figure
+
+    with open(fit_json) as fh:
+        fit = json.load(fh)
+    recs, forces = [], []
+    for e in load_test_log(LOG):
+        rec = read_recording(e.file, dict(recording_config_for(FitConfig(), e.file, False),
+                                          set={"p_gas": e.p_gas}))
+        _, f = predict(fit, rec, dict(p_gas=e.p_gas, **e.positions))
+        recs.append(rec)
+        forces.append(f)
+
+    class _Res:  # what report_figure reads of a FitResult
+        per_recording = [dict(name=r["file"], baseline_rms=r["baseline_rms"])
+                         for r in fit["recordings"]]
+        rms, n_samples, r2 = fit["rms"], fit["n_samples"], fit["r2"]
+
+    report_figure(recs, forces, os.path.join(ROOT, "docs", "figures", "fit_log_report.png"),
+                  _Res())
+    return fit
+
+
+def log_report(variants, results, default_cfg: str, fit_json=None):
+    """The command as a user runs it (wall, CPU; --plot for the report page) — or, with
+    `fit_json`, the report page of that earlier fit (its command's time as measured then) —,
+    the 100-cycle prediction's time, and fit.md's section from `log_variant`'s JSON files."""
     tmp = tempfile.mkdtemp()
     load0 = os.getloadavg()[0]
     out = os.path.join(tmp, "joint")
-    cfg = out + ".toml"
-    with open(cfg, "w") as fh:
-        fh.write(default_cfg)
-    wall, cpu, cp = _timed([sys.executable, "-m", "jaxdamper", "fit", "--recordings", LOG,
-                            "--config", cfg, "--out", out, "--plot"])
-    with open(os.path.join(out, "fit.json")) as fh:
-        cli_fit = json.load(fh)
-    import shutil
+    if fit_json is None:
+        cfg = out + ".toml"
+        with open(cfg, "w") as fh:
+            fh.write(default_cfg)
+        wall, cpu, cp = _timed([sys.executable, "-m", "jaxdamper", "fit", "--recordings", LOG,
+                                "--config", cfg, "--out", out, "--plot"])
+        fit_json = os.path.join(out, "fit.json")
+        with open(fit_json) as fh:
+            cli_fit = json.load(fh)
+        import shutil
 
-    shutil.copy(os.path.join(out, "fit_report.png"),
-                os.path.join(ROOT, "docs", "figures", "fit_log_report.png"))
+        shutil.copy(os.path.join(out, "fit_report.png"),
+                    os.path.join(ROOT, "docs", "figures", "fit_log_report.png"))
+    else:
+        cli_fit = _report_from_fit(fit_json)
+        wall, cpu = cli_fit["seconds"], float("nan")
     f100 = os.path.join(DYNO, "t1_3_3_18_18_s5_n100_50psi.csv")
     pw, pc, pcp = _timed([sys.executable, "-m", "jaxdamper", "predict", f100, "--fit",
-                          os.path.join(out, "fit.json"), "--json"])
+                          fit_json, "--json"])
     pred100 = json.loads(pcp.stdout)
     load1 = os.getloadavg()[0]
     res = {}
@@ -330,6 +364,11 @@ def log_report(variants, results, default_cfg: str):
          f"{pred100['rms']:.2f} N ({100 * pred100['rms_relative']:.2f} % of p-p). Target "
          "<= 30 s.", "",
          "![report](../../docs/figures/fit_log_report.png)", ""]
+    if fit_json is not None and math.isnan(cpu):
+        L[L.index("## The command") + 2] = (
+            f"The report page below is of the full-data joint fit with Dahl friction (every "
+            f"sample fitted; fit's own `seconds` {wall:.0f} s); that command's wall and CPU "
+            "times were measured with `/usr/bin/time -v` and are in docs/calibration.md §12.")
     L += ["## Joint fit per physics variant (targets: each recording <= its own baseline or "
           "< 2 % of its p-p)", "",
           row("recording", "hsc/hsr/lsc/lsr, psi", "baseline (own fit)",
@@ -387,8 +426,9 @@ if __name__ == "__main__":
     elif "--log" in sys.argv:  # python bench_fit.py --log tanh=A.json,dahl=B.json
         i = sys.argv.index("--log")
         pairs = [p.split("=", 1) for p in sys.argv[i + 1].split(",")]
+        fj = [a.split("=", 1)[1] for a in sys.argv if a.startswith("--fit=")]
         log_report([p[0] for p in pairs], [p[1] for p in pairs],
                    BASE_CFG if "--full" not in sys.argv else BASE_CFG.replace(
-                       "max_cycles = 3\n", ""))
+                       "max_cycles = 3\n", ""), fj[0] if fj else None)
     else:
         main("--figures" in sys.argv)

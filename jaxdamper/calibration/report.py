@@ -46,7 +46,7 @@ def cycle_peaks(rec, force) -> dict:
 
 
 def report_figure(recs, model_forces, path: str, res=None, title: str = "",
-                  max_points: int = 6000) -> None:
+                  max_points: int = 3000) -> None:
     """One page for the whole log: the damper curves (peak force vs peak velocity, per
     cycle) of all recordings, RMS against baseline per recording, and the F–v / F–x loops of
     each recording (measured grey, model coloured; long recordings thinned to `max_points`)."""
