@@ -220,3 +220,38 @@ def test_a_parameter_at_its_bound_and_a_negative_r2_are_said(log, tmp_path, caps
     assert rc == 0 and pred["r2"] <= 0
     assert any("R²" in w for w in pred["warnings"]) and "R²" in cap.err
     assert np.isfinite(pred["rms"])
+
+
+def test_report_page_and_per_run_figures_of_a_log_fit(log, tmp_path):
+    """`fit --recordings --plot`'s pictures from a FitResult with an adjuster model (no fit:
+    the truth's parameters), and the per-cycle peaks against their closed form."""
+    from jaxdamper.calibration.fit import FitResult
+    from jaxdamper.calibration.recording import read_recording, recording_from_arrays
+    from jaxdamper.calibration.report import cycle_peaks
+    from jaxdamper.cli._fit import _plots
+
+    names = ["t1_1_1_18_18_s5_n2_100psi.csv", "t1_1_1_24_24_s5_n2_150psi.csv"]
+    recs = [read_recording(str(log / n), {"smoothing": "none", "set": {"p_gas": 689e3}})
+            for n in names]
+    per = [dict(name=r.name, baseline_rms=1.0) for r in recs]
+    res = FitResult(model="quasi-static-valve", params=TRUTH, free=("d",), values=np.ones(1),
+                    stats={}, rms=1.0, rms_relative=0.01, r2=0.99, baseline_rms=1.0,
+                    n_samples=sum(r.n_samples for r in recs), converged=True, recordings=names,
+                    starts=[], per_recording=per, seconds=0.0, warnings=[],
+                    separate_valves=False, rtol=1e-6, atol=1e-8, adjusters=AM.as_json([C_LSC]))
+    p24 = res.params_for_recording(1, recs[1], {"lsc": 24.0})
+    assert float(p24.d) == pytest.approx(TRUTH.d * math.exp(C_LSC * 3), rel=1e-12)
+    _plots(res, recs, [{"lsc": 18.0}, {"lsc": 24.0}], "quasi-static-valve", str(tmp_path),
+           log=True, quiet=True)
+    for f in ("fit_report.png", "fit_t1_1_1_18_18_s5_n2_100psi.png"):
+        assert (tmp_path / f).stat().st_size > 10_000
+    # peaks per complete cycle: F = c·v on y = a·sin(ωt) gives c·aω and −c·aω each cycle
+    t = np.arange(1500) / 300.0
+    y = 0.015 * np.sin(2 * np.pi * t)
+    rec = recording_from_arrays(t, -y, np.zeros_like(t), config={"force_sign": 1,
+                                                                 "smoothing": "none"})
+    pk = cycle_peaks(rec, 1000.0 * rec.velocity())
+    vmax = 0.015 * 2 * np.pi
+    assert len(pk["v_comp"]) == 3  # upward crossings at t = 1, 2, 3, 4 s: three complete cycles
+    np.testing.assert_allclose(pk["v_comp"], vmax, rtol=2e-4)
+    np.testing.assert_allclose(pk["f_reb"], -1000.0 * vmax, rtol=2e-4)
