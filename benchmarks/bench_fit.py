@@ -245,17 +245,25 @@ def log_variant(name, out_json):
 
     entries = load_test_log(LOG)
     cfg_path = os.path.join(tempfile.mkdtemp(), f"{name}.toml")
+    # BENCH_MAX_CYCLES=N fits N cycles of each run instead of 3; BENCH_SETTINGS=0,2 leaves out
+    # only those settings (indices in log order) and skips the joint fit: split runs
+    base = BASE_CFG.replace("max_cycles = 3",
+                            f"max_cycles = {os.environ.get('BENCH_MAX_CYCLES', 3)}")
+    only = os.environ.get("BENCH_SETTINGS")
     with open(cfg_path, "w") as fh:
-        fh.write(BASE_CFG + VARIANTS[name][1])
+        fh.write(base + VARIANTS[name][1])
     cfg = load_fit_config(cfg_path)
     recs = [read_recording(e.file, dict(recording_config_for(cfg, e.file, False),
                                         set={"p_gas": e.p_gas})) for e in entries]
     c0 = _cpu()
     t0 = time.time()
-    joint = _log_fit(recs, entries, cfg, range(len(entries)))
-    out = dict(name=name, joint=joint.as_json(), joint_wall=time.time() - t0,
-               joint_cpu=_cpu() - c0, loso=[])
+    out = dict(name=name, loso=[], max_cycles=cfg.max_cycles)
+    if not only:
+        joint = _log_fit(recs, entries, cfg, range(len(entries)))
+        out.update(joint=joint.as_json(), joint_wall=time.time() - t0, joint_cpu=_cpu() - c0)
     settings = list(dict.fromkeys(tuple(e.positions[n] for n in SETTING) for e in entries))
+    if only:
+        settings = [settings[int(i)] for i in only.split(",")]
     for key in settings:
         keep = [i for i, e in enumerate(entries) if tuple(e.positions[n] for n in SETTING) != key]
         c0 = _cpu()
