@@ -184,15 +184,18 @@ def _threads(pid: int) -> int:
 
 
 @pytest.mark.parametrize("command,sig", [
-    ("simulate", signal.SIGTERM),
+    ("vehicle", signal.SIGTERM),   # before issue 23: swallowed in a gc callback, ran on
+    pytest.param("simulate", signal.SIGTERM, marks=pytest.mark.slow),
     pytest.param("vehicle", signal.SIGINT, marks=pytest.mark.slow),
     pytest.param("sensitivity", signal.SIGTERM, marks=pytest.mark.slow),
     pytest.param("simulate", signal.SIGINT, marks=pytest.mark.slow),
 ])
 def test_signal_during_a_solve_ends_with_its_code_and_no_output(command, sig, tmp_path):
-    """SIGTERM/SIGINT while XLA computes: exit 143/130 with one line, never 139 (a segfault of
-    JAX's threads at interpreter shutdown, 6 of 11 runs in the issue's probe), and no output
-    file, neither the CSV nor its sidecar (outputs are complete or absent)."""
+    """SIGTERM/SIGINT while XLA computes: exit 143/130 within seconds with one line, never 139
+    (a segfault of JAX's threads at interpreter shutdown, 6 of 11 runs in the issue's probe),
+    never a signal swallowed by a gc callback (the run went on: measured with the code before
+    issue 23, `vehicle` SIGTERM after 8 s still running 60 s later), and no output file,
+    neither the CSV nor its sidecar (outputs are complete or absent)."""
     argv = [a.format(tmp=tmp_path) for a in LONG[command]]
     proc = subprocess.Popen([sys.executable, "-m", "jaxdamper", *argv], stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True, start_new_session=True)
@@ -200,9 +203,9 @@ def test_signal_during_a_solve_ends_with_its_code_and_no_output(command, sig, tm
     while _threads(proc.pid) < 8 and time.monotonic() - t0 < 90:  # XLA's pools are up
         assert proc.poll() is None, proc.communicate()
         time.sleep(0.05)
-    time.sleep(2.0)  # compiling or solving
+    time.sleep(8.0)  # compiling or solving
     proc.send_signal(sig)
-    _, err = _finish(proc)
+    _, err = _finish(proc, timeout=30)  # killed (-9, the test fails) if it runs on
     want = 143 if sig == signal.SIGTERM else 130
     assert proc.returncode == want, (proc.returncode, err)
     lines = err.strip().splitlines()

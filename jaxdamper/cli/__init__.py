@@ -55,8 +55,74 @@ class Terminated(KeyboardInterrupt):
     """SIGTERM (sent by `timeout`, SLURM, PBS, `kill`): handled like Ctrl-C, exit 143."""
 
 
+_SIGNAL_SEEN = []   # set by the Python-level handlers when they run in the main thread
+
+
 def _on_sigterm(signum, frame):
+    _SIGNAL_SEEN.append(signum)
     raise Terminated()
+
+
+def _on_sigint(signum, frame):
+    _SIGNAL_SEEN.append(signum)
+    raise KeyboardInterrupt
+
+
+# How long the main thread may hold a signal before the watchdog acts: Python runs a signal's
+# handler only between two bytecodes, and a solve is one XLA call that can last minutes.
+SIGNAL_GRACE_S = 2.0
+
+
+def _start_signal_watchdog() -> None:
+    """SIGTERM/Ctrl-C while the main thread is inside one long XLA call (a `simulate` of many
+    periods, a `vehicle` run, a `--jobs 1` sweep chunk): Python would run the handler only when
+    the call returns, minutes later. The C-level handler also writes the signal's number to a
+    wakeup pipe (`signal.set_wakeup_fd`); this thread reads it, and if the handler has not run
+    within SIGNAL_GRACE_S while it is still ours, the main thread is in C code that writes
+    nothing under an output's name (outputs are renamed into place from Python): it says so in
+    one line and ends the process with 143/130. A handler that runs in time (the main thread in
+    Python) unwinds as usual, and a handler replaced for a while (a Dask cluster starting,
+    which defers signals) is left alone."""
+    import os
+    import signal
+    import threading
+    import time
+
+    r, w = os.pipe()
+    os.set_blocking(w, False)
+    try:
+        signal.set_wakeup_fd(w, warn_on_full_buffer=False)
+    except ValueError:  # not the main thread
+        os.close(r)
+        os.close(w)
+        return
+    ours = {signal.SIGTERM: _on_sigterm, signal.SIGINT: _on_sigint}
+
+    def watch():
+        while True:
+            try:
+                data = os.read(r, 64)
+            except OSError:
+                return
+            if not data:
+                return
+            for sig in data:
+                if sig not in ours or signal.getsignal(sig) is not ours[sig]:
+                    continue
+                deadline = time.monotonic() + SIGNAL_GRACE_S
+                while time.monotonic() < deadline:
+                    if _SIGNAL_SEEN or signal.getsignal(sig) is not ours[sig]:
+                        return  # the main thread handles it (or defers it on purpose)
+                    time.sleep(0.02)
+                what = "terminated (SIGTERM)" if sig == signal.SIGTERM else "interrupted"
+                line = (f"jaxdamper: {what} during a solve: what it was computing is not "
+                        f"written; a sweep store keeps its finished chunks (--resume)\n")
+                try:
+                    os.write(2, line.encode())
+                finally:
+                    os._exit(143 if sig == signal.SIGTERM else 130)
+
+    threading.Thread(target=watch, name="jaxdamper-signal-watchdog", daemon=True).start()
 
 
 # numpy scalar reprs (NumPy 2: `np.float64(0.666667)`) never reach a message (issue 23)
@@ -177,7 +243,10 @@ def _main(argv, as_program: bool) -> int:
     if threading.current_thread() is threading.main_thread():
         old_term = signal.signal(signal.SIGTERM, _on_sigterm)
         if as_program:
+            if signal.getsignal(signal.SIGINT) is signal.default_int_handler:
+                signal.signal(signal.SIGINT, _on_sigint)  # (an ignored SIGINT stays ignored)
             _redeliver_swallowed_signals()
+            _start_signal_watchdog()
     args = None
     try:
         parser = build_parser()
