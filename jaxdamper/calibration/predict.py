@@ -3,6 +3,7 @@ at the fitted adjuster positions or any other (docs/calibration.md §9)."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 from typing import Optional
@@ -20,12 +21,16 @@ from jaxdamper.params import PARAM_FIELDS, VALVE_FIELDS, Params, params_from_map
 __all__ = ["load_fit", "predict", "force_metrics", "fitted_params", "required_params"]
 
 _OPTIONAL = ("d_reb", "l_reb", "f_crit", "k_f")  # k_f: read only with friction = "dahl"
+# Terms that are off unless given (docs/models.md §10: default None): a fit.json from before
+# they existed, or from a fit that left them off, need not name them.
+_OFF_BY_DEFAULT = tuple(f.name for f in dataclasses.fields(Params)
+                        if f.name in PARAM_FIELDS and f.default is None)
 
 
 def required_params(fit: dict) -> list:
     """Names a fit.json's `"params"` must hold (all, SI: fit writes every one) for `predict`
     to run the damper that was fitted rather than fall back to the paper's reference set."""
-    names = [n for n in PARAM_FIELDS if n not in _OPTIONAL]
+    names = [n for n in PARAM_FIELDS if n not in _OPTIONAL + _OFF_BY_DEFAULT]
     if fit.get("friction") == "dahl":
         names.append("k_f")
     if fit.get("separate_valves"):
