@@ -10,27 +10,12 @@ A chunk is an independent unit of work: a pure function of (config, chunk index)
 values go to one region of the store (`jaxdamper.sweep.storage`).
 `jaxdamper.sweep.pool` runs the chunks in local worker processes, `jaxdamper.sweep.distributed`
 on a Dask cluster; both point JAX's persistent compilation cache at `default_cache_dir()`.
-
-**One compile for all workers** (issue 21). JAX's persistent cache skips XLA's compile but not
-the tracing and lowering before it (its key is the lowered HLO), which took as long
-(benchmarks/results/compile.md). Where that cache is on and the kernel has no host callbacks
-(`EQX_ON_ERROR=nan`, as the pool's and Dask's workers run), the compiled kernel is also kept
-as a serialised executable in the same directory (`_executable`), keyed by what determines it
-without tracing: the kernel's static settings and fixed parameters, the argument shapes, the
-source of this package, the versions of jax, jaxlib, diffrax and equinox, the XLA flags and
-the host. The first worker to need a kernel holds a file lock while it traces and compiles;
-the others wait on that lock and load the executable (no tracing, no compile); a later sweep
-with the same settings loads it too. The executable is the one `jit` would compile (the same
-lowering and compile options), so the values are unchanged bit for bit; anything that fails
-in loading or storing falls back to the plain `jit` call.
 """
 
 from __future__ import annotations
 
 import functools
-import hashlib
 import os
-import platform
 from typing import Optional
 
 import numpy as np
@@ -170,104 +155,6 @@ def _jac_with_value(f, theta0):
     return tangents, (primal, aux)
 
 
-_EXECUTABLES: dict = {}
-
-
-@functools.lru_cache(maxsize=None)
-def _fingerprint() -> str:
-    """What an executable depends on besides its kernel settings: this package's source, the
-    libraries that trace and compile it, the XLA flags, the float64 flag and the host CPU."""
-    import diffrax
-    import equinox
-    import jax
-    import jaxlib
-
-    h = hashlib.sha256()
-    pkg = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-    for root, dirs, files in os.walk(pkg):
-        dirs.sort()
-        for f in sorted(files):
-            if f.endswith(".py"):
-                h.update(os.path.relpath(os.path.join(root, f), pkg).encode())
-                with open(os.path.join(root, f), "rb") as fh:
-                    h.update(fh.read())
-    flags = ""
-    try:
-        with open("/proc/cpuinfo") as fh:
-            flags = next((ln for ln in fh if ln.startswith(("flags", "Features"))), "")
-    except OSError:
-        pass
-    dev = jax.devices()[0]
-    h.update(repr((jax.__version__, jaxlib.__version__, diffrax.__version__,
-                   equinox.__version__, os.environ.get("XLA_FLAGS", ""),
-                   bool(jax.config.jax_enable_x64), dev.platform,
-                   getattr(dev.client, "platform_version", ""), platform.machine(),
-                   flags)).encode())
-    return h.hexdigest()
-
-
-class _FileLock:
-    """An exclusive lock on a file (fcntl.flock; none where fcntl is missing): released when
-    the holder closes it or dies."""
-
-    def __init__(self, path: str):
-        self.path = path
-
-    def __enter__(self):
-        self.fh = open(self.path, "a")
-        try:
-            import fcntl
-
-            fcntl.flock(self.fh, fcntl.LOCK_EX)
-        except ImportError:  # pragma: no cover - not POSIX
-            pass
-        return self
-
-    def __exit__(self, *exc):
-        self.fh.close()
-        return False
-
-
-def _executable(fn, key: tuple, args: tuple):
-    """The compiled kernel `fn` for `args`: from this process's table, from a serialised
-    executable in the persistent cache directory, or traced and compiled (and stored) under a
-    file lock (module docstring). Falls back to `fn` itself where that cannot apply."""
-    import jax
-
-    cache_dir = jax.config.jax_compilation_cache_dir
-    if not cache_dir or os.environ.get("EQX_ON_ERROR") != "nan":
-        return fn  # JAX's own path (host callbacks: not serialisable, not cacheable)
-    shapes = tuple((k, tuple(v.shape), str(v.dtype)) for k, v in sorted(args[1].items()))
-    digest = hashlib.sha256(repr((key, shapes, _fingerprint())).encode()).hexdigest()[:40]
-    path = os.path.join(cache_dir, f"jaxdamper-kernel-{digest}.pkl")
-    try:
-        from jax.experimental import serialize_executable as _ser
-
-        with _FileLock(path + ".lock"):
-            if os.path.exists(path):
-                try:
-                    import pickle
-
-                    with open(path, "rb") as fh:
-                        payload, in_tree, out_tree = pickle.load(fh)
-                    return _ser.deserialize_and_load(payload, in_tree, out_tree)
-                except Exception:  # a damaged or foreign file: compile again below
-                    pass
-            compiled = fn.lower(*args).compile()
-            try:
-                import pickle
-
-                tmp = f"{path}.{os.getpid()}.tmp"
-                with open(tmp, "wb") as fh:
-                    pickle.dump(_ser.serialize(compiled), fh)
-                os.replace(tmp, path)
-            except Exception:  # not serialisable here: this process still has it
-                pass
-            return compiled
-    except Exception:
-        return fn
-
-
 def run_chunk(config: SweepConfig, chunk_index: int) -> dict:
     """Compute the points of chunk `chunk_index` (order: `config.chunk_points(chunk_index)`).
 
@@ -290,14 +177,10 @@ def run_chunk(config: SweepConfig, chunk_index: int) -> dict:
     if separate:
         # a rebound valve swept from the grid starts from the compression valve's values
         base = base.with_rebound_valve()
-    key = (config.model, separate, config.input, config.metrics, config.sensitivities,
-           config.chunk_solver(chunk_index), config.periods, config.max_steps, _frozen(base))
-    args = (None, cols, jnp.asarray(config.rtol), jnp.asarray(config.atol))
-    shapes = tuple((k, v.shape) for k, v in sorted(cols.items()))
-    exe = _EXECUTABLES.get((key, shapes))
-    if exe is None:
-        exe = _EXECUTABLES[(key, shapes)] = _executable(_kernel(*key), key, args)
-    out = exe(*args)
+    fn = _kernel(config.model, separate, config.input, config.metrics, config.sensitivities,
+                 config.chunk_solver(chunk_index), config.periods, config.max_steps,
+                 _frozen(base))
+    out = fn(None, cols, jnp.asarray(config.rtol), jnp.asarray(config.atol))
     res = {}
     for k in config.variables:
         v = np.asarray(out[k])[:n]
