@@ -27,6 +27,7 @@ import argparse
 import json
 import os
 import platform
+import re
 import subprocess
 import sys
 import tempfile
@@ -43,8 +44,9 @@ def _config_text(extra_base: str = "", n=(100, 100)) -> str:
     text = open(BETA_D).read()
     text = text.replace("logspace = [1e-10, 1e-8, 100]", f"logspace = [1e-10, 1e-8, {n[0]}]")
     text = text.replace("linspace = [1e-4, 2.5e-3, 100]", f"linspace = [1e-4, 2.5e-3, {n[1]}]")
-    if extra_base:
-        text = text.replace("[base]\n", "[base]\n" + extra_base + "\n")
+    if extra_base:  # the [base] line carries a comment in sweeps/beta_d.toml
+        text = re.sub(r"^\[base\].*$", lambda m: m.group(0) + "\n" + extra_base, text,
+                      count=1, flags=re.M)
     return text
 
 
@@ -91,11 +93,6 @@ def child(args) -> dict:
         return r
 
     rtol, atol = jnp.asarray(config.rtol), jnp.asarray(config.atol)
-    if args.executable:  # what a sweep worker does (sweep/chunk.py `_executable`)
-        exe = stage("executable", lambda: _chunk._executable(fn, key, (None, cols, rtol, atol)))
-        res = stage("first_chunk", lambda: jax.block_until_ready(exe(None, cols, rtol, atol)))
-        out["loaded"] = exe is not fn
-        return out
     traced = stage("trace", lambda: fn.trace(None, cols, rtol, atol))
     lowered = stage("lower", lambda: traced.lower())
     out["hlo_in"] = _hlo_stats(lowered.as_text())
@@ -113,9 +110,9 @@ def child(args) -> dict:
     return out
 
 
-def run_child(cache: str, extra_base: str = "", executable: bool = False) -> dict:
+def run_child(cache: str, extra_base: str = "") -> dict:
     cmd = [sys.executable, os.path.abspath(__file__), "--child", "--cache", cache,
-           "--extra-base", extra_base] + (["--executable"] if executable else [])
+           "--extra-base", extra_base]
     env = dict(os.environ, PYTHONPATH=ROOT + os.pathsep + os.environ.get("PYTHONPATH", ""))
     p = subprocess.run(cmd, capture_output=True, text=True, env=env, check=False)
     if p.returncode != 0:
@@ -131,13 +128,7 @@ def part_stages(res, args):
         rows["warm (second process, same cache)"] = run_child(cache)
         rows["[base] delta = 61 (new constants)"] = run_child(cache, "delta = 61.0")
         rows["no persistent cache"] = run_child("")
-        ex = {}
-        ex["serialised executable, empty directory (trace + compile + store)"] = run_child(
-            os.path.join(tmp, "exe"), executable=True)
-        ex["serialised executable, second process (load)"] = run_child(
-            os.path.join(tmp, "exe"), executable=True)
     res["stages"] = rows
-    res["executable"] = ex
 
 
 def part_pool(res, args):
@@ -196,22 +187,12 @@ def write_md(res):
         r = st["cold"]
         hi, ho = r["hlo_in"], r["hlo_opt"]
         L += ["", "HLO of the kernel: "
-              f"{hi['instructions']:,} instructions ({hi['while_loops']} while loops, "
-              f"{hi['chars']:,} characters) as lowered; "
+              f"{hi['instructions']:,} operations ({hi['chars']:,} characters of StableHLO) as "
+              "lowered; "
               + (f"{ho['instructions']:,} instructions ({ho['while_loops']} while loops) after "
                  "XLA's optimisation." if "instructions" in ho else "")
               + f" Chunk 0: {r['points']} points, {r['point_steps']:,} point-steps, "
               f"{r['steps_max']:,} steps for the slowest point.", ""]
-    ex = res.get("executable")
-    if ex:
-        L += ["## The sweep worker's path (`sweep/chunk.py` `_executable`, EQX_ON_ERROR=nan)", "",
-              "| case | import [s] | get the executable wall / CPU [s] | "
-              "first chunk wall / CPU [s] |", "|---|---:|---:|---:|"]
-        for k, r in ex.items():
-            L.append(f"| {k} | {r['import_s']:.1f} | {r['executable_wall_s']:.2f} / "
-                     f"{r['executable_cpu_s']:.2f} | {r['first_chunk_wall_s']:.2f} / "
-                     f"{r['first_chunk_cpu_s']:.2f} |")
-        L.append("")
     pl = res.get("pool")
     if pl:
         L += ["## Two local workers (`jaxdamper sweep --jobs 2`, 256 points of BD-10k, 2 chunks)",
@@ -231,7 +212,6 @@ def main():
     ap.add_argument("--child", action="store_true")
     ap.add_argument("--cache", default="")
     ap.add_argument("--extra-base", default="")
-    ap.add_argument("--executable", action="store_true")
     ap.add_argument("--report-only", action="store_true")
     args = ap.parse_args()
     if args.child:
