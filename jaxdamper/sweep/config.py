@@ -49,7 +49,10 @@ _VALVE_UNITS = dict(m_v="kg", delta="N s/m", k="N/m", x_pre="m", A_v="m^2", d_v=
 PARAM_UNITS = dict(eta="Pa s", rho="kg/m^3", beta="1/Pa", zeta="1", V="m^3", A="m^2", m="kg",
                    f_c="N", d="m", l="m", c_h="1", d_reb="m", l_reb="m", d_b="m", l_b="m",
                    f_crit="N", backlash="m", p_gas="Pa", A_rod="m^2", V_gas="m^3", n_gas="1",
-                   v_f="m/s", eta_T="1", T_ref="K", E_eta="K", **_VALVE_UNITS,
+                   v_f="m/s", eta_T="1", T_ref="K", E_eta="K", k_f="N/m",
+                   # docs/models.md §10 (off unless given)
+                   e_seat="1", D_c="m", t_c="m", E_c="Pa", p_vap="Pa", p_atm="Pa", C_th="J/K",
+                   hA_th="W/K", T_amb="K", T0="K", **_VALVE_UNITS,
                    **{"reb_" + k: v for k, v in _VALVE_UNITS.items()})
 LONG_NAMES = dict(energy="energy dissipated over the last input period",
                   force_max="largest force over the last period",
@@ -57,6 +60,9 @@ LONG_NAMES = dict(energy="energy dissipated over the last input period",
                   valve_open_fraction="share of the last period with the valve off its seat",
                   valve_openings="valve openings in the last period (chatter measure)",
                   valve_travel_max="largest valve lift in the last period",
+                  valve_impacts="landings of a valve on its seat in the last period, "
+                                "bounces included",
+                  valve_impact_velocity_max="largest closing speed of a valve at a landing",
                   n_steps="accepted solver steps",
                   status="0 = success, 1-13 diffrax result code, 100 = non-finite metric")
 
