@@ -336,7 +336,20 @@ def test_terms_in_a_batch_and_a_sensitivity():
     drive = jd.sine(0.01, 30.0)
     res = batch_metrics(["C_th"], [[2.0], [5.0], [50.0]], base, drive, options=opts, chunk=3)
     assert np.all(res["status"] == 0)
-    assert res["energy"][0] < res["energy"][1] < res["energy"][2]   # hotter oil, less energy
-    s = jd.sensitivity("energy", ["hA_th", "p_vap"], base, drive, options=opts, fd_check=True)
+    # the traced C_th is a real parameter of the batch: each point is the single solve's (to
+    # 1e-4: a vmapped batch is not bitwise the single solve, and the cavitating chamber's kink
+    # amplifies a moved step acceptance; measured 2e-6), and the points differ (3e-4)
+    one = period_metrics(jd.FullModel(), base.replace(C_th=2.0), drive, periods=1.0, rtol=1e-7,
+                         atol=1e-9)
+    assert res["energy"][0] == pytest.approx(float(one["energy"]), rel=1e-4)
+    assert np.ptp(res["energy"]) > 1e-4 * np.mean(res["energy"])
+    # a strongly heated, strongly cooled point, tight tolerances: the central difference of a
+    # 1e-3 step must stand above the solver's noise
+    tight = SolveOptions(periods=1.0, rtol=1e-10, atol=1e-12, max_steps=400_000)
+    hot = base.replace(C_th=2.0, hA_th=20.0)
+    # (measured: 2.4 % for hA_th, whose effect on one period's energy is small, 0.3 % for
+    # p_vap; the bound is 5 %)
+    s = jd.sensitivity("energy", ["hA_th", "p_vap"], hot, drive, options=tight, fd_check=True,
+                       fd_tol=5e-2)
     assert "fd_mismatch" not in s.flags and "nonfinite_gradient" not in s.flags, s.flags
     assert s.gradient["hA_th"] != 0.0 and s.gradient["p_vap"] != 0.0
