@@ -30,7 +30,8 @@ def add_parser(sub):
     p = sub.add_parser("sensitivity",
                        help="derivatives of a metric w.r.t. parameters, or Sobol indices")
     p.add_argument("--metric", default="energy",
-                   help=f"one of {', '.join(METRICS)} (the last two are counts: refused)")
+                   help=f"one of {', '.join(METRICS)} (the counts valve_open_fraction, "
+                        "valve_openings, valve_impacts are refused: piecewise constant)")
     p.add_argument("--wrt", default="beta,d,delta,k", metavar="NAME,NAME,…",
                    help="comma-separated parameter names (docs/models.md §1)")
     p.add_argument("--model", default="full", choices=ODE_MODELS)

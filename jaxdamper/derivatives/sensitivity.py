@@ -62,7 +62,7 @@ from jaxdamper.metrics import METRICS, UNITS
 from jaxdamper.params import PARAM_FIELDS, REBOUND_FIELDS, Params
 
 SMOOTH_METRICS = ("energy", "force_max", "force_min", "valve_travel_max")
-PIECEWISE_CONSTANT_METRICS = ("valve_open_fraction", "valve_openings")
+PIECEWISE_CONSTANT_METRICS = ("valve_open_fraction", "valve_openings", "valve_impacts")
 MODES = ("forward", "reverse")
 # Models that later layers provide, registered on import (imports point backwards):
 # name -> function with `sensitivity`'s signature. jaxdamper.vehicle registers "quarter-car".
