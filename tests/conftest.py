@@ -58,7 +58,15 @@ PROCESS_TESTS = (("test_sweep.py", "test_worker_processes_give_identical_values"
 # go to the workers costliest first (CPU seconds of the default selection measured in
 # benchmarks/results/tests.md), so the last group to start is a short one; a module not
 # listed goes after these.
-COST_ORDER = ()
+COST_ORDER = (  # the before run's --durations=80, summed per module (benchmarks/results/tests.md)
+    "test_gradients.py", "test_sweep.py", "procs", "test_vehicle_metrics.py",
+    "test_hardening.py", "test_metrics_exact.py", "test_models.py", "test_vehicle.py",
+    "test_vehicle_backlash.py", "test_tsit5_unrolled.py", "test_references.py",
+    "test_vehicle_sweep.py", "test_figures.py", "test_vehicle_cli.py", "test_sobol.py",
+    "test_calibration.py", "test_vehicle_sobol.py", "test_vehicle_roads.py",
+    "test_hardening_property.py", "test_design.py", "test_optimum_linear.py",
+    "test_seat_landing.py",
+)
 
 
 def _group(item) -> str:
