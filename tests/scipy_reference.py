@@ -11,6 +11,8 @@ bracketing root-finding (brentq) on the equal-pressure condition instead of eq 1
 
 from __future__ import annotations
 
+from types import SimpleNamespace
+
 import numpy as np
 from scipy.integrate import solve_ivp
 from scipy.optimize import brentq
@@ -80,14 +82,11 @@ def sample_segments(segs, ts, n_state):
     return out
 
 
-def m7_reference(p, drive, t_end, ts, rtol=1e-10, method="DOP853", stats=None):
-    """Event-located hybrid solution of eq 36/37; returns ([n, 4] = z, X, Ẋ, W), openings.
-
-    `stats` (a dict, optional) receives the accepted steps and RHS evaluations summed over
-    the segments, the instants the valve lifts off (`open_times`), whether each lift-off
-    followed a rest on the seat (`after_rest`: a closed-mode segment, the pressure force at or
-    below the preload; False for a bounce, a landing under a pressure above the preload that
-    reopens at once) and the dense segments (`segments`, for `sample_segments`)."""
+def m7_modes(p, drive):
+    """The two modes of eq 36/37 for an event-located SciPy solution: `f_closed` (state z, W),
+    `f_open` (z, X, Ẋ, W), the terminal events `ev_open` (A_v|z| = k·X_c, rising) and
+    `ev_close` (X = 0, falling), the lift-off pressure `z_open` and the scales `x_sc`, `w_sc`,
+    `v_sc` of travel, work and valve speed. Shared by every M7 reference (seat variants too)."""
     D1, D2, Qo = orifice(p)
     K = (1.0 + p["zeta"]) / (p["beta"] * p["V"])
     A, Av, k, Xc, mv, dl = p["A"], p["A_v"], p["k"], p["x_pre"], p["m_v"], p["delta"]
@@ -114,6 +113,21 @@ def m7_reference(p, drive, t_end, ts, rtol=1e-10, method="DOP853", stats=None):
 
     ev_open.terminal, ev_open.direction = True, 1
     ev_close.terminal, ev_close.direction = True, -1
+    return SimpleNamespace(f_closed=f_closed, f_open=f_open, ev_open=ev_open,
+                           ev_close=ev_close, z_open=z_open, x_sc=x_sc, w_sc=w_sc, v_sc=v_sc)
+
+
+def m7_reference(p, drive, t_end, ts, rtol=1e-10, method="DOP853", stats=None):
+    """Event-located hybrid solution of eq 36/37; returns ([n, 4] = z, X, Ẋ, W), openings.
+
+    `stats` (a dict, optional) receives the accepted steps and RHS evaluations summed over
+    the segments, the instants the valve lifts off (`open_times`), whether each lift-off
+    followed a rest on the seat (`after_rest`: a closed-mode segment, the pressure force at or
+    below the preload; False for a bounce, a landing under a pressure above the preload that
+    reopens at once) and the dense segments (`segments`, for `sample_segments`)."""
+    m = m7_modes(p, drive)
+    f_closed, f_open, ev_open, ev_close = m.f_closed, m.f_open, m.ev_open, m.ev_close
+    z_open, x_sc, w_sc, v_sc = m.z_open, m.x_sc, m.w_sc, m.v_sc
 
     t, z, W = 0.0, 0.0, 0.0
     segs, openings = [], 0

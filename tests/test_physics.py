@@ -13,7 +13,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
-from scipy_reference import REF, eq41_np, hayashi_R, orifice, sample_segments
+from scipy_reference import REF, eq41_np, m7_modes, orifice, sample_segments
 
 import jaxdamper as jd
 from jaxdamper.inputs import Harmonic
@@ -164,31 +164,9 @@ def m7_bounce_reference(p, drive, t_end, ts, e, v_min, rtol=1e-10, window=None):
     A_v|z| = k·X_c; open mode until X = 0, where the valve leaves again at e·|Ẋ⁻| if that is at
     least v_min, else (inelastic) it rests or, under a pressure above the preload, opens again
     at once. Returns ([n, 4] on ts, impacts in `window`, largest impact speed in `window`)."""
-    D1, D2, Qo = orifice(p)
-    K = (1.0 + p["zeta"]) / (p["beta"] * p["V"])
-    A, Av, k, Xc, mv, dl = p["A"], p["A_v"], p["k"], p["x_pre"], p["m_v"], p["delta"]
-    z_open = k * Xc / Av
-    x_sc, w_sc = Av * z_open / k, A * z_open * 1e-3
-    v_sc = x_sc * np.sqrt(k / mv)
-
-    def f_closed(t, s):
-        return [K * (A * drive(t)[1] - Qo(s[0])), A * s[0] * drive(t)[1]]
-
-    def f_open(t, s):
-        yd = drive(t)[1]
-        z, X, V, _ = s
-        qv = np.sign(z) * hayashi_R(p, X) * np.sqrt(abs(z))
-        return [K * (A * yd - Qo(z) - qv), V, (Av * abs(z) - dl * V - k * (X + Xc)) / mv,
-                A * z * yd]
-
-    def ev_open(t, s):
-        return abs(s[0]) - z_open
-
-    def ev_close(t, s):
-        return s[1]
-
-    ev_open.terminal, ev_open.direction = True, 1
-    ev_close.terminal, ev_close.direction = True, -1
+    m = m7_modes(p, drive)  # the same modes as the inelastic reference, scipy_reference
+    f_closed, f_open, ev_open, ev_close = m.f_closed, m.f_open, m.ev_open, m.ev_close
+    z_open, x_sc, w_sc, v_sc = m.z_open, m.x_sc, m.w_sc, m.v_sc
     t, z, W, v_up = 0.0, 0.0, 0.0, 0.0
     segs, impacts = [], []
     while t < t_end:
