@@ -3,7 +3,11 @@
 The physics runs in float64: importing jaxdamper enables `jax_enable_x64`.
 """
 
-import jax
+from jaxdamper import _startup_signals
+
+_startup_signals.install()  # before JAX's seconds of import: the program's Ctrl-C is one line
+
+import jax  # noqa: E402
 
 jax.config.update("jax_enable_x64", True)
 

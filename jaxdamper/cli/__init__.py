@@ -12,6 +12,8 @@ import importlib
 import re
 import sys
 
+from jaxdamper._startup_signals import is_startup_handler
+
 from ._common import UsageError
 
 # subcommand name -> module (imported lazily so `jaxdamper groups` does not pay for dask).
@@ -243,9 +245,12 @@ def _main(argv, as_program: bool) -> int:
     old_term = None
     if threading.current_thread() is threading.main_thread():
         old_term = signal.signal(signal.SIGTERM, _on_sigterm)
+        if is_startup_handler(old_term):  # start-up is over: restored to the default at the end
+            old_term = signal.SIG_DFL
         if as_program:
-            if signal.getsignal(signal.SIGINT) is signal.default_int_handler:
-                signal.signal(signal.SIGINT, _on_sigint)  # (an ignored SIGINT stays ignored)
+            current = signal.getsignal(signal.SIGINT)  # (an ignored SIGINT stays ignored)
+            if current is signal.default_int_handler or is_startup_handler(current):
+                signal.signal(signal.SIGINT, _on_sigint)
             _redeliver_swallowed_signals()
             _start_signal_watchdog()
     args = None

@@ -22,6 +22,7 @@ from jaxdamper.vehicle.metrics import DEFAULT_T_END, DEFAULT_T_START, metrics_fr
 from jaxdamper.vehicle.quarter_car import VehicleParams, quarter_car
 from jaxdamper.vehicle.roads import parse_road
 from jaxdamper.vehicle.solve import solve_vehicle
+from jaxdamper.vehicle.step_budget import check_step_budget
 
 __all__ = ["VehicleRun", "simulate_vehicle"]
 
@@ -92,11 +93,12 @@ def simulate_vehicle(vehicle: Optional[VehicleParams] = None, params: Optional[P
     if int(n_save) != n_save or n_save < 2:
         raise ValueError(f"n_save={n_save!r} is invalid: must be an integer >= 2")
     _check_tolerances(rtol, atol)
+    solver = solver if solver is not None else default_solver()
+    check_step_budget(vehicle, t_end, int(max_steps), solver)   # before any work (issue 23)
     sep = (params.rebound is not None) if separate_valves is None else bool(separate_valves)
     model = quarter_car(damper_model, separate_valves=sep)
     args = model.make_args(vehicle, params, road_mod, t_meas=t_start)
     ts = jnp.linspace(t_start, t_end, int(n_save))
-    solver = solver if solver is not None else default_solver()
     states, out, stats = solve_vehicle(model, args, ts, solver, jnp.asarray(rtol),
                                    jnp.asarray(atol), int(max_steps), None, t0=jnp.zeros(()))
     metrics = {k: float(v) for k, v in metrics_from_run(model, states, out).items()}
