@@ -193,6 +193,8 @@ VARIANTS = {  # name -> (what it adds, extra fit-config lines)
              '"reb_d_v", "A_rod", "f_c"]\n'),
     "dahl": ("+ Dahl presliding seal friction (state F_f, k_f free)",
              'friction = "dahl"\n' + DAHL_FREE),
+    "air": ("+ Dahl, and the oil column's compressibility of entrained air, beta ~ 1/p_abs^2",
+            'friction = "dahl"\ncompliance = "air"\n' + DAHL_FREE),
     "dahl2": ("+ Dahl, and hsc/hsr also move the valve's flow gain d_v / reb_d_v (exp)",
               'friction = "dahl"\n' + DAHL_FREE + "[adjusters]\n"
               'hsc = [{parameter = "x_pre", law = "linear"}, {parameter = "d_v", law = "exp"}]\n'
@@ -233,7 +235,8 @@ def _log_fit(recs, entries, cfg, keep):
                      free=cfg.free, starts=cfg.starts, refine=cfg.refine, seed=cfg.seed,
                      max_iter=cfg.max_iter, separate_valves=True, adjusters=am, positions=pos,
                      max_cycles=cfg.max_cycles, friction=cfg.friction,
-                     weighting="recordings", ftol=1e-6, progress=False)
+                     weighting="recordings", ftol=1e-6, progress=False,
+                     compliance=cfg.compliance or "constant")
 
 
 def log_variant(name, out_json):
@@ -242,6 +245,7 @@ def log_variant(name, out_json):
     from jaxdamper.calibration.config import load_fit_config, load_test_log, recording_config_for
     from jaxdamper.calibration.predict import predict
     from jaxdamper.calibration.recording import read_recording
+    from jaxdamper.calibration.report import loop_regions
 
     entries = load_test_log(LOG)
     cfg_path = os.path.join(tempfile.mkdtemp(), f"{name}.toml")
@@ -261,6 +265,10 @@ def log_variant(name, out_json):
     if not only:
         joint = _log_fit(recs, entries, cfg, range(len(entries)))
         out.update(joint=joint.as_json(), joint_wall=time.time() - t0, joint_cpu=_cpu() - c0)
+        out["joint_regions"] = {}
+        for i, e in enumerate(entries):
+            _, f = predict(out["joint"], recs[i], dict(p_gas=e.p_gas, **e.positions))
+            out["joint_regions"][os.path.basename(e.file)] = loop_regions(recs[i], f)
     settings = list(dict.fromkeys(tuple(e.positions[n] for n in SETTING) for e in entries))
     if only:
         settings = [settings[int(i)] for i in only.split(",")]
@@ -272,10 +280,11 @@ def log_variant(name, out_json):
         for i, e in enumerate(entries):
             if i in keep:
                 continue
-            pr, _ = predict(fit, recs[i], dict(p_gas=e.p_gas, **e.positions))
+            pr, f = predict(fit, recs[i], dict(p_gas=e.p_gas, **e.positions))
             out["loso"].append(dict(file=os.path.basename(e.file), setting=list(key),
                                     rms=pr["rms"], rms_relative=pr["rms_relative"],
-                                    r2=pr["r2"], warnings=pr["warnings"], fit_cpu=cpu))
+                                    r2=pr["r2"], warnings=pr["warnings"], fit_cpu=cpu,
+                                    regions=loop_regions(recs[i], f), fit=fit))
         print(f"{name}: left out {key}: done", file=sys.stderr, flush=True)
     with open(out_json, "w") as fh:
         json.dump(out, fh, indent=1)

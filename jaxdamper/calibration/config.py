@@ -36,7 +36,7 @@ __all__ = ["FitConfig", "load_fit_config", "DYNO_START", "recording_config_for",
 
 TOP_KEYS = ("model", "free", "separate_valves", "starts", "refine", "max_iter", "rtol", "atol",
             "seed", "params", "bounds", "recording", "recordings", "adjusters", "sample_every",
-            "max_cycles", "friction", "weighting", "ftol")
+            "max_cycles", "friction", "weighting", "ftol", "compliance")
 LOG_KEYS_INFO = ("speed", "cycles", "note", "run", "date", "temperature")
 PSI = 6894.757293168  # Pa
 
@@ -70,6 +70,7 @@ class FitConfig:
     friction: Optional[str] = None  # None: "tanh", "dahl" for a test log (docs §10)
     weighting: Optional[str] = None
     ftol: Optional[float] = None
+    compliance: Optional[str] = None  # None: "constant"; "air": entrained air (docs §13)
     source: Optional[str] = None
 
     def as_dict(self) -> dict:
@@ -132,6 +133,11 @@ def load_fit_config(path: Optional[str]) -> FitConfig:
             raise ConfigError(f"{path}: friction={raw['friction']!r}: allowed are \"tanh\" "
                               "(smoothed sign), \"dahl\" (presliding)")
         cfg.friction = raw["friction"]
+    if "compliance" in raw:
+        if raw["compliance"] not in ("constant", "air"):
+            raise ConfigError(f"{path}: compliance={raw['compliance']!r}: allowed are "
+                              "\"constant\", \"air\" (entrained air, beta ~ 1/p^2)")
+        cfg.compliance = raw["compliance"]
     if "weighting" in raw:
         if raw["weighting"] not in ("samples", "recordings"):
             raise ConfigError(f"{path}: weighting={raw['weighting']!r}: allowed are \"samples\", "

@@ -81,18 +81,27 @@ FIT_MAX_STEPS = 400_000
 
 
 FRICTION_LAWS = ("tanh", "dahl")
+COMPLIANCE_LAWS = ("constant", "air")  # qs_valve.COMPLIANCE_LAWS
 
 
-def model_by_name(name: str, separate_valves: bool = False, friction: str = "tanh"):
+def model_by_name(name: str, separate_valves: bool = False, friction: str = "tanh",
+                  compliance: str = "constant"):
     """The ODE model a fit uses: the quasi-static-valve model (calibration default; seal
     friction `"tanh"` or Dahl's presliding `"dahl"`) or one of the paper's M5–M7 (`full`,
-    `compressible`, `valve-flow`, tanh friction only)."""
+    `compressible`, `valve-flow`, tanh friction only); `compliance` `"constant"` or `"air"`
+    (entrained air, quasi-static-valve only)."""
     if friction not in FRICTION_LAWS:
         raise ValueError(f"friction {friction!r}: allowed are {', '.join(FRICTION_LAWS)}")
+    if compliance not in COMPLIANCE_LAWS:
+        raise ValueError(f"compliance {compliance!r}: allowed are {', '.join(COMPLIANCE_LAWS)}")
     if name == "quasi-static-valve":
         from jaxdamper.calibration.qs_valve import QuasiStaticValveModel
 
-        return QuasiStaticValveModel(separate_valves=separate_valves, friction=friction)
+        return QuasiStaticValveModel(separate_valves=separate_valves, friction=friction,
+                                     compliance=compliance)
+    if compliance != "constant":
+        raise ValueError(f"compliance {compliance!r} is available for the quasi-static-valve "
+                         f"model only, not {name}")
     if friction != "tanh":
         raise ValueError(f"friction {friction!r} is available for the quasi-static-valve model "
                          f"only, not {name}")
@@ -443,6 +452,7 @@ class FitResult:
     n_fitted: Optional[int] = None
     friction: str = "tanh"
     weighting: str = "samples"
+    compliance: str = "constant"
 
     def params_for_recording(self, i: int, rec, positions: Optional[dict] = None) -> Params:
         """The fitted damper as it ran recording `rec` (its overrides, e.g. p_gas, and its
@@ -493,6 +503,7 @@ class FitResult:
         out["at_bound"] = list(self.at_bound)
         out["friction"] = self.friction
         out["weighting"] = self.weighting
+        out["compliance"] = self.compliance
         if self.n_fitted is not None and self.n_fitted != self.n_samples:
             out["n_fitted"] = self.n_fitted
         if provenance is not None:
@@ -584,7 +595,7 @@ def fit_model(recordings, *, model: str = "quasi-static-valve", base: Optional[P
               positions: Optional[Sequence[dict]] = None, coef_start: Optional[dict] = None,
               sample_every: int = 1, max_cycles: Optional[float] = None,
               friction: str = "tanh", weighting: str = "samples",
-              ftol: float = 1e-9) -> FitResult:
+              ftol: float = 1e-9, compliance: str = "constant") -> FitResult:
     """Fit `free` parameters of `model` to `recordings` (list of `Recording`).
 
     `base` holds the fixed parameters and the starting values of the free ones; each
@@ -637,7 +648,7 @@ def fit_model(recordings, *, model: str = "quasi-static-valve", base: Optional[P
                                  f"{missing[0]!r}")
             pos_arrays.append([float(pos[n]) for n in adjusters.names])
         coef_names = adjusters.coef_names()
-    mdl = model_by_name(model, separate_valves, friction)
+    mdl = model_by_name(model, separate_valves, friction, compliance)
     bases = [base.replace(**rec.overrides) if rec.overrides else base for rec in recordings]
     if weighting not in WEIGHTINGS:
         raise ValueError(f"weighting={weighting!r}: allowed are {', '.join(WEIGHTINGS)}")
@@ -780,7 +791,8 @@ def fit_model(recordings, *, model: str = "quasi-static-valve", base: Optional[P
                      starts=report, per_recording=per, seconds=time.time() - t_start,
                      warnings=warnings, separate_valves=bool(separate_valves), rtol=rtol,
                      atol=atol, adjusters=adj_json, at_bound=at_bound,
-                     n_fitted=prob.n_samples, friction=friction, weighting=weighting)
+                     n_fitted=prob.n_samples, friction=friction, weighting=weighting,
+                     compliance=compliance)
 
 
 def _segments(prob: Problem):

@@ -52,6 +52,9 @@ def load_fit(path: str) -> dict:
     if fit.get("friction", "tanh") not in ("tanh", "dahl"):
         raise ValueError(f"fit file {path!r}: friction {fit.get('friction')!r} is not one of "
                          "tanh, dahl")
+    if fit.get("compliance", "constant") not in ("constant", "air"):
+        raise ValueError(f"fit file {path!r}: compliance {fit.get('compliance')!r} is not one "
+                         "of constant, air")
     if fit.get("model") not in FIT_MODELS:
         raise ValueError(f"fit file {path!r}: model {fit.get('model')!r} is not one of "
                          f"{', '.join(FIT_MODELS)}")
@@ -110,7 +113,7 @@ def predict(fit: dict, rec, overrides: Optional[dict] = None):
     p = _concrete(fitted_params(fit, overrides))
     sep = bool(fit.get("separate_valves", p.rebound is not None))
     model = model_by_name(fit["model"], sep or p.rebound is not None,
-                          fit.get("friction", "tanh"))
+                          fit.get("friction", "tanh"), fit.get("compliance", "constant"))
     out, code = simulate_recording(model, p, rec, rtol=float(fit.get("rtol", 1e-6)),
                                    atol=float(fit.get("atol", 1e-8)))
     if code != 0 or not np.all(np.isfinite(out["force"])):

@@ -22,6 +22,18 @@ from jaxdamper.models.driven import prescribed_rhs
 from jaxdamper.models.flow import valve_flow, valve_R
 from jaxdamper.params import Params
 
+COMPLIANCE_LAWS = ("constant", "air")
+P_ATM = 101_325.0  # Pa, the gauge pressures' zero
+P_REF = 1.0e6  # Pa absolute: where `beta` is the compressibility with compliance="air"
+
+
+def compressibility(z, p: Params, law: str = "constant"):
+    """β [1/Pa] of the oil column at pressure difference z [Pa]: `p.beta`, or with entrained
+    air (`law="air"`) p.beta·(P_REF/(p_atm + p_gas + |z|))² (docs/calibration.md §13)."""
+    if law == "constant":
+        return p.beta
+    return p.beta * (P_REF / (P_ATM + p.p_gas + jnp.abs(z))) ** 2
+
 
 class QSArgs(eqx.Module):
     p: Params
@@ -45,10 +57,19 @@ class QuasiStaticValveModel(eqx.Module):
     dF_f/dt = k_f·(ẏ − |ẏ|·F_f/f_c) (Dahl 1968, exponent 1): a stiffness k_f [N/m] before the
     seal slides, F_f → f_c·sign(ẏ) over a displacement ~ f_c/k_f, whatever the speed (the step
     at velocity reversal of a slow dyno run, where a velocity law smears it over ±v_f). With
-    `friction="tanh"` (default) the model is exactly the one before."""
+    `friction="tanh"` (default) the model is exactly the one before.
+
+    `compliance="air"` (issue 18) makes the oil column's compressibility that of oil carrying
+    a small volume of entrained air (isothermal ideal gas, volume ∝ 1/p, so dV/dp ∝ 1/p²):
+    β(z) = β·(P_REF / (p_atm + p_gas + |z|))², the chamber under load at the reservoir's
+    absolute pressure plus the pressure difference z. `beta` is then the compressibility at
+    P_REF = 1 MPa absolute: no new constant, and the column stiffens at the stiff settings'
+    higher pressures and at higher gas pressure, as the single-setting fits found (β 5·10⁻⁸
+    at 3_3_24_24, 1.9·10⁻⁷ at 1_1_18_18). `compliance="constant"` (default): β as given."""
 
     separate_valves: bool = eqx.field(static=True, default=False)
     friction: str = eqx.field(static=True, default="tanh")
+    compliance: str = eqx.field(static=True, default="constant")
     name = "quasi-static-valve"
     seats = ()
     columns = ("t", "y", "ydot", "force", "z", "x", "q_orifice", "q_valve")
@@ -56,6 +77,9 @@ class QuasiStaticValveModel(eqx.Module):
     def __check_init__(self):
         if self.friction not in ("tanh", "dahl"):
             raise ValueError(f"friction={self.friction!r}: allowed are \"tanh\", \"dahl\"")
+        if self.compliance not in COMPLIANCE_LAWS:
+            raise ValueError(f"compliance={self.compliance!r}: allowed are "
+                             + ", ".join(f'"{c}"' for c in COMPLIANCE_LAWS))
 
     @property
     def n_state(self) -> int:
@@ -93,7 +117,8 @@ class QuasiStaticValveModel(eqx.Module):
         """ż (eq 36) with the valve at its static lift, for piston kinematics `kin`."""
         p = args.p
         z, qo, qv, _ = self._flows(sd, at_oil_temperature(args, t))
-        dz = (1.0 + p.zeta) / (p.beta * p.V) * (p.A * kin[1] - qo - qv)
+        beta = compressibility(z, p, self.compliance)
+        dz = (1.0 + p.zeta) / (beta * p.V) * (p.A * kin[1] - qo - qv)
         if self.friction == "dahl":  # Dahl: dF_f/dt = k_f (ẏ − |ẏ| F_f / f_c), F_f = f·S
             ff = args.f_scale * sd[1]
             dff = p.k_f * (kin[1] - jnp.abs(kin[1]) * ff / p.f_c)

@@ -9,11 +9,13 @@ the rig's sample instants, so both see the same grid)."""
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from jaxdamper._atomic import atomic_path
 
-__all__ = ["cycle_peaks", "report_figure"]
+__all__ = ["cycle_peaks", "loop_regions", "report_figure", "REGIONS"]
 
 
 def cycle_peaks(rec, force) -> dict:
@@ -43,6 +45,30 @@ def cycle_peaks(rec, force) -> dict:
         out["v_reb"].append(float(np.min(v[a:b])))
         out["f_reb"].append(float(np.min(F[a:b])))
     return {k: np.asarray(x) for k, x in out.items()}
+
+
+# where in the loop a residual sits: |ẏ| bands [m/s] (reversal: the seal's presliding step;
+# low: bleed and knee; high: the open valve's slope), each split by compression / rebound
+REGIONS = (("reversal", 0.0, 0.01), ("low", 0.01, 0.05), ("high", 0.05, math.inf))
+
+
+def loop_regions(rec, force) -> dict:
+    """The residual model − measured of `rec` (fitted samples) by part of the loop: for each
+    `REGIONS` band of |ẏ| and each direction (`comp` ẏ > 0, `reb` ẏ < 0), the RMS [N], the mean
+    (bias) [N] and the share of samples; keys like `"high_comp"`. A bias tells which way the
+    model is wrong there (a knee force too low in compression: `low_comp` mean < 0)."""
+    v = rec.velocity()[rec.mask]
+    r = np.asarray(force)[rec.mask] - rec.force[rec.mask]
+    out = {}
+    for name, lo, hi in REGIONS:
+        for side, sgn in (("comp", 1.0), ("reb", -1.0)):
+            m = (sgn * v > 0) & (np.abs(v) >= lo) & (np.abs(v) < hi)
+            if not np.any(m):
+                continue
+            out[f"{name}_{side}"] = dict(rms=float(np.sqrt(np.mean(r[m] ** 2))),
+                                         mean=float(np.mean(r[m])),
+                                         share=float(np.mean(m)))
+    return out
 
 
 def report_figure(recs, model_forces, path: str, res=None, title: str = "",

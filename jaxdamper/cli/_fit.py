@@ -74,6 +74,9 @@ def run(args) -> int:
     if cfg.friction not in (None, "tanh") and model != "quasi-static-valve":
         raise UsageError(f"friction = {cfg.friction!r} is available for the quasi-static-valve "
                          f"model only, not {model}")
+    if cfg.compliance not in (None, "constant") and model != "quasi-static-valve":
+        raise UsageError(f"compliance = {cfg.compliance!r} is available for the "
+                         f"quasi-static-valve model only, not {model}")
     # a test log fits seal friction with presliding by default (docs/calibration.md §10)
     friction = cfg.friction or ("dahl" if args.log and model == "quasi-static-valve" else "tanh")
     free = tuple(s.strip() for s in args.free.split(",") if s.strip()) if args.free else (
@@ -138,7 +141,8 @@ def run(args) -> int:
                     progress=not args.quiet, adjusters=adjusters, positions=positions,
                     sample_every=every, max_cycles=max_cycles, friction=friction,
                     weighting=cfg.weighting or ("recordings" if entries else "samples"),
-                    ftol=cfg.ftol or (1e-6 if entries else 1e-9))
+                    ftol=cfg.ftol or (1e-6 if entries else 1e-9),
+                    compliance=cfg.compliance or "constant")
     if args.quiet:  # warnings are not progress: always on stderr
         for w in res.warnings:
             _say("warning: " + w)
@@ -167,7 +171,7 @@ def _plots(res, recs, positions, model, out_dir, log: bool, quiet: bool):
     from jaxdamper.calibration.fit import model_by_name, simulate_recording
     from jaxdamper.calibration.plots import fit_figure
 
-    mdl = model_by_name(model, res.separate_valves, res.friction)
+    mdl = model_by_name(model, res.separate_valves, res.friction, res.compliance)
     forces = []
     for i, rec in enumerate(recs):
         p = res.params_for_recording(i, rec, positions[i] if positions else None)
