@@ -195,6 +195,14 @@ VARIANTS = {  # name -> (what it adds, extra fit-config lines)
              'friction = "dahl"\n' + DAHL_FREE),
     "air": ("+ Dahl, and the oil column's compressibility of entrained air, beta ~ 1/p_abs^2",
             'friction = "dahl"\ncompliance = "air"\n' + DAHL_FREE),
+    "air_rod": ("as `air`, with A_rod fixed at the full-data joint fit's 4.08e-5 m² (the rod's "
+                "section: geometry, not an adjuster effect)",
+                'friction = "dahl"\ncompliance = "air"\nfree = ["d", "d_reb", "beta", "x_pre", '
+                '"reb_x_pre", "d_v", "reb_d_v", "f_c", "k_f"]\n[params]\nA_rod = 4.08e-5\n'),
+    "air_eta": ("as `air`, and η(T) following each run's oil temperature (eta_T = 1, "
+                "E_eta 2140 K, T_ref 27 °C)",
+                'friction = "dahl"\ncompliance = "air"\n' + DAHL_FREE
+                + "[params]\neta_T = 1.0\nT_ref = 300.15\n"),
     "dahl2": ("+ Dahl, and hsc/hsr also move the valve's flow gain d_v / reb_d_v (exp)",
               'friction = "dahl"\n' + DAHL_FREE + "[adjusters]\n"
               'hsc = [{parameter = "x_pre", law = "linear"}, {parameter = "d_v", law = "exp"}]\n'
@@ -251,8 +259,10 @@ def log_variant(name, out_json):
     cfg_path = os.path.join(tempfile.mkdtemp(), f"{name}.toml")
     # BENCH_MAX_CYCLES=N fits N cycles of each run instead of 3; BENCH_SETTINGS=0,2 leaves out
     # only those settings (indices in log order) and skips the joint fit: split runs
+    # BENCH_REFINE=N refines the N best starts by LM (default 1)
     base = BASE_CFG.replace("max_cycles = 3",
-                            f"max_cycles = {os.environ.get('BENCH_MAX_CYCLES', 3)}")
+                            f"max_cycles = {os.environ.get('BENCH_MAX_CYCLES', 3)}").replace(
+        "refine = 1", f"refine = {os.environ.get('BENCH_REFINE', 1)}")
     only = os.environ.get("BENCH_SETTINGS")
     with open(cfg_path, "w") as fh:
         fh.write(base + VARIANTS[name][1])

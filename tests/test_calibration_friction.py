@@ -1,6 +1,7 @@
 """Dahl presliding seal friction in the quasi-static-valve model (issue 18, friction="dahl"):
 against an independent SciPy solve of the same two-state law, and Dahl's closed form under a
-constant velocity."""
+constant velocity. The same SciPy solve checks the entrained-air compressibility
+(compliance="air", β ∝ 1/p_abs²), whose law is checked against the isothermal gas volume."""
 
 import math
 
@@ -16,13 +17,19 @@ P = start_params(FitConfig()).replace(p_gas=0.0, A_rod=0.0, f_c=30.0, k_f=5e4)
 DAHL = model_by_name("quasi-static-valve", friction="dahl")
 
 
-def test_dahl_friction_against_scipy():
+P_GAS_AIR = 5e5  # Pa gauge: read by compliance="air" only (A_rod = 0: no gas force)
+
+
+@pytest.mark.parametrize("compliance", ["constant", "air"])
+def test_dahl_friction_against_scipy(compliance):
     from scipy.integrate import solve_ivp
 
     amp, w = 0.0185, 2 * np.pi
     drive = jd.Harmonic(a=jnp.array([-amp]), b=jnp.zeros(1), omega=w)
     ts = np.linspace(0, 1.0, 301)
-    out = jd.solve_ode(DAHL, DAHL.make_args(P, drive), jnp.asarray(ts),
+    mdl = model_by_name("quasi-static-valve", friction="dahl", compliance=compliance)
+    p = P.replace(p_gas=P_GAS_AIR) if compliance == "air" else P
+    out = jd.solve_ode(mdl, mdl.make_args(p, drive), jnp.asarray(ts),
                        jd.solve.default_solver(), 1e-10, 1e-12)[1]
     A, V, beta = 4.9e-4, 2.5e-5, 5e-8
     D1 = 128 * 0.016 * 0.017 / (np.pi * 0.9e-3**4)
@@ -36,7 +43,8 @@ def test_dahl_friction_against_scipy():
         X = max(Av * abs(z) - k * xc, 0.0) / k
         R = 0.7 * (g * X / (1 + g * X)) * X * np.pi * dv * np.sin(np.pi / 4) * np.sqrt(2 / 870)
         qv = np.sign(z) * R * np.sqrt(abs(z))
-        return [2.0 / (beta * V) * (A * v - qo - qv), 5e4 * (v - abs(v) * ff / 30.0)]
+        b = beta if compliance == "constant" else beta * (1e6 / (101325 + P_GAS_AIR + abs(z)))**2
+        return [2.0 / (b * V) * (A * v - qo - qv), 5e4 * (v - abs(v) * ff / 30.0)]
 
     ref = solve_ivp(f, (0, 1.0), [0.0, 0.0], t_eval=ts, rtol=1e-10, atol=[1e-6, 1e-9],
                     method="LSODA")
@@ -60,6 +68,46 @@ def test_dahl_closed_form_at_constant_velocity():
     x = v * np.sin(ts)  # the drive's exact displacement
     # dF/dt = k_f ẏ (1 − F/f_c) with ẏ > 0 ⇒ F = f_c (1 − exp(−k_f y / f_c)) exactly
     np.testing.assert_allclose(ff, 30.0 * (1 - np.exp(-5e4 * x / 30.0)), rtol=1e-7, atol=1e-9)
+
+
+def test_air_compressibility_is_the_isothermal_gas_law():
+    """β of compliance="air" against the derivative of an ideal gas bubble's volume: a volume
+    fraction φ(p) = φ_r·P_r/p (isothermal, Boyle) has compressibility −dφ/dp = φ_r·P_r/p²
+    (central difference here), so β(P_r) = φ_r/P_r sets φ_r; p = p_atm + p_gas + |z|."""
+    from jaxdamper.calibration.qs_valve import P_REF, compressibility
+
+    beta = 5e-8
+    phi_r = beta * P_REF
+    p = P.replace(beta=beta, p_gas=3.4e5)
+    for z in (-8e5, 0.0, 2.5e5, 3e6):
+        pa = 101_325.0 + 3.4e5 + abs(z)
+        h = 1e-4 * pa
+        fd = -(phi_r * P_REF / (pa + h) - phi_r * P_REF / (pa - h)) / (2 * h)
+        assert float(compressibility(z, p, "air")) == pytest.approx(fd, rel=1e-7)
+        assert float(compressibility(z, p)) == beta
+    # the gradient at z = 0 (velocity reversal) is finite
+    import jax
+
+    g = jax.grad(lambda z: compressibility(z, p, "air"))(0.0)
+    assert np.isfinite(float(g))
+    with pytest.raises(ValueError, match="compliance"):
+        model_by_name("full", compliance="air")
+    with pytest.raises(ValueError, match="compliance"):
+        model_by_name("quasi-static-valve", compliance="foam")
+
+
+def test_compliance_config_key(tmp_path):
+    from jaxdamper.calibration.config import load_fit_config
+    from jaxdamper.config import ConfigError
+
+    good = tmp_path / "good.toml"
+    good.write_text('compliance = "air"\n')
+    assert load_fit_config(str(good)).compliance == "air"
+    assert load_fit_config(None).compliance is None
+    bad = tmp_path / "bad.toml"
+    bad.write_text('compliance = "foam"\n')
+    with pytest.raises(ConfigError, match="compliance='foam': allowed are"):
+        load_fit_config(str(bad))
 
 
 def test_tanh_is_the_default_and_dahl_is_refused_elsewhere():
