@@ -79,6 +79,9 @@ def run(args) -> int:
                          f"quasi-static-valve model only, not {model}")
     # a test log fits seal friction with presliding by default (docs/calibration.md §10)
     friction = cfg.friction or ("dahl" if args.log and model == "quasi-static-valve" else "tanh")
+    # ... and an oil column with entrained air (β ∝ 1/p², docs/calibration.md §13)
+    compliance = cfg.compliance or ("air" if args.log and model == "quasi-static-valve"
+                                    else "constant")
     free = tuple(s.strip() for s in args.free.split(",") if s.strip()) if args.free else (
         cfg.free or DEFAULT_FREE[model] + (("k_f",) if friction == "dahl" else ()))
     starts = args.starts if args.starts is not None else cfg.starts
@@ -142,7 +145,7 @@ def run(args) -> int:
                     sample_every=every, max_cycles=max_cycles, friction=friction,
                     weighting=cfg.weighting or ("recordings" if entries else "samples"),
                     ftol=cfg.ftol or (1e-6 if entries else 1e-9),
-                    compliance=cfg.compliance or "constant")
+                    compliance=compliance)
     if args.quiet:  # warnings are not progress: always on stderr
         for w in res.warnings:
             _say("warning: " + w)
