@@ -18,7 +18,6 @@ the no-valve M6 fit, the temperature-following viscosity, and the residual autoc
 from __future__ import annotations
 
 import json
-import math
 import os
 import platform
 import statistics
@@ -368,34 +367,41 @@ def log_report(variants, results, default_cfg: str, fit_json=None):
     def setting(st):
         return f"{st['hsc']:g}/{st['hsr']:g}/{st['lsc']:g}/{st['lsr']:g}"
 
+    timed = os.environ.get("BENCH_FIT_TIME")  # "wall,cpu,load0,load1" of the fit command
+    lf = load1
+    if timed:
+        wall, cpu, load0, lf = (float(x) for x in timed.split(","))
     L = [MARK, "", "# The test log: joint fits, adjusters, leave-one-setting-out (issue 18)", "",
          f"Produced by `python benchmarks/bench_fit.py --log` on {platform.machine()}, "
-         f"{os.cpu_count()} CPU cores **shared with five other agents** (load average "
-         f"{load0:.1f} at the start of the timed command, {load1:.1f} at its end): wall times "
-         "are inflated by the sharing; CPU times (user + sys) are what the work costs. Log: "
-         "`../shared/data/dyno/recordings.toml` (six recordings, four settings, 55,400 "
-         "samples). Every fit: quasi-static-valve, separate valves, adjuster laws of "
-         "docs/calibration.md §9, `weighting = \"recordings\"`, `starts = 2, refine = 1, "
-         "max_iter = 30, ftol = 1e-6`, `max_cycles = 3` (every run is fitted on its first 3 "
-         "cycles, 4,900 of the 55,400 samples, for speed; **every RMS below is over all "
-         "samples**).", "",
+         f"{os.cpu_count()} CPU cores **shared with other agents' jobs** (load averages quoted "
+         "with each timing): wall times are inflated by the sharing; CPU times (user + sys) "
+         "are what the work costs. Log: `../shared/data/dyno/recordings.toml` (six recordings, "
+         "four settings, 55,400 samples). The variant tables: quasi-static-valve, separate "
+         "valves, adjuster laws of docs/calibration.md §9, `weighting = \"recordings\"`, "
+         f"`starts = 2, refine = {os.environ.get('BENCH_REFINE', 1)}, max_iter = 30, ftol = 1e-6`, "
+         "`max_cycles = 3` (every run is fitted on its first 3 cycles, 4,900 of the 55,400 "
+         "samples, for time; **every RMS below is over all samples**).", "",
          "## The command", "",
-         "`jaxdamper fit --recordings recordings.toml --plot`, defaults (Dahl friction, k_f "
-         "free) with "
-         f"`{default_cfg.strip()}`: wall **{wall:.0f} s**, CPU {cpu:.0f} s (reading with "
-         "the smoothing spline, compiling, fitting, plotting the report); converged "
-         f"{cli_fit['converged']}, RMS {cli_fit['rms']:.2f} N over {cli_fit['n_samples']} "
-         "samples. Target <= 10 min.", "",
+         "`jaxdamper fit --recordings recordings.toml --out DIR --plot` with "
+         + ("the defaults of a log fit (Dahl friction, entrained-air compressibility, starts 4, "
+            "refine 2, max_iter 40, every sample fitted)" if timed else
+            f"`{default_cfg.strip()}`") + f": wall **{wall:.0f} s**, CPU {cpu:.0f} s "
+         f"(`/usr/bin/time -v`, load average {load0:.1f} at the start, {lf:.1f} at the end; "
+         "reading, compiling, fitting, plotting the report); converged "
+         f"{cli_fit['converged']}, RMS "
+         f"{cli_fit['rms']:.2f} N over {cli_fit['n_samples']} samples. Target <= 10 min.", "",
          f"`jaxdamper predict t1_3_3_18_18_s5_n100_50psi.csv --fit fit.json` (28,750 samples, "
-         f"96 s, positions from the file name): wall **{pw:.1f} s**, CPU {pc:.1f} s; RMS "
-         f"{pred100['rms']:.2f} N ({100 * pred100['rms_relative']:.2f} % of p-p). Target "
-         "<= 30 s.", "",
-         "![report](../../docs/figures/fit_log_report.png)", ""]
-    if fit_json is not None and math.isnan(cpu):
-        L[L.index("## The command") + 2] = (
-            f"The report page below is of the full-data joint fit with Dahl friction (every "
-            f"sample fitted; fit's own `seconds` {wall:.0f} s); that command's wall and CPU "
-            "times were measured with `/usr/bin/time -v` and are in docs/calibration.md §12.")
+         f"96 s, positions from the file name): wall **{pw:.1f} s**, CPU {pc:.1f} s (load "
+         f"{load1:.1f}); RMS {pred100['rms']:.2f} N ({100 * pred100['rms_relative']:.2f} % of "
+         "p-p). Target <= 30 s.", "",
+         "Per recording, that fit (target: at or below its own algebraic baseline, or < 2 % of "
+         "p-p):", "", "| recording | baseline | RMS (% p-p) | met |", "| --- | --- | --- | --- |"]
+    for r in cli_fit["recordings"]:
+        thr = max(r["baseline_rms"], 0.02 * r["rms"] / r["rms_relative"])
+        ok = "met" if r["rms"] <= thr else "**not met**"
+        L.append(f"| `{r['file']}` | {r['baseline_rms']:.2f} N | {r['rms']:.2f} N "
+                 f"({100 * r['rms_relative']:.2f} %) | {ok} |")
+    L += ["", "![report](../../docs/figures/fit_log_report.png)", ""]
     L += ["## Joint fit per physics variant (targets: each recording <= its own baseline or "
           "< 2 % of its p-p)", "",
           row("recording", "hsc/hsr/lsc/lsr, psi", "baseline (own fit)",
@@ -435,6 +441,31 @@ def log_report(variants, results, default_cfg: str, fit_json=None):
         ex = "; ".join(sorted({w.split(" is outside")[0] for w in r["warnings"]
                                if "outside" in w})) or "–"
         L.append(row(f"`{r['file']}`", "/".join(f"{x:g}" for x in r["setting"]), *cells, ex))
+    L += ["", "## Where in the loop the error sits", "",
+          "Residual model − measured by part of the loop (`calibration/report.py` "
+          "`loop_regions`): |ẏ| < 10 mm/s (rev: the reversal, the seal's presliding step), "
+          "10–50 mm/s (low: bleed and knee), > 50 mm/s (high: the open valve), each "
+          "compression/rebound; cells are RMS [N] c/r, and the largest bias (mean residual, "
+          "negative = model below the measured force in that direction).", "",
+          row("recording", "fit", *[f"`{v}`" for v in variants]),
+          row(*["---"] * (2 + len(variants)))]
+
+    def cell(reg):
+        if not reg:
+            return "–"
+        parts = [f"{b} " + "/".join(f"{reg[f'{b}_{s}']['rms']:.0f}" if f"{b}_{s}" in reg
+                                    else "–" for s in ("comp", "reb"))
+                 for b in ("reversal", "low", "high")]
+        k = max(reg, key=lambda k: abs(reg[k]["mean"]))
+        return (", ".join(parts).replace("reversal", "rev") + f"; bias {k} "
+                f"{reg[k]['mean']:+.0f}")
+
+    for i, r in enumerate(first):
+        L.append(row(f"`{r['file']}`", "joint", *[cell(res[v].get("joint_regions", {}).get(
+            r["file"])) for v in variants]))
+    for i, r in enumerate(res[variants[0]]["loso"]):
+        L.append(row(f"`{r['file']}`", "held out", *[cell(res[v]["loso"][i].get("regions"))
+                                                     for v in variants]))
     L.append("")
     path = os.path.join(HERE, "results", "fit.md")
     with open(path) as fh:

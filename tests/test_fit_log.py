@@ -44,9 +44,11 @@ def log(tmp_path_factory):
         lines += ["[[recording]]", f'file = "{name}"', "hsc = 1", "hsr = 1", f"lsc = {lsc}",
                   "lsr = 1", f"p_gas = {psi * 6894.757293168}", "speed = 5", "cycles = 2", ""]
     (d / "log.toml").write_text("\n".join(lines))
-    # the truth has tanh friction (a log fit's default is Dahl's, docs/calibration.md §10)
+    # the truth has tanh friction and a constant β (a log fit's defaults are Dahl's friction
+    # and the entrained-air compressibility, docs/calibration.md §10, §13)
     (d / "fit.toml").write_text('starts = 1\nrefine = 1\nrtol = 1e-9\natol = 1e-11\n'
-                                'friction = "tanh"\n[recording]\nsmoothing = "none"\n'
+                                'friction = "tanh"\ncompliance = "constant"\n'
+                                '[recording]\nsmoothing = "none"\n'
                                 f'[params]\nd = {TRUTH.d * 1.15}\nA_rod = {TRUTH.A_rod * 1.2}\n')
     return d
 
@@ -62,6 +64,7 @@ def test_fit_test_log_then_predict_an_unseen_setting(log, tmp_path, capsys):
     # hsc, hsr, lsr do not vary in this log: said, and not fitted
     assert "adjuster hsc is at 1 in every run" in cap.err and "iteration" in cap.err
     assert set(doc["adjusters"]) == {"lsc"} and doc["friction"] == "tanh"
+    assert doc["compliance"] == "constant"
     a = doc["adjusters"]["lsc"]
     assert a["parameter"] == "d" and a["law"] == "exp" and a["fitted_range"] == [18, 24]
     assert a["reference"] == 21.0
