@@ -626,6 +626,11 @@ def fit_model(recordings, *, model: str = "quasi-static-valve", base: Optional[P
     if separate_valves:
         base = base.with_rebound_valve()
     bounds = dict(DEFAULT_BOUNDS, **(bounds or {}))
+    if "A" not in free:  # Params refuses an orifice or valve as wide as the piston: so do bounds
+        piston = 0.99 * math.sqrt(4.0 * float(base.A) / math.pi)
+        for n in ("d", "d_reb", "d_b", "d_v", "reb_d_v"):
+            if n in bounds and bounds[n][0] < piston < bounds[n][1]:
+                bounds[n] = (bounds[n][0], piston)
     check_free(free, base, bounds, model, friction)
     if not separate_valves and any(n.startswith("reb_") for n in free):
         raise ValueError("free rebound-valve parameters (reb_*) need separate_valves = true")
