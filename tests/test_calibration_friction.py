@@ -96,6 +96,21 @@ def test_air_compressibility_is_the_isothermal_gas_law():
         model_by_name("quasi-static-valve", compliance="foam")
 
 
+def test_fit_bounds_keep_orifices_and_valves_inside_the_piston():
+    from jaxdamper.calibration.fit import DEFAULT_BOUNDS, inside_piston_bounds
+
+    b = inside_piston_bounds(DEFAULT_BOUNDS, P, ("d", "reb_d_v"))
+    piston = math.sqrt(4 * float(P.A) / math.pi)  # 25 mm
+    for n in ("d_v", "reb_d_v", "d_b"):  # 0.2, 0.2, 0.05 m in the table: cut
+        assert b[n][1] == pytest.approx(0.99 * piston) and b[n][0] == DEFAULT_BOUNDS[n][0]
+    assert b["d"] == DEFAULT_BOUNDS["d"] == (5e-5, 1e-2)  # already inside: kept
+    P.replace(d_v=b["d_v"][1] * 0.9999)  # accepted by Params
+    with pytest.raises(ValueError, match="narrower than the piston"):
+        P.replace(d_v=piston)
+    assert inside_piston_bounds(DEFAULT_BOUNDS, P, ("A", "d")) == DEFAULT_BOUNDS
+    assert DEFAULT_BOUNDS["d_v"][1] == 0.2  # the table itself is not changed
+
+
 def test_compliance_config_key(tmp_path):
     from jaxdamper.calibration.config import load_fit_config
     from jaxdamper.config import ConfigError

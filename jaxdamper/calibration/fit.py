@@ -574,6 +574,24 @@ def check_free(free: Sequence[str], base: Params, bounds: dict,
             raise ValueError(f"bounds of {n!r} = [{lo}, {hi}] are invalid: need 0 < lo < hi")
 
 
+_INSIDE = ("d", "d_reb", "d_b", "d_v", "reb_d_v")
+
+
+def inside_piston_bounds(bounds: dict, base: Params, free) -> dict:
+    """`bounds` with the upper bound of every orifice and valve diameter cut to 0.99 of the
+    piston's, sqrt(4A/π), when A is not free: `Params` refuses a wider one, and a fit that
+    walked there (a full-data log fit did, reb_d_v → 54 mm on a 25 mm piston) failed at its
+    end instead of staying inside."""
+    out = dict(bounds)
+    if "A" in free:
+        return out
+    piston = 0.99 * math.sqrt(4.0 * float(base.A) / math.pi)
+    for n in _INSIDE:
+        if n in out and out[n][0] < piston < out[n][1]:
+            out[n] = (out[n][0], piston)
+    return out
+
+
 def _value(p: Params, name: str) -> float:
     if name.startswith("reb_"):
         return float(getattr(p.rebound_valve, name[4:]))
@@ -625,12 +643,7 @@ def fit_model(recordings, *, model: str = "quasi-static-valve", base: Optional[P
             or (adjusters is not None and any(t.startswith("reb_") for t in adjusters.targets))
     if separate_valves:
         base = base.with_rebound_valve()
-    bounds = dict(DEFAULT_BOUNDS, **(bounds or {}))
-    if "A" not in free:  # Params refuses an orifice or valve as wide as the piston: so do bounds
-        piston = 0.99 * math.sqrt(4.0 * float(base.A) / math.pi)
-        for n in ("d", "d_reb", "d_b", "d_v", "reb_d_v"):
-            if n in bounds and bounds[n][0] < piston < bounds[n][1]:
-                bounds[n] = (bounds[n][0], piston)
+    bounds = inside_piston_bounds(dict(DEFAULT_BOUNDS, **(bounds or {})), base, free)
     check_free(free, base, bounds, model, friction)
     if not separate_valves and any(n.startswith("reb_") for n in free):
         raise ValueError("free rebound-valve parameters (reb_*) need separate_valves = true")
