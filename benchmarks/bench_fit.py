@@ -321,9 +321,17 @@ def _report_from_fit(fit_json):
                          for r in fit["recordings"]]
         rms, n_samples, r2 = fit["rms"], fit["n_samples"], fit["r2"]
 
-    report_figure(recs, forces, os.path.join(ROOT, "docs", "figures", "fit_log_report.png"),
-                  _Res())
+    png = os.path.join(ROOT, "docs", "figures", "fit_log_report.png")
+    report_figure(recs, forces, png, _Res())
+    _small_png(png)
     return fit
+
+
+def _small_png(path):
+    """A docs figure under the repository's 200 kB: the same pixels in a 128-colour palette."""
+    from PIL import Image
+
+    Image.open(path).convert("RGB").quantize(colors=128).save(path, optimize=True)
 
 
 def log_report(variants, results, default_cfg: str, fit_json=None):
@@ -346,6 +354,7 @@ def log_report(variants, results, default_cfg: str, fit_json=None):
 
         shutil.copy(os.path.join(out, "fit_report.png"),
                     os.path.join(ROOT, "docs", "figures", "fit_log_report.png"))
+        _small_png(os.path.join(ROOT, "docs", "figures", "fit_log_report.png"))
     else:
         cli_fit = _report_from_fit(fit_json)
         wall, cpu = cli_fit["seconds"], float("nan")
