@@ -32,7 +32,8 @@ def compressibility(z, p: Params, law: str = "constant"):
     air (`law="air"`) p.beta·(P_REF/(p_atm + p_gas + |z|))² (docs/calibration.md §13)."""
     if law == "constant":
         return p.beta
-    return p.beta * (P_REF / (P_ATM + p.p_gas + jnp.abs(z))) ** 2
+    p_atm = P_ATM if p.p_atm is None else p.p_atm  # the §10 term when given
+    return p.beta * (P_REF / (p_atm + p.p_gas + jnp.abs(z))) ** 2
 
 
 class QSArgs(eqx.Module):
