@@ -258,3 +258,25 @@ def test_report_page_and_per_run_figures_of_a_log_fit(log, tmp_path):
     assert len(pk["v_comp"]) == 3  # upward crossings at t = 1, 2, 3, 4 s: three complete cycles
     np.testing.assert_allclose(pk["v_comp"], vmax, rtol=2e-4)
     np.testing.assert_allclose(pk["f_reb"], -1000.0 * vmax, rtol=2e-4)
+
+
+def test_loop_regions_split_the_residual_by_speed_band_and_direction():
+    """A residual of +3 N in compression and −2 N in rebound, a known velocity profile: each
+    band's RMS and bias are those numbers, the shares are the band's fraction of samples."""
+    from types import SimpleNamespace
+
+    from jaxdamper.calibration.report import loop_regions
+
+    v = np.array([0.005, 0.02, 0.08, 0.08, -0.004, -0.03, -0.2, -0.2, 0.0, 0.003])
+    meas = np.linspace(-50.0, 50.0, v.size)
+    model = meas + np.where(v > 0, 3.0, -2.0)
+    rec = SimpleNamespace(velocity=lambda: v, force=meas, mask=np.ones(v.size, bool))
+    out = loop_regions(rec, model)
+    assert set(out) == {"reversal_comp", "low_comp", "high_comp", "reversal_reb", "low_reb",
+                        "high_reb"}
+    for k, e in out.items():
+        sgn = 3.0 if k.endswith("comp") else -2.0
+        assert e["mean"] == pytest.approx(sgn) and e["rms"] == pytest.approx(abs(sgn))
+    assert out["reversal_comp"]["share"] == pytest.approx(0.2)  # 0.005, 0.003 (0.0 in none)
+    assert out["high_reb"]["share"] == pytest.approx(0.2)
+    assert sum(e["share"] for e in out.values()) == pytest.approx(0.9)
