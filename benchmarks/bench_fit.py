@@ -18,7 +18,6 @@ the no-valve M6 fit, the temperature-following viscosity, and the residual autoc
 from __future__ import annotations
 
 import json
-import math
 import os
 import platform
 import statistics
@@ -193,6 +192,16 @@ VARIANTS = {  # name -> (what it adds, extra fit-config lines)
              '"reb_d_v", "A_rod", "f_c"]\n'),
     "dahl": ("+ Dahl presliding seal friction (state F_f, k_f free)",
              'friction = "dahl"\n' + DAHL_FREE),
+    "air": ("+ Dahl, and the oil column's compressibility of entrained air, beta ~ 1/p_abs^2",
+            'friction = "dahl"\ncompliance = "air"\n' + DAHL_FREE),
+    "air_rod": ("as `air`, with A_rod fixed at the full-data joint fit's 4.08e-5 m² (the rod's "
+                "section: geometry, not an adjuster effect)",
+                'friction = "dahl"\ncompliance = "air"\nfree = ["d", "d_reb", "beta", "x_pre", '
+                '"reb_x_pre", "d_v", "reb_d_v", "f_c", "k_f"]\n[params]\nA_rod = 4.08e-5\n'),
+    "air_eta": ("as `air`, and η(T) following each run's oil temperature (eta_T = 1, "
+                "E_eta 2140 K, T_ref 27 °C)",
+                'friction = "dahl"\ncompliance = "air"\n' + DAHL_FREE
+                + "[params]\neta_T = 1.0\nT_ref = 300.15\n"),
     "dahl2": ("+ Dahl, and hsc/hsr also move the valve's flow gain d_v / reb_d_v (exp)",
               'friction = "dahl"\n' + DAHL_FREE + "[adjusters]\n"
               'hsc = [{parameter = "x_pre", law = "linear"}, {parameter = "d_v", law = "exp"}]\n'
@@ -233,7 +242,8 @@ def _log_fit(recs, entries, cfg, keep):
                      free=cfg.free, starts=cfg.starts, refine=cfg.refine, seed=cfg.seed,
                      max_iter=cfg.max_iter, separate_valves=True, adjusters=am, positions=pos,
                      max_cycles=cfg.max_cycles, friction=cfg.friction,
-                     weighting="recordings", ftol=1e-6, progress=False)
+                     weighting="recordings", ftol=1e-6, progress=False,
+                     compliance=cfg.compliance or "constant")
 
 
 def log_variant(name, out_json):
@@ -242,13 +252,16 @@ def log_variant(name, out_json):
     from jaxdamper.calibration.config import load_fit_config, load_test_log, recording_config_for
     from jaxdamper.calibration.predict import predict
     from jaxdamper.calibration.recording import read_recording
+    from jaxdamper.calibration.report import loop_regions
 
     entries = load_test_log(LOG)
     cfg_path = os.path.join(tempfile.mkdtemp(), f"{name}.toml")
     # BENCH_MAX_CYCLES=N fits N cycles of each run instead of 3; BENCH_SETTINGS=0,2 leaves out
     # only those settings (indices in log order) and skips the joint fit: split runs
+    # BENCH_REFINE=N refines the N best starts by LM (default 1)
     base = BASE_CFG.replace("max_cycles = 3",
-                            f"max_cycles = {os.environ.get('BENCH_MAX_CYCLES', 3)}")
+                            f"max_cycles = {os.environ.get('BENCH_MAX_CYCLES', 3)}").replace(
+        "refine = 1", f"refine = {os.environ.get('BENCH_REFINE', 1)}")
     only = os.environ.get("BENCH_SETTINGS")
     with open(cfg_path, "w") as fh:
         fh.write(base + VARIANTS[name][1])
@@ -261,6 +274,10 @@ def log_variant(name, out_json):
     if not only:
         joint = _log_fit(recs, entries, cfg, range(len(entries)))
         out.update(joint=joint.as_json(), joint_wall=time.time() - t0, joint_cpu=_cpu() - c0)
+        out["joint_regions"] = {}
+        for i, e in enumerate(entries):
+            _, f = predict(out["joint"], recs[i], dict(p_gas=e.p_gas, **e.positions))
+            out["joint_regions"][os.path.basename(e.file)] = loop_regions(recs[i], f)
     settings = list(dict.fromkeys(tuple(e.positions[n] for n in SETTING) for e in entries))
     if only:
         settings = [settings[int(i)] for i in only.split(",")]
@@ -272,10 +289,11 @@ def log_variant(name, out_json):
         for i, e in enumerate(entries):
             if i in keep:
                 continue
-            pr, _ = predict(fit, recs[i], dict(p_gas=e.p_gas, **e.positions))
+            pr, f = predict(fit, recs[i], dict(p_gas=e.p_gas, **e.positions))
             out["loso"].append(dict(file=os.path.basename(e.file), setting=list(key),
                                     rms=pr["rms"], rms_relative=pr["rms_relative"],
-                                    r2=pr["r2"], warnings=pr["warnings"], fit_cpu=cpu))
+                                    r2=pr["r2"], warnings=pr["warnings"], fit_cpu=cpu,
+                                    regions=loop_regions(recs[i], f), fit=fit))
         print(f"{name}: left out {key}: done", file=sys.stderr, flush=True)
     with open(out_json, "w") as fh:
         json.dump(out, fh, indent=1)
@@ -303,9 +321,17 @@ def _report_from_fit(fit_json):
                          for r in fit["recordings"]]
         rms, n_samples, r2 = fit["rms"], fit["n_samples"], fit["r2"]
 
-    report_figure(recs, forces, os.path.join(ROOT, "docs", "figures", "fit_log_report.png"),
-                  _Res())
+    png = os.path.join(ROOT, "docs", "figures", "fit_log_report.png")
+    report_figure(recs, forces, png, _Res())
+    _small_png(png)
     return fit
+
+
+def _small_png(path):
+    """A docs figure under the repository's 200 kB: the same pixels in a 128-colour palette."""
+    from PIL import Image
+
+    Image.open(path).convert("RGB").quantize(colors=128).save(path, optimize=True)
 
 
 def log_report(variants, results, default_cfg: str, fit_json=None):
@@ -328,6 +354,7 @@ def log_report(variants, results, default_cfg: str, fit_json=None):
 
         shutil.copy(os.path.join(out, "fit_report.png"),
                     os.path.join(ROOT, "docs", "figures", "fit_log_report.png"))
+        _small_png(os.path.join(ROOT, "docs", "figures", "fit_log_report.png"))
     else:
         cli_fit = _report_from_fit(fit_json)
         wall, cpu = cli_fit["seconds"], float("nan")
@@ -349,34 +376,41 @@ def log_report(variants, results, default_cfg: str, fit_json=None):
     def setting(st):
         return f"{st['hsc']:g}/{st['hsr']:g}/{st['lsc']:g}/{st['lsr']:g}"
 
+    timed = os.environ.get("BENCH_FIT_TIME")  # "wall,cpu,load0,load1" of the fit command
+    lf = load1
+    if timed:
+        wall, cpu, load0, lf = (float(x) for x in timed.split(","))
     L = [MARK, "", "# The test log: joint fits, adjusters, leave-one-setting-out (issue 18)", "",
          f"Produced by `python benchmarks/bench_fit.py --log` on {platform.machine()}, "
-         f"{os.cpu_count()} CPU cores **shared with five other agents** (load average "
-         f"{load0:.1f} at the start of the timed command, {load1:.1f} at its end): wall times "
-         "are inflated by the sharing; CPU times (user + sys) are what the work costs. Log: "
-         "`../shared/data/dyno/recordings.toml` (six recordings, four settings, 55,400 "
-         "samples). Every fit: quasi-static-valve, separate valves, adjuster laws of "
-         "docs/calibration.md §9, `weighting = \"recordings\"`, `starts = 2, refine = 1, "
-         "max_iter = 30, ftol = 1e-6`, `max_cycles = 3` (every run is fitted on its first 3 "
-         "cycles, 4,900 of the 55,400 samples, for speed; **every RMS below is over all "
-         "samples**).", "",
+         f"{os.cpu_count()} CPU cores **shared with other agents' jobs** (load averages quoted "
+         "with each timing): wall times are inflated by the sharing; CPU times (user + sys) "
+         "are what the work costs. Log: `../shared/data/dyno/recordings.toml` (six recordings, "
+         "four settings, 55,400 samples). The variant tables: quasi-static-valve, separate "
+         "valves, adjuster laws of docs/calibration.md §9, `weighting = \"recordings\"`, "
+         f"`starts = 2, refine = {os.environ.get('BENCH_REFINE', 1)}, max_iter = 30, ftol = 1e-6`, "
+         "`max_cycles = 3` (every run is fitted on its first 3 cycles, 4,900 of the 55,400 "
+         "samples, for time; **every RMS below is over all samples**).", "",
          "## The command", "",
-         "`jaxdamper fit --recordings recordings.toml --plot`, defaults (Dahl friction, k_f "
-         "free) with "
-         f"`{default_cfg.strip()}`: wall **{wall:.0f} s**, CPU {cpu:.0f} s (reading with "
-         "the smoothing spline, compiling, fitting, plotting the report); converged "
-         f"{cli_fit['converged']}, RMS {cli_fit['rms']:.2f} N over {cli_fit['n_samples']} "
-         "samples. Target <= 10 min.", "",
+         "`jaxdamper fit --recordings recordings.toml --out DIR --plot` with "
+         + ("the defaults of a log fit (Dahl friction, entrained-air compressibility, starts 4, "
+            "refine 2, max_iter 40, every sample fitted)" if timed else
+            f"`{default_cfg.strip()}`") + f": wall **{wall:.0f} s**, CPU {cpu:.0f} s "
+         f"(`/usr/bin/time -v`, load average {load0:.1f} at the start, {lf:.1f} at the end; "
+         "reading, compiling, fitting, plotting the report); converged "
+         f"{cli_fit['converged']}, RMS "
+         f"{cli_fit['rms']:.2f} N over {cli_fit['n_samples']} samples. Target <= 10 min.", "",
          f"`jaxdamper predict t1_3_3_18_18_s5_n100_50psi.csv --fit fit.json` (28,750 samples, "
-         f"96 s, positions from the file name): wall **{pw:.1f} s**, CPU {pc:.1f} s; RMS "
-         f"{pred100['rms']:.2f} N ({100 * pred100['rms_relative']:.2f} % of p-p). Target "
-         "<= 30 s.", "",
-         "![report](../../docs/figures/fit_log_report.png)", ""]
-    if fit_json is not None and math.isnan(cpu):
-        L[L.index("## The command") + 2] = (
-            f"The report page below is of the full-data joint fit with Dahl friction (every "
-            f"sample fitted; fit's own `seconds` {wall:.0f} s); that command's wall and CPU "
-            "times were measured with `/usr/bin/time -v` and are in docs/calibration.md §12.")
+         f"96 s, positions from the file name): wall **{pw:.1f} s**, CPU {pc:.1f} s (load "
+         f"{load1:.1f}); RMS {pred100['rms']:.2f} N ({100 * pred100['rms_relative']:.2f} % of "
+         "p-p). Target <= 30 s.", "",
+         "Per recording, that fit (target: at or below its own algebraic baseline, or < 2 % of "
+         "p-p):", "", "| recording | baseline | RMS (% p-p) | met |", "| --- | --- | --- | --- |"]
+    for r in cli_fit["recordings"]:
+        thr = max(r["baseline_rms"], 0.02 * r["rms"] / r["rms_relative"])
+        ok = "met" if r["rms"] <= thr else "**not met**"
+        L.append(f"| `{r['file']}` | {r['baseline_rms']:.2f} N | {r['rms']:.2f} N "
+                 f"({100 * r['rms_relative']:.2f} %) | {ok} |")
+    L += ["", "![report](../../docs/figures/fit_log_report.png)", ""]
     L += ["## Joint fit per physics variant (targets: each recording <= its own baseline or "
           "< 2 % of its p-p)", "",
           row("recording", "hsc/hsr/lsc/lsr, psi", "baseline (own fit)",
@@ -416,6 +450,31 @@ def log_report(variants, results, default_cfg: str, fit_json=None):
         ex = "; ".join(sorted({w.split(" is outside")[0] for w in r["warnings"]
                                if "outside" in w})) or "–"
         L.append(row(f"`{r['file']}`", "/".join(f"{x:g}" for x in r["setting"]), *cells, ex))
+    L += ["", "## Where in the loop the error sits", "",
+          "Residual model − measured by part of the loop (`calibration/report.py` "
+          "`loop_regions`): |ẏ| < 10 mm/s (rev: the reversal, the seal's presliding step), "
+          "10–50 mm/s (low: bleed and knee), > 50 mm/s (high: the open valve), each "
+          "compression/rebound; cells are RMS [N] c/r, and the largest bias (mean residual, "
+          "negative = model below the measured force in that direction).", "",
+          row("recording", "fit", *[f"`{v}`" for v in variants]),
+          row(*["---"] * (2 + len(variants)))]
+
+    def cell(reg):
+        if not reg:
+            return "–"
+        parts = [f"{b} " + "/".join(f"{reg[f'{b}_{s}']['rms']:.0f}" if f"{b}_{s}" in reg
+                                    else "–" for s in ("comp", "reb"))
+                 for b in ("reversal", "low", "high")]
+        k = max(reg, key=lambda k: abs(reg[k]["mean"]))
+        return (", ".join(parts).replace("reversal", "rev") + f"; bias {k} "
+                f"{reg[k]['mean']:+.0f}")
+
+    for i, r in enumerate(first):
+        L.append(row(f"`{r['file']}`", "joint", *[cell(res[v].get("joint_regions", {}).get(
+            r["file"])) for v in variants]))
+    for i, r in enumerate(res[variants[0]]["loso"]):
+        L.append(row(f"`{r['file']}`", "held out", *[cell(res[v]["loso"][i].get("regions"))
+                                                     for v in variants]))
     L.append("")
     path = os.path.join(HERE, "results", "fit.md")
     with open(path) as fh:

@@ -44,9 +44,11 @@ def log(tmp_path_factory):
         lines += ["[[recording]]", f'file = "{name}"', "hsc = 1", "hsr = 1", f"lsc = {lsc}",
                   "lsr = 1", f"p_gas = {psi * 6894.757293168}", "speed = 5", "cycles = 2", ""]
     (d / "log.toml").write_text("\n".join(lines))
-    # the truth has tanh friction (a log fit's default is Dahl's, docs/calibration.md §10)
+    # the truth has tanh friction and a constant β (a log fit's defaults are Dahl's friction
+    # and the entrained-air compressibility, docs/calibration.md §10, §13)
     (d / "fit.toml").write_text('starts = 1\nrefine = 1\nrtol = 1e-9\natol = 1e-11\n'
-                                'friction = "tanh"\n[recording]\nsmoothing = "none"\n'
+                                'friction = "tanh"\ncompliance = "constant"\n'
+                                '[recording]\nsmoothing = "none"\n'
                                 f'[params]\nd = {TRUTH.d * 1.15}\nA_rod = {TRUTH.A_rod * 1.2}\n')
     return d
 
@@ -62,6 +64,7 @@ def test_fit_test_log_then_predict_an_unseen_setting(log, tmp_path, capsys):
     # hsc, hsr, lsr do not vary in this log: said, and not fitted
     assert "adjuster hsc is at 1 in every run" in cap.err and "iteration" in cap.err
     assert set(doc["adjusters"]) == {"lsc"} and doc["friction"] == "tanh"
+    assert doc["compliance"] == "constant"
     a = doc["adjusters"]["lsc"]
     assert a["parameter"] == "d" and a["law"] == "exp" and a["fitted_range"] == [18, 24]
     assert a["reference"] == 21.0
@@ -255,3 +258,25 @@ def test_report_page_and_per_run_figures_of_a_log_fit(log, tmp_path):
     assert len(pk["v_comp"]) == 3  # upward crossings at t = 1, 2, 3, 4 s: three complete cycles
     np.testing.assert_allclose(pk["v_comp"], vmax, rtol=2e-4)
     np.testing.assert_allclose(pk["f_reb"], -1000.0 * vmax, rtol=2e-4)
+
+
+def test_loop_regions_split_the_residual_by_speed_band_and_direction():
+    """A residual of +3 N in compression and −2 N in rebound, a known velocity profile: each
+    band's RMS and bias are those numbers, the shares are the band's fraction of samples."""
+    from types import SimpleNamespace
+
+    from jaxdamper.calibration.report import loop_regions
+
+    v = np.array([0.005, 0.02, 0.08, 0.08, -0.004, -0.03, -0.2, -0.2, 0.0, 0.003])
+    meas = np.linspace(-50.0, 50.0, v.size)
+    model = meas + np.where(v > 0, 3.0, -2.0)
+    rec = SimpleNamespace(velocity=lambda: v, force=meas, mask=np.ones(v.size, bool))
+    out = loop_regions(rec, model)
+    assert set(out) == {"reversal_comp", "low_comp", "high_comp", "reversal_reb", "low_reb",
+                        "high_reb"}
+    for k, e in out.items():
+        sgn = 3.0 if k.endswith("comp") else -2.0
+        assert e["mean"] == pytest.approx(sgn) and e["rms"] == pytest.approx(abs(sgn))
+    assert out["reversal_comp"]["share"] == pytest.approx(0.2)  # 0.005, 0.003 (0.0 in none)
+    assert out["high_reb"]["share"] == pytest.approx(0.2)
+    assert sum(e["share"] for e in out.values()) == pytest.approx(0.9)

@@ -81,18 +81,27 @@ FIT_MAX_STEPS = 400_000
 
 
 FRICTION_LAWS = ("tanh", "dahl")
+COMPLIANCE_LAWS = ("constant", "air")  # qs_valve.COMPLIANCE_LAWS
 
 
-def model_by_name(name: str, separate_valves: bool = False, friction: str = "tanh"):
+def model_by_name(name: str, separate_valves: bool = False, friction: str = "tanh",
+                  compliance: str = "constant"):
     """The ODE model a fit uses: the quasi-static-valve model (calibration default; seal
     friction `"tanh"` or Dahl's presliding `"dahl"`) or one of the paper's M5–M7 (`full`,
-    `compressible`, `valve-flow`, tanh friction only)."""
+    `compressible`, `valve-flow`, tanh friction only); `compliance` `"constant"` or `"air"`
+    (entrained air, quasi-static-valve only)."""
     if friction not in FRICTION_LAWS:
         raise ValueError(f"friction {friction!r}: allowed are {', '.join(FRICTION_LAWS)}")
+    if compliance not in COMPLIANCE_LAWS:
+        raise ValueError(f"compliance {compliance!r}: allowed are {', '.join(COMPLIANCE_LAWS)}")
     if name == "quasi-static-valve":
         from jaxdamper.calibration.qs_valve import QuasiStaticValveModel
 
-        return QuasiStaticValveModel(separate_valves=separate_valves, friction=friction)
+        return QuasiStaticValveModel(separate_valves=separate_valves, friction=friction,
+                                     compliance=compliance)
+    if compliance != "constant":
+        raise ValueError(f"compliance {compliance!r} is available for the quasi-static-valve "
+                         f"model only, not {name}")
     if friction != "tanh":
         raise ValueError(f"friction {friction!r} is available for the quasi-static-valve model "
                          f"only, not {name}")
@@ -443,6 +452,7 @@ class FitResult:
     n_fitted: Optional[int] = None
     friction: str = "tanh"
     weighting: str = "samples"
+    compliance: str = "constant"
 
     def params_for_recording(self, i: int, rec, positions: Optional[dict] = None) -> Params:
         """The fitted damper as it ran recording `rec` (its overrides, e.g. p_gas, and its
@@ -493,6 +503,7 @@ class FitResult:
         out["at_bound"] = list(self.at_bound)
         out["friction"] = self.friction
         out["weighting"] = self.weighting
+        out["compliance"] = self.compliance
         if self.n_fitted is not None and self.n_fitted != self.n_samples:
             out["n_fitted"] = self.n_fitted
         if provenance is not None:
@@ -563,6 +574,24 @@ def check_free(free: Sequence[str], base: Params, bounds: dict,
             raise ValueError(f"bounds of {n!r} = [{lo}, {hi}] are invalid: need 0 < lo < hi")
 
 
+_INSIDE = ("d", "d_reb", "d_b", "d_v", "reb_d_v")
+
+
+def inside_piston_bounds(bounds: dict, base: Params, free) -> dict:
+    """`bounds` with the upper bound of every orifice and valve diameter cut to 0.99 of the
+    piston's, sqrt(4A/π), when A is not free: `Params` refuses a wider one, and a fit that
+    walked there (a full-data log fit did, reb_d_v → 54 mm on a 25 mm piston) failed at its
+    end instead of staying inside."""
+    out = dict(bounds)
+    if "A" in free:
+        return out
+    piston = 0.99 * math.sqrt(4.0 * float(base.A) / math.pi)
+    for n in _INSIDE:
+        if n in out and out[n][0] < piston < out[n][1]:
+            out[n] = (out[n][0], piston)
+    return out
+
+
 def _value(p: Params, name: str) -> float:
     if name.startswith("reb_"):
         return float(getattr(p.rebound_valve, name[4:]))
@@ -584,7 +613,7 @@ def fit_model(recordings, *, model: str = "quasi-static-valve", base: Optional[P
               positions: Optional[Sequence[dict]] = None, coef_start: Optional[dict] = None,
               sample_every: int = 1, max_cycles: Optional[float] = None,
               friction: str = "tanh", weighting: str = "samples",
-              ftol: float = 1e-9) -> FitResult:
+              ftol: float = 1e-9, compliance: str = "constant") -> FitResult:
     """Fit `free` parameters of `model` to `recordings` (list of `Recording`).
 
     `base` holds the fixed parameters and the starting values of the free ones; each
@@ -614,7 +643,7 @@ def fit_model(recordings, *, model: str = "quasi-static-valve", base: Optional[P
             or (adjusters is not None and any(t.startswith("reb_") for t in adjusters.targets))
     if separate_valves:
         base = base.with_rebound_valve()
-    bounds = dict(DEFAULT_BOUNDS, **(bounds or {}))
+    bounds = inside_piston_bounds(dict(DEFAULT_BOUNDS, **(bounds or {})), base, free)
     check_free(free, base, bounds, model, friction)
     if not separate_valves and any(n.startswith("reb_") for n in free):
         raise ValueError("free rebound-valve parameters (reb_*) need separate_valves = true")
@@ -637,7 +666,7 @@ def fit_model(recordings, *, model: str = "quasi-static-valve", base: Optional[P
                                  f"{missing[0]!r}")
             pos_arrays.append([float(pos[n]) for n in adjusters.names])
         coef_names = adjusters.coef_names()
-    mdl = model_by_name(model, separate_valves, friction)
+    mdl = model_by_name(model, separate_valves, friction, compliance)
     bases = [base.replace(**rec.overrides) if rec.overrides else base for rec in recordings]
     if weighting not in WEIGHTINGS:
         raise ValueError(f"weighting={weighting!r}: allowed are {', '.join(WEIGHTINGS)}")
@@ -780,7 +809,8 @@ def fit_model(recordings, *, model: str = "quasi-static-valve", base: Optional[P
                      starts=report, per_recording=per, seconds=time.time() - t_start,
                      warnings=warnings, separate_valves=bool(separate_valves), rtol=rtol,
                      atol=atol, adjusters=adj_json, at_bound=at_bound,
-                     n_fitted=prob.n_samples, friction=friction, weighting=weighting)
+                     n_fitted=prob.n_samples, friction=friction, weighting=weighting,
+                     compliance=compliance)
 
 
 def _segments(prob: Problem):
