@@ -41,7 +41,6 @@ from jaxdamper.models.flow import orifice_flow as orifice_flow  # noqa: E402
 from jaxdamper.models.flow import valve_flow as valve_flow
 from jaxdamper.models.full import DimensionlessFullModel as DimensionlessFullModel  # noqa: E402
 from jaxdamper.models.full import FullModel as FullModel
-from jaxdamper.models.seat import SeatedSolver as SeatedSolver  # noqa: E402
 from jaxdamper.models.valve_flow import ValveFlowModel as ValveFlowModel  # noqa: E402
 from jaxdamper.params import ALL_NAMES as ALL_NAMES  # noqa: E402
 from jaxdamper.params import Params as Params
@@ -53,6 +52,8 @@ from jaxdamper.solve import Trajectory as Trajectory
 from jaxdamper.solve import simulate as simulate
 from jaxdamper.solve import simulate_dimensionless as simulate_dimensionless
 from jaxdamper.solve import solve_ode as solve_ode
+from jaxdamper.solver import SeatedSolver as SeatedSolver  # noqa: E402
+from jaxdamper.solver import Status as Status
 from jaxdamper.sweep import SweepConfig as SweepConfig  # noqa: E402
 from jaxdamper.sweep import load_config as load_config
 from jaxdamper.sweep import open_dataset as open_dataset

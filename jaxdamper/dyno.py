@@ -7,8 +7,8 @@ measured recording (docs/dyno.md).
 
 from rest at the fully extended end of the stroke (y = −S/2, ẏ = 0 at t = 0, as a crank dyno
 starts; + = compression, docs/models.md §5), for N cycles of period T = 2π/ω. The last complete
-cycle [(N−1)·T, N·T] is evaluated while the solver integrates it (`solve.solve_period`, the
-`models.seat.PeriodMonitor` of the sweeps; docs/metrics.md):
+cycle [(N−1)·T, N·T] is evaluated while the solver integrates it (`metrics.solve_period`, the
+`metrics.PeriodMonitor` of the sweeps; docs/metrics.md):
 
 * `force_compression` [N]: the largest force of the cycle, F_c = max F (it occurs while ẏ > 0,
   the compression half: F resists ẏ);
@@ -51,13 +51,13 @@ import numpy as np
 from jaxdamper._atomic import atomic_path
 from jaxdamper.batch import model_for
 from jaxdamper.inputs import Harmonic
+from jaxdamper.metrics.period import _solve_period
 from jaxdamper.params import Params
 from jaxdamper.solve import (
     DEFAULT_ATOL,
     DEFAULT_MAX_STEPS,
     DEFAULT_RTOL,
     _solve_ode,
-    _solve_period,
     as_traced,
     default_solver,
     solver_for_adjoint,

@@ -24,10 +24,17 @@ from jaxdamper.inputs import Drive, eq41
 from jaxdamper.models import algebraic as alg
 from jaxdamper.models.compressible import CompressibleModel
 from jaxdamper.models.full import DimensionlessFullModel, FullModel
-from jaxdamper.models.seat import LandingController, PeriodMonitor, SeatedSolver
-from jaxdamper.models.tsit5 import Tsit5Unrolled
 from jaxdamper.models.valve_flow import ValveFlowModel
 from jaxdamper.params import Params
+from jaxdamper.solver import LandingController, SeatedSolver
+from jaxdamper.solver.choice import (  # noqa: F401 (the names configs and the CLI import here)
+    DEFAULT_SOLVER,
+    SOLVER_NAMES,
+    default_solver,
+    solver_by_name,
+    solver_for_adjoint,
+)
+from jaxdamper.solver.status import status_code
 
 ODE_MODELS = ("full", "compressible", "valve-flow")
 ALGEBRAIC_MODELS = ("algebraic", "constant-pressure", "equivalent-velocity", "backlash")
@@ -36,7 +43,6 @@ MODELS = ODE_MODELS + ALGEBRAIC_MODELS
 DEFAULT_RTOL = 1e-6
 DEFAULT_ATOL = 1e-8
 DEFAULT_MAX_STEPS = 200_000
-DEFAULT_SOLVER = "tsit5"  # the name every config and CLI option defaults to
 
 
 def ode_model(name: str, separate_valves: bool = False):
@@ -48,38 +54,6 @@ def ode_model(name: str, separate_valves: bool = False):
     if name == "valve-flow":
         return ValveFlowModel()
     raise ValueError(f"unknown ODE model {name!r}: allowed are {', '.join(ODE_MODELS)}")
-
-
-SOLVER_NAMES = ("tsit5", "kvaerno5")
-
-
-def solver_by_name(name: str) -> diffrax.AbstractSolver:
-    """The diffrax solver behind a configuration/CLI name: `tsit5` or `kvaerno5`."""
-    if name not in SOLVER_NAMES:
-        raise ValueError(f"solver {name!r}: allowed are {', '.join(SOLVER_NAMES)}")
-    return default_solver(stiff=name == "kvaerno5")
-
-
-def default_solver(stiff: bool = False) -> diffrax.AbstractSolver:
-    """Tsit5 (explicit, 5th order; `models.tsit5.Tsit5Unrolled`, diffrax's method with its
-    stage loop written out) or, for stiff points, Kvaerno5 (L-stable ESDIRK)."""
-    return diffrax.Kvaerno5() if stiff else Tsit5Unrolled()
-
-
-def solver_for_adjoint(solver, adjoint):
-    """The solver and adjoint a solve uses. `Tsit5Unrolled` serves the primal solve and
-    forward mode (`diffrax.ForwardMode`; also the default adjoint, which makes `jax.grad`
-    through it fail loudly instead of silently). Reverse mode (`RecursiveCheckpointAdjoint`)
-    recomputes steps from checkpoints and needs them to reproduce the forward pass bit for bit;
-    the unrolled stages, fused differently by XLA in the two passes, did not (a 7e-4 error in
-    dW/dβ at the reference set, tests/test_gradients.py), so reverse mode gets diffrax's own
-    Tsit5 (the same method)."""
-    if isinstance(solver, Tsit5Unrolled):
-        if adjoint is None:
-            return solver, diffrax.ForwardMode()
-        if isinstance(adjoint, diffrax.RecursiveCheckpointAdjoint):
-            return diffrax.Tsit5(), adjoint
-    return solver, adjoint if adjoint is not None else diffrax.RecursiveCheckpointAdjoint()
 
 
 def step_controller(model, rtol, atol, dtmax=None):
@@ -121,7 +95,8 @@ def _solve_ode(model, args, ts, solver, rtol, atol, max_steps: int = DEFAULT_MAX
     model's initial state) and save at `ts` (shape `[n]`, increasing, within [t0, ts[-1]]).
 
     **Returns:** `(states [n, n_state], outputs dict of [n] arrays, stats dict)` where stats
-    has `n_steps` (accepted), `n_rejected` and `result` (0 = success, else diffrax's code).
+    has `n_steps` (accepted), `n_rejected` and `result` (a `jaxdamper.solver.Status` code,
+    0 = success).
     Never raises on solver failure (`throw=False`): check `stats["result"]`.
     """
     solver, adjoint = solver_for_adjoint(solver, adjoint)
@@ -138,73 +113,8 @@ def _solve_ode(model, args, ts, solver, rtol, atol, max_steps: int = DEFAULT_MAX
     outputs = jax.vmap(model.outputs, in_axes=(0, 0, None))(ts, states, args)
     stats = dict(n_steps=sol.stats["num_accepted_steps"],
                  n_rejected=sol.stats["num_rejected_steps"],
-                 result=_result_code(sol.result))
+                 result=status_code(sol.result))
     return states, outputs, stats
-
-
-def solve_period(model, args, t_s, t_end, solver, rtol, atol,
-                 max_steps: int = DEFAULT_MAX_STEPS,
-                 adjoint: Optional[diffrax.AbstractAdjoint] = None, samples: int = 1):
-    """Integrate `model` from 0 to `t_end` and measure [t_s, t_end] during the solve
-    (`models.seat.PeriodMonitor`): nothing is saved but the state at t_s and t_end.
-
-    Two solves: 0 → t_s without the monitor (the start-up transient, at the bare solver's
-    cost; skipped when t_s = 0), then t_s → t_end with it, so the monitor's work is paid only
-    in the measured period and the work state at t_s is the solver's own value there.
-    `max_steps` bounds each of the two.
-
-    **Returns:** `(end state, monitor values dict, stats dict)`; the values include `y_start`
-    (the state at t_s) and `w_start` (its work state); stats as `_solve_ode` (the steps of
-    both solves; the first failure's code).
-    """
-    args = as_traced(args)
-    return _solve_period(model, args, jnp.asarray(t_s, float), jnp.asarray(t_end, float),
-                         solver, rtol, atol, max_steps, adjoint, samples,
-                         not (isinstance(t_s, (int, float)) and t_s == 0))
-
-
-@eqx.filter_jit
-def _solve_period(model, args, t_s, t_end, solver, rtol, atol, max_steps, adjoint,
-                  samples, transient: bool = True):
-    controller = step_controller(model, rtol, atol)
-    solver, adjoint = solver_for_adjoint(solver, adjoint)
-    term = diffrax.ODETerm(model.rhs)
-    y0 = model.initial_state(args)
-    n_steps = n_rejected = 0
-    result = jnp.zeros((), jnp.int32)
-    if transient:
-        first = SeatedSolver(solver, seats=model.seats) if model.seats else solver
-        sol = diffrax.diffeqsolve(
-            term, first, t0=jnp.zeros_like(t_end), t1=t_s, dt0=None, y0=y0, args=args,
-            saveat=diffrax.SaveAt(t1=True), stepsize_controller=controller,
-            max_steps=max_steps, throw=False, adjoint=adjoint,
-        )
-        y0 = sol.ys[-1]
-        n_steps, n_rejected = sol.stats["num_accepted_steps"], sol.stats["num_rejected_steps"]
-        result = _result_code(sol.result)
-    # each valve's lift at the solver's resolution (atol on its scaled travel)
-    tol_state = jnp.zeros_like(y0[:-1])
-    for xi, _ in model.seats:
-        tol_state = tol_state.at[xi].set(atol)
-    lift_thr = tuple(model.valve_lifts(tol_state, args)) if model.seats else ()
-    monitor = PeriodMonitor(model, lift_thr, samples)
-    sol = diffrax.diffeqsolve(
-        term, SeatedSolver(solver, seats=model.seats, monitor=monitor), t0=t_s, t1=t_end,
-        dt0=None, y0=y0, args=args, saveat=diffrax.SaveAt(t1=True, solver_state=True),
-        stepsize_controller=controller, max_steps=max_steps, throw=False, adjoint=adjoint,
-    )
-    _, values = sol.solver_state
-    values = dict(values, w_start=y0[-1], y_start=y0)
-    code = _result_code(sol.result)
-    stats = dict(n_steps=n_steps + sol.stats["num_accepted_steps"],
-                 n_rejected=n_rejected + sol.stats["num_rejected_steps"],
-                 result=jnp.where(result != 0, result, code))
-    return sol.ys[-1], values, stats
-
-
-def _result_code(result) -> jax.Array:
-    # diffrax's RESULTS is an equinox enumeration; its integer code is stored in `_value`.
-    return jnp.asarray(result._value, dtype=jnp.int32)
 
 
 @dataclasses.dataclass

@@ -11,14 +11,16 @@ import jaxdamper
 
 ROOT = pathlib.Path(jaxdamper.__file__).parent
 
-# params → inputs → models → solve → metrics → batch → {sweep, derivatives → design → figures,
-# calibration, vehicle} → plots → cli; a module may import its own layer's package and any
-# earlier layer. Level-0 modules are utilities with no physics (files, config, versions).
+# params → inputs → solver → models → solve → metrics → batch → {sweep, derivatives →
+# design → figures, calibration, vehicle} → plots → cli; a module may import its own layer's
+# package and any earlier layer. Level-0 modules are utilities with no physics (files,
+# config, versions).
 LAYERS = [
     {"_atomic", "_limits", "_mpl", "config", "provenance"},
     {"params"},
     {"groups"},
     {"inputs"},
+    {"solver"},
     {"models"},
     {"solve"},
     {"metrics"},
@@ -38,6 +40,8 @@ LEVEL = {name: i for i, layer in enumerate(LAYERS) for name in layer}
 # local pool (runs chunks, writes the store) → Dask (the same chunks; the pool's progress bar)
 # → the heatmaps.
 SUBLAYERS = {
+    "solver": ["status", "tsit5", "seated", "landing", "choice"],
+    "metrics": ["monitor", "period"],
     "sweep": ["cost", "config", "chunk", "storage", "pool", "distributed", "plots"],
 }
 
@@ -112,8 +116,8 @@ def test_readme_names_are_public(name):
 def test_subpackages_declare_their_public_names():
     import importlib
 
-    for pkg in ("models", "sweep", "derivatives", "design", "figures", "calibration",
-                "vehicle", "hosts"):
+    for pkg in ("solver", "metrics", "models", "sweep", "derivatives", "design", "figures",
+                "calibration", "vehicle", "hosts"):
         m = importlib.import_module(f"jaxdamper.{pkg}")
         assert m.__all__, pkg
         for n in m.__all__:

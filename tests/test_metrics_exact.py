@@ -161,7 +161,8 @@ def test_monitor_equals_dense_sampling_of_the_same_solve():
     monitor misses nothing the solver resolved. Inside a step the monitor sees the ends and
     one (`samples=1`) or three interior points and a parabola through them: the peak force
     within 5e-4 (1 sample) and 5e-5 (3 samples) of the dense maximum."""
-    from jaxdamper.solve import default_solver, solve_ode, solve_period
+    from jaxdamper.metrics import solve_period
+    from jaxdamper.solve import default_solver, solve_ode
 
     p = jd.Params(beta=3e-10, d=4e-4)
     model, drive = jd.FullModel(), jd.eq41()

@@ -18,8 +18,8 @@ from scipy_reference import REF, eq41_np, m7_modes, orifice, sample_segments
 import jaxdamper as jd
 from jaxdamper.inputs import Harmonic
 from jaxdamper.metrics import period_metrics
-from jaxdamper.models.seat import BOUNCE_MIN
 from jaxdamper.params import P_ATM
+from jaxdamper.solver import BOUNCE_MIN
 
 CASING = dict(D_c=0.036, t_c=0.002, E_c=2.1e11)  # steel tube, bore 36 mm, wall 2 mm
 T_END = 0.05  # a quarter of eq 41's period: past the first blow-off, cheap to compile

@@ -1,4 +1,4 @@
-"""Landings located by `LandingController` (jaxdamper/models/seat.py): against the closed-form
+"""Landings located by `LandingController` (jaxdamper/solver/landing.py): against the closed-form
 landing of a valve released on its spring, from any first step, and at the BD-10k points where
 an unbounded secant once stalled the solve."""
 
@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 
 import jaxdamper as jd
-from jaxdamper.models.seat import LandingController, SeatedSolver, seat_acceleration
-from jaxdamper.models.tsit5 import Tsit5Unrolled
+from jaxdamper.models.seat import seat_acceleration
+from jaxdamper.solver import LandingController, SeatedSolver, Tsit5Unrolled
 
 # a valve of natural frequency OMEGA on a spring with preload X_PRE, released at rest from X0
 # (no pressure): X(t) = (X0 + X_PRE)·cos(ωt) − X_PRE lands at cos(ωt*) = X_PRE/(X0 + X_PRE)

@@ -7,7 +7,7 @@ import jax.numpy as jnp
 import numpy as np
 
 import jaxdamper as jd
-from jaxdamper.models.tsit5 import Tsit5Unrolled
+from jaxdamper.solver import Tsit5Unrolled
 
 
 def _vdp(t, y, args):

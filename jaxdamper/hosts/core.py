@@ -1,6 +1,7 @@
 """What every force-driven host shares (docs/models.md §10, the paper's use ii): the damper's
 states inside the host's state vector, the seat indices shifted, the solve with the seat
-treatment of `models.seat` and a monitor that takes the host's peaks from the integration.
+treatment of `jaxdamper.solver.SeatedSolver` and a monitor that takes the host's peaks from
+the integration.
 
 A host is an `eqx.Module` with `damper` (an ODE damper model: `damper_rhs`, `damper_force`,
 `seats`), `N_HOST` leading states of its own and `n_int` trailing integrals, and methods
@@ -17,8 +18,10 @@ import diffrax
 import equinox as eqx
 import jax.numpy as jnp
 
-from jaxdamper.models.seat import THETAS, SeatedSolver, refined_max
-from jaxdamper.solve import DEFAULT_MAX_STEPS, _result_code, as_traced, step_controller
+from jaxdamper.metrics.monitor import THETAS, refined_max
+from jaxdamper.solve import DEFAULT_MAX_STEPS, as_traced, step_controller
+from jaxdamper.solver import SeatedSolver
+from jaxdamper.solver.status import status_code
 
 GRAVITY = 9.80665  # m/s^2 (standard gravity)
 _BIG = 1e300
@@ -26,11 +29,15 @@ _BIG = 1e300
 
 class HostMonitor(eqx.Module):
     """Running maxima of `host.peaks` over every step (end points and the interpolant at the
-    step's middle), like `models.seat.PeriodMonitor` for a prescribed input; rejected steps'
+    step's middle), like `jaxdamper.metrics.PeriodMonitor` for a prescribed input; rejected steps'
     updates vanish with the solver state diffrax discards."""
 
     host: Any = eqx.field(static=True)
     samples: int = eqx.field(static=True, default=1)
+
+    @property
+    def thetas(self) -> tuple:
+        return THETAS[self.samples]
 
     def init(self, t0, y0, args) -> dict:
         pk = self.host.peaks(t0, y0, args)
@@ -40,7 +47,7 @@ class HostMonitor(eqx.Module):
 
     def update(self, m, t0, t1, y0, y1, interior, landed, args, impact=None) -> dict:
         h = t1 - t0
-        ts = [t0] + [t0 + th * h for th in THETAS[self.samples]] + [t1]
+        ts = [t0] + [t0 + th * h for th in self.thetas] + [t1]
         pks = [self.host.peaks(t, y, args) for t, y in zip(ts, [y0, *interior, y1])]
         out = dict(m)
         for k in pks[0]:
@@ -99,5 +106,5 @@ def _solve_host(host, args, ts, solver, rtol, atol, max_steps):
     _, peaks = sol.solver_state
     outputs = jax.vmap(host.outputs, in_axes=(0, 0, None))(ts, sol.ys, args)
     stats = dict(n_steps=sol.stats["num_accepted_steps"],
-                 n_rejected=sol.stats["num_rejected_steps"], result=_result_code(sol.result))
+                 n_rejected=sol.stats["num_rejected_steps"], result=status_code(sol.result))
     return sol.ys, outputs, peaks, stats

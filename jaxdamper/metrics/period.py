@@ -3,12 +3,13 @@ design work with. Everything here is pure JAX (jit, vmap, jvp/grad).
 
 `period_metrics` integrates `periods` input periods from rest and measures the last one,
 [t_s, t_end] with t_end = periods·T_in and t_s = t_end − T_in (after the start-up transient).
-The metrics are taken by the integration itself (`models.seat.PeriodMonitor`, docs/metrics.md),
+The metrics are taken by the integration itself (`jaxdamper.metrics.monitor.PeriodMonitor`,
+docs/metrics.md),
 not read off an output grid, so they do not depend on any sampling density:
 
 * `energy` [J]: work dissipated over the last period, W = ∫F·ẏ dt (docs/models.md §5), the
   difference of the work state the ODE models carry (integrated by the solver to its
-  tolerance) between t_end and t_s (the solve is split at t_s, `solve.solve_period`).
+  tolerance) between t_end and t_s (the solve is split at t_s, `solve_period`).
 * `force_max`, `force_min` [N]: extremes of F over every accepted step of the last period,
   at the step's ends and inside it from the solver's own interpolant, parabola-refined.
 * `valve_open_fraction` [–]: share of the last period with a valve off its seat (X > 0).
@@ -20,7 +21,7 @@ not read off an output grid, so they do not depend on any sampling density:
   included (docs/models.md §10; `valve_openings` counts only lift-offs after a rest).
 * `valve_impact_velocity_max` [m/s]: largest closing speed at a landing in the last period
   (the speed at the end of the step that located the landing, before the seat's projection).
-* `n_steps`, `status`: accepted solver steps; 0 = success, else diffrax's result code.
+* `n_steps`, `status`: accepted solver steps; a `jaxdamper.solver.Status` code (0 = success).
 
 `force_max`/`force_min`/`valve_travel_max` are maxima over steps and differentiate like
 `jnp.max`; `energy` is smooth. `valve_open_fraction` and `valve_openings` are piecewise
@@ -33,21 +34,86 @@ import warnings
 from typing import Optional
 
 import diffrax
+import equinox as eqx
 import jax.numpy as jnp
 
+from jaxdamper.metrics.monitor import PeriodMonitor
 from jaxdamper.solve import (
     DEFAULT_ATOL,
     DEFAULT_MAX_STEPS,
     DEFAULT_RTOL,
-    default_solver,
-    solve_period,
+    as_traced,
+    step_controller,
 )
+from jaxdamper.solver import SeatedSolver
+from jaxdamper.solver.choice import default_solver, solver_for_adjoint
+from jaxdamper.solver.status import status_code
 
 METRICS = ("energy", "force_max", "force_min", "valve_open_fraction", "valve_openings",
            "valve_travel_max", "valve_impacts", "valve_impact_velocity_max")
 UNITS = {"energy": "J", "force_max": "N", "force_min": "N", "valve_open_fraction": "1",
          "valve_openings": "1/period", "valve_travel_max": "m", "valve_impacts": "1/period",
          "valve_impact_velocity_max": "m/s", "n_steps": "1", "status": "1"}
+
+
+def solve_period(model, args, t_s, t_end, solver, rtol, atol,
+                 max_steps: int = DEFAULT_MAX_STEPS,
+                 adjoint: Optional[diffrax.AbstractAdjoint] = None, samples: int = 1):
+    """Integrate `model` from 0 to `t_end` and measure [t_s, t_end] during the solve
+    (`jaxdamper.metrics.monitor.PeriodMonitor`): nothing is saved but the state at t_s and t_end.
+
+    Two solves: 0 → t_s without the monitor (the start-up transient, at the bare solver's
+    cost; skipped when t_s = 0), then t_s → t_end with it, so the monitor's work is paid only
+    in the measured period and the work state at t_s is the solver's own value there.
+    `max_steps` bounds each of the two.
+
+    **Returns:** `(end state, monitor values dict, stats dict)`; the values include `y_start`
+    (the state at t_s) and `w_start` (its work state); stats as `_solve_ode` (the steps of
+    both solves; the first failure's code).
+    """
+    args = as_traced(args)
+    return _solve_period(model, args, jnp.asarray(t_s, float), jnp.asarray(t_end, float),
+                         solver, rtol, atol, max_steps, adjoint, samples,
+                         not (isinstance(t_s, (int, float)) and t_s == 0))
+
+
+@eqx.filter_jit
+def _solve_period(model, args, t_s, t_end, solver, rtol, atol, max_steps, adjoint,
+                  samples, transient: bool = True):
+    controller = step_controller(model, rtol, atol)
+    solver, adjoint = solver_for_adjoint(solver, adjoint)
+    term = diffrax.ODETerm(model.rhs)
+    y0 = model.initial_state(args)
+    n_steps = n_rejected = 0
+    result = jnp.zeros((), jnp.int32)
+    if transient:
+        first = SeatedSolver(solver, seats=model.seats) if model.seats else solver
+        sol = diffrax.diffeqsolve(
+            term, first, t0=jnp.zeros_like(t_end), t1=t_s, dt0=None, y0=y0, args=args,
+            saveat=diffrax.SaveAt(t1=True), stepsize_controller=controller,
+            max_steps=max_steps, throw=False, adjoint=adjoint,
+        )
+        y0 = sol.ys[-1]
+        n_steps, n_rejected = sol.stats["num_accepted_steps"], sol.stats["num_rejected_steps"]
+        result = status_code(sol.result)
+    # each valve's lift at the solver's resolution (atol on its scaled travel)
+    tol_state = jnp.zeros_like(y0[:-1])
+    for xi, _ in model.seats:
+        tol_state = tol_state.at[xi].set(atol)
+    lift_thr = tuple(model.valve_lifts(tol_state, args)) if model.seats else ()
+    monitor = PeriodMonitor(model, lift_thr, samples)
+    sol = diffrax.diffeqsolve(
+        term, SeatedSolver(solver, seats=model.seats, monitor=monitor), t0=t_s, t1=t_end,
+        dt0=None, y0=y0, args=args, saveat=diffrax.SaveAt(t1=True, solver_state=True),
+        stepsize_controller=controller, max_steps=max_steps, throw=False, adjoint=adjoint,
+    )
+    _, values = sol.solver_state
+    values = dict(values, w_start=y0[-1], y_start=y0)
+    code = status_code(sol.result)
+    stats = dict(n_steps=n_steps + sol.stats["num_accepted_steps"],
+                 n_rejected=n_rejected + sol.stats["num_rejected_steps"],
+                 result=jnp.where(result != 0, result, code))
+    return sol.ys[-1], values, stats
 
 
 def last_period_times(period, periods, n_per_period: int):

@@ -1,0 +1,19 @@
+"""Metrics of one damper over the last input period, taken by the integration itself.
+
+- `monitor`: `PeriodMonitor`, which rides inside the solver (`jaxdamper.solver.SeatedSolver`)
+  and keeps running extremes, counts and durations of the measured period.
+- `period`: `period_metrics` (and `solve_period`, the split solve it measures with), the
+  metric names `METRICS` and their `UNITS`.
+"""
+
+from jaxdamper.metrics.monitor import THETAS, PeriodMonitor, refined_max
+from jaxdamper.metrics.period import (
+    METRICS,
+    UNITS,
+    last_period_times,
+    period_metrics,
+    solve_period,
+)
+
+__all__ = ["THETAS", "PeriodMonitor", "refined_max", "METRICS", "UNITS", "last_period_times",
+           "period_metrics", "solve_period"]
