@@ -75,15 +75,24 @@ def _rebound_base(p: Params, names) -> Params:
 @dataclasses.dataclass(frozen=True)
 class SolveOptions:
     """How each point is solved: `periods` of the input from rest (the last one is measured),
-    diffrax `solver` (None = Tsit5), tolerances, `max_steps`; `n_per_period` is ignored
-    (the metrics are taken by the integration itself)."""
+    diffrax `solver` (None = Tsit5), tolerances, `max_steps`. `n_per_period` is deprecated
+    (the metrics are taken by the integration itself, on no output grid): accepted with a
+    warning and ignored."""
 
     periods: float = 2.0
-    n_per_period: int = 1000
+    n_per_period: Optional[int] = None
     solver: Optional[diffrax.AbstractSolver] = None
     rtol: float = DEFAULT_RTOL
     atol: float = DEFAULT_ATOL
     max_steps: int = DEFAULT_MAX_STEPS
+
+    def __post_init__(self):
+        if self.n_per_period is not None:
+            import warnings
+
+            warnings.warn("SolveOptions: n_per_period is deprecated and ignored (the metrics are "
+                          "taken by the integration itself)", DeprecationWarning, stacklevel=3)
+            object.__setattr__(self, "n_per_period", None)
 
 
 def static_options(opts: "SolveOptions") -> "SolveOptions":
@@ -144,8 +153,3 @@ def _check_points(names, vals):
     for j, n in enumerate(names):
         key = n[4:] if n in REBOUND_FIELDS else n
         check_value(n, vals[:, j], _RULES.get(key, "pos"))
-
-
-# the name the derivatives and the sweep kernel have used
-_metrics_at = point_metrics
-

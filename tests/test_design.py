@@ -1,4 +1,4 @@
-"""The design optimiser: known answers (section 6 closed form; a damper optimum found by plain
+"""The design optimizer: known answers (section 6 closed form; a damper optimum found by plain
 root-finding on re-solves), one compilation for all steps, the CLI and its checks."""
 
 import json
@@ -42,7 +42,7 @@ def test_optimizer_reaches_the_section6_optimum_and_compiles_once():
     res = opt.run(x0, data)
     ref = ol.optimum(2.0, 0.1)
     y = np.exp(res["x"][:, 0])
-    # every start converges to the closed-form optimum (eq 44/47, independent of the optimiser)
+    # every start converges to the closed-form optimum (eq 44/47, independent of the optimizer)
     np.testing.assert_allclose(y, ref["stroke"], rtol=1e-3)
     np.testing.assert_allclose(res["objective"], ref["energy_cycle"], rtol=1e-6)
     assert opt.n_traces == 1 and res["iterations"] > 50

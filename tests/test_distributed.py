@@ -22,7 +22,7 @@ from jaxdamper.sweep.distributed import run_sweep_distributed, start_local_clust
 from jaxdamper.sweep.pool import run_sweep  # noqa: E402
 
 # 16 points in 8 chunks, costs spread over two decades of beta (cheap points and slow ones).
-TINY = dict(model="full", periods=2, input="eq41", n_per_period=50, chunk_size=2,
+TINY = dict(model="full", periods=2, input="eq41", chunk_size=2,
             metrics=["energy", "force_max", "force_min", "valve_open_fraction",
                      "valve_openings"],
             base=dict(delta=60.0),
@@ -32,7 +32,6 @@ TINY_TOML = textwrap.dedent("""\
     model = "full"
     periods = 2
     input = "eq41"
-    n_per_period = 50
     chunk_size = 2
     metrics = ["energy", "force_max", "force_min", "valve_open_fraction", "valve_openings"]
     [base]

@@ -243,7 +243,7 @@ def test_sensitivity_bars_match_finite_differences():
         e = []
         for sgn in (1, -1):
             p = F.REFERENCE.replace(**{name: float(getattr(F.REFERENCE, name)) * math.exp(sgn * h)})
-            r = period_metrics(model, p, jd.eq41(), periods=2.0, n_per_period=1000, rtol=1e-8,
+            r = period_metrics(model, p, jd.eq41(), periods=2.0, rtol=1e-8,
                                atol=1e-10)
             e.append(float(jnp.asarray(r["energy"])))
         fd = (math.log(e[0]) - math.log(e[1])) / (2 * h)

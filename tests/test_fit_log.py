@@ -15,8 +15,8 @@ from jaxdamper.calibration.config import FitConfig, load_test_log, start_params
 from jaxdamper.calibration.fit import model_by_name
 from jaxdamper.calibration.synthetic import synthetic_samples, write_rig_csv
 from jaxdamper.cli import main
-from jaxdamper.config import ConfigError
 from jaxdamper.params import params_as_dict
+from jaxdamper.toml_io import ConfigError
 
 TRUTH = start_params(FitConfig()).replace(p_gas=689e3)
 QS = model_by_name("quasi-static-valve")

@@ -76,7 +76,6 @@ SWEEP_TOML = textwrap.dedent("""\
     model = "full"
     periods = 1
     input = "{input}"
-    n_per_period = 20
     chunk_size = {chunk}
     metrics = ["energy", "force_max"]
     [grid]

@@ -71,8 +71,8 @@ def test_optimize_bounds_outside_the_physical_ranges_are_refused(tmp_path, capsy
                                                                  monkeypatch):
     import jaxdamper.design as design
 
-    monkeypatch.setattr(design, "optimise_design",
-                        lambda *a, **k: pytest.fail("optimised before the bounds were checked"))
+    monkeypatch.setattr(design, "optimize_design",
+                        lambda *a, **k: pytest.fail("optimized before the bounds were checked"))
     cfg = tmp_path / "des.toml"
     cfg.write_text(textwrap.dedent("""\
         [design]
@@ -340,8 +340,8 @@ def test_vehicle_optimize_bounds_and_output_are_checked_first(tmp_path, read_onl
                                                              capsys, monkeypatch):
     import jaxdamper.vehicle.design as vd
 
-    monkeypatch.setattr(vd, "optimise_vehicle_design",
-                        lambda *a, **k: pytest.fail("optimised before the checks"))
+    monkeypatch.setattr(vd, "optimize_vehicle_design",
+                        lambda *a, **k: pytest.fail("optimized before the checks"))
     cfg = tmp_path / "veh.toml"
     body = textwrap.dedent("""\
         [design]
@@ -358,7 +358,7 @@ def test_vehicle_optimize_bounds_and_output_are_checked_first(tmp_path, read_onl
     check_bad(rc, out, err, "--out", "cannot write in")
 
 
-@pytest.mark.slow  # one optimisation step with its compile: minutes on the shared machine
+@pytest.mark.slow  # one optimization step with its compile: minutes on the shared machine
 def test_optimize_removes_a_stale_history_png_beside_its_new_result(tmp_path, capsys):
     cfg = tmp_path / "des.toml"
     cfg.write_text(textwrap.dedent("""\

@@ -26,7 +26,6 @@ CONFIG = textwrap.dedent("""\
     model = "full"
     periods = 3
     input = "eq41"
-    n_per_period = 100
     chunk_size = 1
     metrics = ["energy", "force_max"]
     [grid]

@@ -33,6 +33,38 @@ def cfg(**changes):
     return SweepConfig.from_dict(d)
 
 
+def test_n_per_period_is_deprecated_and_old_stores_resume(tmp_path):
+    """`n_per_period` (the old metrics' sample count) is accepted with a warning and hashed no
+    more; a store written before (its digest included the key) still resumes."""
+    import pathlib
+
+    import zarr
+
+    c = cfg()
+    with pytest.warns(FutureWarning, match="n_per_period is deprecated"):
+        old = cfg(n_per_period=7)
+    assert old.variables == c.variables and old.digest == c.digest
+    assert "n_per_period" not in c.to_dict()
+    # the digest the version before the deprecation wrote for sweeps/quick.toml (default
+    # n_per_period = 200), read off a store that version made
+    quick = load_config(str(pathlib.Path(__file__).parents[1] / "sweeps" / "quick.toml"))
+    assert quick.digest_with(n_per_period=200) == "4666a22aaee6c319" != quick.digest
+    # a store as that version left it (its config and digest with the key) resumes; one whose
+    # digest matches neither reading does not
+    path = str(tmp_path / "old.zarr")
+    _storage.create_store(path, c, resume=False)
+    root = zarr.open_group(path, mode="r+")
+    meta = dict(root.attrs[_storage.ATTR])
+    meta["config"] = dict(meta["config"], n_per_period=200)
+    meta["digest"] = c.digest_with(n_per_period=200)
+    root.attrs[_storage.ATTR] = meta
+    _storage.verify_store(path, c)
+    meta["digest"] = c.digest_with(n_per_period=100)
+    root.attrs[_storage.ATTR] = meta
+    with pytest.raises(ValueError, match="different sweep config"):
+        _storage.verify_store(path, c)
+
+
 def single_run(beta, d, rtol, atol, n_per=20_000, max_steps=200_000):
     """Metrics of one point from a plain `simulate` run saved densely from t = 0 (independent
     path: the sweep takes its metrics inside the integration, this samples a trajectory;
@@ -68,8 +100,6 @@ def test_config_shape_and_order():
     assert np.all(np.diff(cost[c.order_index]) <= 0)
     assert c.order_index[0] // 3 == 0 and c.order_index[-1] // 3 == 2
     assert np.concatenate([c.chunk_points(i) for i in range(3)]).tolist() == c.order_index.tolist()
-    # n_per_period (the old metrics' sample count) is accepted and ignored
-    assert cfg(n_per_period=7).variables == c.variables
     # to_dict round-trips (what the workers receive)
     assert SweepConfig.from_dict(c.to_dict()).digest == c.digest
 
@@ -135,7 +165,7 @@ def test_resume_gives_identical_values(tmp_path, full_store):
 def test_worker_processes_give_identical_values(tmp_path):
     """Two spawn-started worker processes compute the same values as the in-process run."""
     c = cfg(grid={"beta": {"values": [2e-9, 8e-9]}}, chunk_size=1, rtol=1e-5, atol=1e-7,
-            n_per_period=50, metrics=["energy", "force_max"])
+            metrics=["energy", "force_max"])
     one, two = str(tmp_path / "one.zarr"), str(tmp_path / "two.zarr")
     assert run_sweep(c, one, progress=False, jobs=1)["complete"]
     assert run_sweep(c, two, progress=False, jobs=2)["complete"]
@@ -238,7 +268,7 @@ def test_config_errors_exit_2_with_one_line(tmp_path, capsys, text, needle):
 
 def test_cli_sweep_plot_netcdf_and_existing_out(tmp_path, capsys):
     text = GOOD.replace('metrics = ["energy"]', 'metrics = ["energy", "valve_openings"]\n'
-                        'chunk_size = 2\nn_per_period = 50')
+                        'chunk_size = 2')
     text += 'd = { values = [5e-4, 1e-3] }\n'
     path = _write(tmp_path, text)
     out, nc, plots = tmp_path / "o.zarr", tmp_path / "o.nc", tmp_path / "plots"

@@ -1,16 +1,16 @@
-"""Gradient design through the quarter-car: the optimiser's answer against a brute-force scan,
+"""Gradient design through the quarter-car: the optimizer's answer against a brute-force scan,
 constraint activity, one trace; config validation."""
 
 import numpy as np
 import pytest
 
 import jaxdamper  # noqa: F401
-from jaxdamper.design.optimizer import OptimizerSettings
+from jaxdamper.design.auglag import OptimizerSettings
 from jaxdamper.vehicle.design import (
     VehicleDesignProblem,
     check_vehicle_design,
     load_vehicle_design,
-    optimise_vehicle_design,
+    optimize_vehicle_design,
 )
 from jaxdamper.vehicle.sweep import vehicle_batch
 
@@ -24,7 +24,7 @@ def test_travel_limited_comfort_optimum_matches_a_scan():
     prob = VehicleDesignProblem(names=("k",), lower=(2e4,), upper=(1e6,),
                                 limits=(("rms_tyre_load_ratio", 0.3), ("max_travel", 0.018)),
                                 base=(("d", 2e-3),), **SETTING)
-    res = optimise_vehicle_design(prob, settings=OptimizerSettings(
+    res = optimize_vehicle_design(prob, settings=OptimizerSettings(
         max_steps=80, inner_steps=10, learning_rate=0.05, mu=100.0), starts=1)
     assert res["optimizer"].n_traces == 1
     k_opt = res["params"]["k"]

@@ -1,4 +1,4 @@
-"""The fit configuration (`jaxdamper fit --config FIT.toml`), read by `jaxdamper.config`.
+"""The fit configuration (`jaxdamper fit --config FIT.toml`), read by `jaxdamper.toml_io`.
 
 ```toml
 model = "quasi-static-valve"        # or full, compressible, valve-flow
@@ -29,8 +29,8 @@ import re
 from typing import Optional
 
 from jaxdamper.calibration.recording import check_recording_config
-from jaxdamper.config import ConfigError, read_toml, reject_unknown
 from jaxdamper.params import Params
+from jaxdamper.toml_io import ConfigError, read_toml, reject_unknown
 
 __all__ = ["FitConfig", "load_fit_config", "DYNO_START", "recording_config_for", "PSI"]
 

@@ -35,8 +35,8 @@ import equinox as eqx
 import jax.numpy as jnp
 import numpy as np
 
-from jaxdamper.config import ConfigError, refuse_compressed, reject_unknown
 from jaxdamper.inputs import piecewise_cubic
+from jaxdamper.toml_io import ConfigError, refuse_compressed, reject_unknown
 
 __all__ = ["Recording", "RecordingDrive", "ThermalRecordingDrive", "read_recording",
            "recording_from_arrays", "RECORDING_KEYS", "MIN_SAMPLES"]

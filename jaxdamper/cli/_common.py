@@ -8,8 +8,8 @@ import os
 import sys
 import tempfile
 
-from jaxdamper.config import read_toml, reject_unknown  # noqa: F401  (re-exported for the subcommands)
 from jaxdamper.params import Params, params_from_mapping
+from jaxdamper.toml_io import read_toml, reject_unknown  # noqa: F401  (re-exported for the subcommands)
 
 
 class UsageError(Exception):

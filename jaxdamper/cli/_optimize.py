@@ -23,7 +23,7 @@ from ._common import (
     read_toml,
 )
 
-# Memory of one start of the vmapped multi-start (its trajectory, tangents and optimiser
+# Memory of one start of the vmapped multi-start (its trajectory, tangents and optimizer
 # state): a generous bound, see jaxdamper._limits.
 BYTES_PER_START = 8 * 2**20
 
@@ -91,7 +91,7 @@ def run(args) -> int:
         final_json,
         history_rows,
         load_config,
-        optimise_design,
+        optimize_design,
     )
 
     if not os.path.isfile(args.config):
@@ -125,7 +125,7 @@ def run(args) -> int:
             except ValueError as e:
                 raise UsageError(f"{args.config}: variable {n!r} bounds [{lo:g}, {hi:g}]: "
                                  f"{e}") from None
-    res = optimise_design(problem, cfg["params"], cfg["drive"], model=cfg["model"],
+    res = optimize_design(problem, cfg["params"], cfg["drive"], model=cfg["model"],
                           options=cfg["options"], settings=settings, starts=starts,
                           seed=cfg["seed"], callback=_progress(problem, args.quiet))
     check = None

@@ -102,7 +102,7 @@ def run(args) -> int:
         check_output_file(args.plot, "--plot", ".png")
     check_run_sizes(args)
     if args.input.startswith("csv:"):
-        from jaxdamper.config import refuse_compressed
+        from jaxdamper.toml_io import refuse_compressed
 
         refuse_compressed(args.input[4:], "--input")
     if args.host:

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import os
 
-from jaxdamper.config import read_toml, reject_unknown
 from jaxdamper.solve import DEFAULT_ATOL, DEFAULT_RTOL, solver_by_name
+from jaxdamper.toml_io import read_toml, reject_unknown
 
 from ._common import (
     UsageError,
@@ -203,12 +203,12 @@ def run_optimize(args, cfg) -> int:
     import numpy as np
 
     from jaxdamper._atomic import atomic_path
-    from jaxdamper.design.optimizer import OptimizerSettings
+    from jaxdamper.design.auglag import OptimizerSettings
     from jaxdamper.provenance import provenance
     from jaxdamper.vehicle.design import (
         check_vehicle_design,
         load_vehicle_design,
-        optimise_vehicle_design,
+        optimize_vehicle_design,
     )
 
     reject_unknown(args.config, cfg, ("design", "optimizer", "check", "params"), "table")
@@ -234,8 +234,8 @@ def run_optimize(args, cfg) -> int:
     parent = os.path.dirname(os.path.abspath(args.out))
     if not os.path.isdir(parent):
         raise UsageError(f"output directory {parent!r} does not exist")
-    check_output_dir(args.out, "--out")  # writable, checked before the optimisation
-    res = optimise_vehicle_design(problem, settings=settings, starts=starts, seed=seed)
+    check_output_dir(args.out, "--out")  # writable, checked before the optimization
+    res = optimize_vehicle_design(problem, settings=settings, starts=starts, seed=seed)
     check = None
     chk = dict(cfg.get("check", {}))
     if not getattr(args, "no_check", False) and chk.pop("enabled", True):

@@ -1,7 +1,8 @@
 """Derivatives of the period metrics with respect to physical parameters, through the solve.
 
-The metrics are those of `_metrics.period_metrics` (energy per cycle W = ∮F dy, docs/models.md §5,
-peak forces, valve travel) of an ODE model (M5–M7, eq 13–37) over an input. Derivatives are
+The metrics are those of `jaxdamper.metrics.period_metrics` (energy per cycle W = ∮F dy,
+docs/models.md §5, peak forces, valve travel) of an ODE model (M5–M7, eq 13–37) over an input.
+Derivatives are
 taken through the diffrax solve ("discretise then differentiate"):
 
 * **forward mode** (default): `jax.jacfwd` with `diffrax.ForwardMode()`; one tangent solve
@@ -48,12 +49,12 @@ from jaxdamper.batch import (  # noqa: F401  (re-exported)
     SolveOptions,
     _batch_metrics,
     _check_points,
-    _metrics_at,
     _rebound_base,
     as_arrays,
     batch_metrics,
     check_names,
     model_for,
+    point_metrics,
     static_options,
     with_values,
 )
@@ -109,7 +110,7 @@ def _value_and_grad_impl(model, base, names, values, drive, metric, mode, opts, 
     adjoint = diffrax.ForwardMode() if mode == "forward" else diffrax.RecursiveCheckpointAdjoint()
 
     def f(v):
-        m = _metrics_at(model, base, names, v, drive, opts, adjoint, rtol, atol)
+        m = point_metrics(model, base, names, v, drive, opts, adjoint, rtol, atol)
         return m[metric], m
 
     transform = jax.jacfwd if mode == "forward" else jax.grad

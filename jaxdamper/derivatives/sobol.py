@@ -6,7 +6,7 @@ S1ᵢ = Var(E[Y|Xᵢ])/Var(Y) (the share of the variance Xᵢ explains alone) an
 STᵢ = E[Var(Y|X₋ᵢ)]/Var(Y) (its share including all interactions). SALib draws the Saltelli
 design (N·(D+2) points from a scrambled Sobol' sequence, N a power of 2) and evaluates the
 estimators with bootstrap confidence intervals; jaxdamper evaluates the N·(D+2) damper runs
-as vmapped, jitted batches of `period_metrics` (`_sensitivity.batch_metrics`).
+as vmapped, jitted batches of `period_metrics` (`jaxdamper.batch.batch_metrics`).
 
 Ranges are uniform in the parameter, or uniform in its logarithm (`log = true`, for ranges
 over decades such as β). The estimator is checked on the Ishigami function against its
@@ -178,8 +178,8 @@ def sobol_from_config(path: str, base: Optional[Params] = None) -> dict:
     input, periods, seed, rtol, atol, max_steps, solver, chunk) with a `[sobol.ranges]` table
     and an optional flat `[params]` table for the base point (see README)."""
 
-    from jaxdamper.config import read_toml, reject_unknown
     from jaxdamper.params import params_from_mapping
+    from jaxdamper.toml_io import read_toml, reject_unknown
 
     cfg = read_toml(path)
     reject_unknown(path, cfg, ("sobol", "params"), "table")

@@ -3,10 +3,11 @@ a target damper curve (`target`: least squares through the dyno batch) and the b
 setting of an adjustable damper (`clicks`), and the closed-form optimum of the paper's
 section 6 (eq 43–47)."""
 
+from jaxdamper.design.auglag import Optimizer, OptimizerSettings
 from jaxdamper.design.clicks import click_grid, grid_size, search_clicks
 from jaxdamper.design.config import load_config
-from jaxdamper.design.optimize import DesignProblem, check_design, optimise_design
-from jaxdamper.design.optimizer import Optimizer, OptimizerSettings
+from jaxdamper.design.energy import DesignProblem, check_design, optimize_design
+from jaxdamper.design.energy import optimise_design as optimise_design  # deprecated alias
 from jaxdamper.design.optimum_linear import (
     PAPER_D1_HIGH,
     PAPER_D1_LOW,
@@ -28,7 +29,7 @@ from jaxdamper.design.target import (
 
 __all__ = [
     "DesignProblem", "Optimizer", "OptimizerSettings", "check_design", "load_config",
-    "optimise_design", "final_json", "history_rows", "plot_history", "PAPER_D1_HIGH",
+    "optimize_design", "final_json", "history_rows", "plot_history", "PAPER_D1_HIGH",
     "PAPER_D1_LOW", "PAPER_OPTIMUM", "gradient_ascent", "optimum", "work_per_cycle",
     "work_per_quarter", "CurveEvaluator", "CurveProblem", "TargetCurve", "Variable",
     "curve_report", "fit_curve", "click_grid", "grid_size", "search_clicks",

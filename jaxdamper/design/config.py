@@ -1,6 +1,6 @@
 """The `jaxdamper optimize` configuration file (`sweeps/design.toml`): tables [design] (model,
 input, objective, variables with bounds, constraints), [optimizer], [check], [params]; read by the
-one config reader (`jaxdamper.config`), unknown keys refused the same way as in sweeps."""
+one config reader (`jaxdamper.toml_io`), unknown keys refused the same way as in sweeps."""
 
 from __future__ import annotations
 
@@ -8,8 +8,8 @@ import dataclasses
 from typing import Optional
 
 from jaxdamper.batch import SolveOptions
-from jaxdamper.design.optimize import DesignProblem
-from jaxdamper.design.optimizer import OptimizerSettings
+from jaxdamper.design.auglag import OptimizerSettings
+from jaxdamper.design.energy import DesignProblem
 from jaxdamper.params import Params
 from jaxdamper.solve import (
     DEFAULT_ATOL,
@@ -22,7 +22,7 @@ from jaxdamper.solve import (
 # ---- configuration files ------------------------------------------------------------------
 
 _DESIGN_KEYS = {"model", "input", "periods", "objective", "rtol", "atol", "max_steps",
-                "solver", "n_per_period", "variables", "constraints", "target", "fit"}
+                "solver", "variables", "constraints", "target", "fit"}
 _TARGET_KEYS = {"speeds", "force_compression", "force_rebound", "stroke", "weights", "cycles"}
 _TARGET_OPT_KEYS = {"starts", "seed", "max_steps", "tol", "mu", "exhaustive_limit", "top",
                     "chunk"}
@@ -33,17 +33,20 @@ _CHECK_KEYS = {"steps", "tolerance", "constraint_tol", "enabled"}
 def load_config(path: str, base: Optional[Params] = None) -> dict:
     """Read an optimize TOML file (see `sweeps/design.toml`) into the pieces of a run:
     `problem`, `params`, `drive`, `model`, `options`, `settings`, `starts`, `seed`, `check`."""
-    from jaxdamper.config import read_toml, reject_unknown
     from jaxdamper.inputs import parse_input
     from jaxdamper.params import params_from_mapping
+    from jaxdamper.toml_io import read_toml, reject_unknown
 
     cfg = read_toml(path)
     reject_unknown(path, cfg, ("design", "optimizer", "check", "params"), "table")
     d = cfg.get("design")
     if not isinstance(d, dict):
         raise ValueError(f"{path}: missing [design] table")
+    from jaxdamper.toml_io import drop_deprecated
+
+    d = drop_deprecated(d, f"{path}: [design]")
     if d.get("objective") == "target_curve":
-        reject_unknown(path, d, sorted(_DESIGN_KEYS - {"input", "periods", "n_per_period"}),
+        reject_unknown(path, d, sorted(_DESIGN_KEYS - {"input", "periods"}),
                        "key", " in [design] (objective = \"target_curve\")")
         return _load_target(path, cfg, d, base)
     for tbl, keys, name in ((d, _DESIGN_KEYS, "design"), (cfg.get("optimizer", {}), _OPT_KEYS,
@@ -87,7 +90,6 @@ def load_config(path: str, base: Optional[Params] = None) -> dict:
     except ValueError as e:
         raise ValueError(f"{path}: {e}") from None
     options = SolveOptions(periods=float(d.get("periods", 2.0)),
-                           n_per_period=int(d.get("n_per_period", 1000)),
                            solver=solver,
                            rtol=float(d.get("rtol", DEFAULT_RTOL)),
                            atol=float(d.get("atol", DEFAULT_ATOL)),
@@ -131,10 +133,10 @@ def _load_target(path: str, cfg: dict, d: dict, base: Optional[Params]) -> dict:
     (`starts`, `seed`, `max_steps`, `tol`, `mu`, `exhaustive_limit`, `top`, `chunk`);
     `[design] fit = "DIR/fit.json"` takes the damper (model, parameters, adjusters) from a fit,
     resolved by the command line (the calibration layer comes after this one)."""
-    from jaxdamper.config import reject_unknown
     from jaxdamper.design.target import CurveProblem, TargetCurve, Variable
     from jaxdamper.dyno import DEFAULT_CYCLES, DEFAULT_STROKE
     from jaxdamper.params import params_from_mapping
+    from jaxdamper.toml_io import reject_unknown
 
     t = d.get("target")
     if not isinstance(t, dict):

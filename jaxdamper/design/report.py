@@ -7,7 +7,7 @@ from typing import Optional
 
 import numpy as np
 
-from jaxdamper.design.optimize import DesignProblem
+from jaxdamper.design.energy import DesignProblem
 from jaxdamper.params import params_as_dict
 
 

@@ -168,12 +168,23 @@ def p4_bounce(path):
     _save(fig, path)
 
 
-def physics_figures(out_dir: str, only=None) -> list:
-    """Compute and draw the §10 figures into `out_dir` (`only`: a subset of `KEYS`)."""
+def draw_figures(out_dir: str, drawers: dict, only=None) -> list:
+    """Draw every figure of `drawers` (key -> function of the PNG path), or those whose keys
+    `only` names, into `out_dir/fig_<key>.png`; returns the paths. The driver of the §10
+    figures here and of the hosts' (`jaxdamper.hosts.figures`)."""
+    keys = tuple(drawers) if only is None else tuple(only)
+    unknown = [k for k in keys if k not in drawers]
+    if unknown:
+        raise ValueError(f"unknown figure {unknown[0]!r}: allowed are {', '.join(drawers)}")
     os.makedirs(out_dir, exist_ok=True)
     done = []
-    for key in KEYS if only is None else only:
+    for key in keys:
         path = os.path.join(out_dir, f"fig_{key}.png")
-        globals()[key](path)
+        drawers[key](path)
         done.append(path)
     return done
+
+
+def physics_figures(out_dir: str, only=None) -> list:
+    """Compute and draw the §10 figures into `out_dir` (`only`: a subset of `KEYS`)."""
+    return draw_figures(out_dir, {k: globals()[k] for k in KEYS}, only)

@@ -6,11 +6,9 @@
 
 from __future__ import annotations
 
-import os
-
 import numpy as np
 
-from jaxdamper.figures.physics import _fig, _jd, _save
+from jaxdamper.figures.physics import _fig, _jd, _save, draw_figures
 
 KEYS = ("p5_drop", "p6_storey")
 
@@ -57,10 +55,4 @@ def p6_storey(path):
 
 def host_figures(out_dir: str, only=None) -> list:
     """Compute and draw the hosts' figures into `out_dir` (`only`: a subset of `KEYS`)."""
-    os.makedirs(out_dir, exist_ok=True)
-    done = []
-    for key in KEYS if only is None else only:
-        path = os.path.join(out_dir, f"fig_{key}.png")
-        globals()[key](path)
-        done.append(path)
-    return done
+    return draw_figures(out_dir, {k: globals()[k] for k in KEYS}, only)

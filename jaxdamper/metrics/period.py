@@ -133,7 +133,8 @@ def period_metrics(model, params, drive, *, periods: float = 2.0,
     return the metrics of the last period as a dict of scalars (see module docstring).
 
     Pure and traceable: vmap it over a batch of `Params`, or differentiate it (jvp for a few
-    parameters, grad with the default checkpointed adjoint). Solver failure is reported in
+    parameters; grad with `adjoint=diffrax.RecursiveCheckpointAdjoint()`, `jaxdamper.solver`
+    picks the matching default solver). Solver failure is reported in
     `status`, never raised, so one failed point of a batch leaves the others intact.
     `n_per_period` is deprecated and ignored (the metrics no longer sample an output grid).
     `samples` (1 or 3): interior points per step at which the monitor looks (docs/metrics.md).
@@ -146,7 +147,7 @@ def period_metrics(model, params, drive, *, periods: float = 2.0,
     args = model.make_args(params, drive)
     period = drive.period
     t_end = periods * period
-    solver = solver if solver is not None else default_solver()
+    solver = solver if solver is not None else default_solver(adjoint=adjoint)
     y_end, mon, stats = solve_period(model, args, t_end - period, t_end, solver,
                                      jnp.asarray(rtol), jnp.asarray(atol), max_steps, adjoint,
                                      samples)

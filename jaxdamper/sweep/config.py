@@ -29,7 +29,7 @@ from jaxdamper.sweep.cost import predicted_cost, stiffness_ratio
 
 STATUS_NONFINITE = 100
 CONFIG_KEYS = ("model", "periods", "input", "metrics", "base", "grid", "sensitivities", "rtol",
-               "atol", "max_steps", "n_per_period", "chunk_size", "solver", "order",
+               "atol", "max_steps", "chunk_size", "solver", "order",
                "stiff_threshold", "title")
 SOLVERS = ("tsit5", "kvaerno5", "auto")
 ORDERS = ("cost", "grid")
@@ -39,7 +39,7 @@ SWEEP_MODELS = ("full", "compressible", "valve-flow")
 # "quarter-car" (the damper in a vehicle, docs/vehicle.md).
 EXTRA_MODELS: dict = {}
 DEFAULTS = dict(periods=2.0, input="eq41", metrics=list(METRICS), rtol=1e-5, atol=1e-7,
-                max_steps=200_000, n_per_period=200, chunk_size=128, solver="tsit5",
+                max_steps=200_000, chunk_size=128, solver="tsit5",
                 order="cost", stiff_threshold=1e6, sensitivities=[], title="")
 SPACINGS = ("logspace", "linspace", "values")
 
@@ -168,10 +168,9 @@ class SweepConfig:
 
     **Attributes:** `model` (an ODE model name), `periods` of the input (the last is measured),
     `input` spec (`eq41`, `sine:A:OMEGA`, `csv:PATH`), `metrics` (names from
-    `jaxdamper._metrics.METRICS`), `base` fixed parameters (SI), `dims` grid parameter names in
+    `jaxdamper.metrics.METRICS`), `base` fixed parameters (SI), `dims` grid parameter names in
     order, `coords` their values (tuple of 1-D arrays), `sensitivities` parameter names for
-    forward-mode derivatives, solver settings `rtol`, `atol`, `max_steps`, `n_per_period`
-    (deprecated and ignored: the metrics are taken by the integration itself, docs/metrics.md),
+    forward-mode derivatives, solver settings `rtol`, `atol`, `max_steps`,
     `solver` (`tsit5`, `kvaerno5`, `auto`), `order` (`cost` or `grid`), `chunk_size`,
     `stiff_threshold` (for `auto`: periods·t_period/T above which Kvaerno5 is used).
     """
@@ -187,7 +186,6 @@ class SweepConfig:
     rtol: float
     atol: float
     max_steps: int
-    n_per_period: int
     chunk_size: int
     solver: str
     order: str
@@ -209,6 +207,9 @@ class SweepConfig:
                        f"{', '.join(SWEEP_MODELS + tuple(EXTRA_MODELS))}")
         if model in EXTRA_MODELS:
             return EXTRA_MODELS[model][0](d)
+        from jaxdamper.toml_io import drop_deprecated
+
+        d = drop_deprecated(d, "sweep config")
         unknown = [k for k in d if k not in CONFIG_KEYS]
         if unknown:
             raise _err(f"unknown sweep key {unknown[0]!r}: allowed keys are "
@@ -224,8 +225,8 @@ class SweepConfig:
                        f"measured)")
         if not isinstance(cfg["input"], str):
             raise _err(f"input={cfg['input']!r} is invalid: must be a string like eq41")
-        from jaxdamper.config import refuse_compressed
         from jaxdamper.inputs import parse_input
+        from jaxdamper.toml_io import refuse_compressed
 
         if cfg["input"].startswith("csv:"):
             refuse_compressed(cfg["input"][4:], "input")
@@ -253,7 +254,7 @@ class SweepConfig:
         rtol, atol = _number("rtol", cfg["rtol"]), _number("atol", cfg["atol"])
         _check_tolerances(rtol, atol)
         ints = {}
-        for key, lo in (("max_steps", 1), ("n_per_period", 2), ("chunk_size", 1)):
+        for key, lo in (("max_steps", 1), ("chunk_size", 1)):
             v = cfg[key]
             if isinstance(v, bool) or not isinstance(v, int) or v < lo:
                 raise _err(f"{key}={v!r} is invalid: must be an integer >= {lo}")
@@ -267,7 +268,7 @@ class SweepConfig:
         n_points = math.prod(shape)
         # a chunk never holds more points than the grid (chunk_size = 1e9 on 12 points is 12)
         ints["chunk_size"] = min(ints["chunk_size"], n_points)
-        check_sizes(shape, ints["chunk_size"], ints["n_per_period"], len(sens))
+        check_sizes(shape, ints["chunk_size"], len(sens))
         return SweepConfig(model=model, periods=periods, input=cfg["input"],
                            metrics=tuple(metrics),
                            base=tuple((k, float(v)) for k, v in base.items()),
@@ -300,8 +301,8 @@ class SweepConfig:
         return dict(model=self.model, periods=self.periods, input=self.input,
                     metrics=list(self.metrics), base=dict(self.base), grid=grid,
                     sensitivities=list(self.sensitivities), rtol=self.rtol, atol=self.atol,
-                    max_steps=self.max_steps, n_per_period=self.n_per_period,
-                    chunk_size=self.chunk_size, solver=self.solver, order=self.order,
+                    max_steps=self.max_steps, chunk_size=self.chunk_size, solver=self.solver,
+                    order=self.order,
                     stiff_threshold=self.stiff_threshold, title=self.title)
 
     @functools.cached_property
@@ -309,9 +310,16 @@ class SweepConfig:
         """Hash of everything that determines the values (a resumed store must match it): the
         config without its title and chunk size (neither changes a value), plus the content
         of a `csv:` input file (editing the file changes the sweep)."""
+        return self.digest_with()
+
+    def digest_with(self, **legacy) -> str:
+        """The digest with `legacy` keys added to the config, as a store written by an older
+        version hashed them (`n_per_period`, which changed no value either: a store written
+        before it was deprecated resumes, `storage.check_resumable`)."""
         d = self.to_dict()
         d.pop("title")
         d.pop("chunk_size", None)
+        d.update(legacy)
         content = input_content_digest(self.input)
         if content is not None:
             d["input_sha256"] = content
@@ -366,16 +374,17 @@ class SweepConfig:
 
 # Memory a sweep holds per grid point on the host (the cost order, the grid columns and
 # their temporaries, the store's index, finalize's buffers) and per chunk point inside the
-# solve (the save grid of n_per_period + 1 samples of every state, the solver's stages and
-# the tangents of the sensitivities): generous upper bounds, see `jaxdamper._limits`.
+# solve (the solver's stages, its dense output and the monitor's values, and the tangents of
+# the sensitivities; nothing is saved on a grid): generous upper bounds, see
+# `jaxdamper._limits`.
 HOST_BYTES_PER_POINT = 8 * 24
 
 
-def _chunk_point_bytes(n_per_period: int, n_sens: int) -> int:
-    return 8 * 32 * (n_per_period + 64) * (1 + n_sens)
+def _chunk_point_bytes(n_sens: int) -> int:
+    return 8 * 32 * 64 * (1 + n_sens)
 
 
-def check_sizes(shape: tuple, chunk_size: int, n_per_period: int, n_sens: int) -> None:
+def check_sizes(shape: tuple, chunk_size: int, n_sens: int) -> None:
     """Refuse, with one line saying how much memory it needs, a grid or chunk too large for
     this machine (before anything is allocated)."""
     from jaxdamper._limits import check_memory
@@ -384,8 +393,8 @@ def check_sizes(shape: tuple, chunk_size: int, n_per_period: int, n_sens: int) -
     check_memory(f"a grid of {n} points ({' x '.join(map(str, shape))})",
                  n * (HOST_BYTES_PER_POINT + 8 * len(shape)),
                  "use fewer grid points or split the sweep into several configs")
-    check_memory(f"chunk_size={chunk_size} (with n_per_period={n_per_period} and {n_sens} "
-                 f"sensitivities)", chunk_size * _chunk_point_bytes(n_per_period, n_sens),
+    check_memory(f"chunk_size={chunk_size} (with {n_sens} sensitivities)",
+                 chunk_size * _chunk_point_bytes(n_sens),
                  "use a smaller chunk_size")
 
 
@@ -407,7 +416,7 @@ def sens_name(metric: str, param: str) -> str:
 
 def load_config(path: str) -> SweepConfig:
     """Read and validate a sweep TOML file."""
-    from jaxdamper.config import read_toml
+    from jaxdamper.toml_io import read_toml
 
     d = read_toml(path)
     try:

@@ -143,7 +143,7 @@ def verify_store(path: str, config) -> dict:
     if meta.get("format") != FORMAT:
         raise ValueError(f"store {path!r} has format {meta.get('format')!r}; this version of "
                          f"jaxdamper reads format {FORMAT}: use another --out")
-    if meta.get("digest") != config.digest:
+    if meta.get("digest") not in _digests(config, meta):
         raise ValueError(f"output {path!r} was made by a different sweep config"
                          f"{_config_difference(meta.get('config'), config)} (digest "
                          f"{meta.get('digest')} != {config.digest}): use another --out")
@@ -191,6 +191,20 @@ def verify_store(path: str, config) -> dict:
     return meta
 
 
+# keys a store written by an older version has in its config and digest, which change no
+# value (`jaxdamper.toml_io.DEPRECATED_KEYS`): such a store resumes under the config without
+# them
+LEGACY_DIGEST_KEYS = ("n_per_period",)
+
+
+def _digests(config, meta) -> tuple:
+    """The digests a store made for `config` may carry: the current one, and the one an older
+    version wrote with the legacy keys its stored config records."""
+    stored = meta.get("config") if isinstance(meta.get("config"), dict) else {}
+    legacy = {k: stored[k] for k in LEGACY_DIGEST_KEYS if k in stored}
+    return (config.digest, config.digest_with(**legacy)) if legacy else (config.digest,)
+
+
 def _config_difference(stored, config) -> str:
     """`: its input differs` / `: key periods differs (2.0 → 3.0)`: the first key in which a
     store's config differs from `config` (empty when it cannot be told)."""
@@ -198,7 +212,7 @@ def _config_difference(stored, config) -> str:
         return ""
     now = config.to_dict()
     for k in sorted(set(stored) | set(now)):
-        if k in ("title", "chunk_size"):
+        if k in ("title", "chunk_size") + LEGACY_DIGEST_KEYS:
             continue
         if stored.get(k) != now.get(k):
             if k == "grid" or k == "base" or isinstance(now.get(k), (list, dict)):

@@ -14,6 +14,7 @@ roads, the ISO 2631-1 Wk weighting and ride/road-holding metrics (docs/vehicle.m
 
 from jaxdamper.vehicle.design import VehicleDesignProblem as VehicleDesignProblem
 from jaxdamper.vehicle.design import optimise_vehicle_design as optimise_vehicle_design
+from jaxdamper.vehicle.design import optimize_vehicle_design as optimize_vehicle_design
 from jaxdamper.vehicle.iso2631 import WK_TABLE as WK_TABLE
 from jaxdamper.vehicle.iso2631 import wk_gain as wk_gain
 from jaxdamper.vehicle.metrics import VEHICLE_METRICS as VEHICLE_METRICS
@@ -38,4 +39,4 @@ __all__ = ["WK_TABLE", "wk_gain", "VEHICLE_METRICS", "vehicle_metrics", "DAMPER_
            "VEHICLE_FIELDS", "QuarterCar", "VehicleParams", "quarter_car", "iso8608_road",
            "parse_road", "VehicleRun", "simulate_vehicle", "VehicleSweepConfig", "vehicle_batch",
            "vehicle_sensitivity", "vehicle_sobol", "VehicleDesignProblem",
-           "optimise_vehicle_design"]
+           "optimize_vehicle_design"]

@@ -2,7 +2,7 @@
 limits: minimise the ISO 2631-1 Wk-weighted RMS body acceleration subject to, e.g.,
 rms_tyre_load_ratio ≤ 0.3 and max_travel ≤ a limit, over any vehicle and damper parameters.
 
-The optimiser is the project's generic one (`jaxdamper.design.optimizer.Optimizer`: augmented
+The optimizer is the project's generic one (`jaxdamper.design.auglag.Optimizer`: augmented
 Lagrangian with Adam on log-parameters in a box, several starts as one vmapped batch, forward-
 mode derivatives through the diffrax solve, compiled once): it maximises, so the objective is
 −metric. Constraints are relative, gⱼ = metricⱼ/limitⱼ − 1 ≤ 0. The derivatives run through
@@ -23,7 +23,7 @@ import numpy as np
 
 from jaxdamper.vehicle.metrics import DEFAULT_T_END, DEFAULT_T_START, VEHICLE_METRICS
 
-__all__ = ["VehicleDesignProblem", "optimise_vehicle_design", "check_vehicle_design",
+__all__ = ["VehicleDesignProblem", "optimize_vehicle_design", "check_vehicle_design",
            "SMOOTH_VEHICLE_METRICS", "load_vehicle_design"]
 
 SMOOTH_VEHICLE_METRICS = tuple(m for m in VEHICLE_METRICS if m != "tyre_lift_off")
@@ -116,13 +116,13 @@ def _fun(problem: VehicleDesignProblem):
     return fun
 
 
-def optimise_vehicle_design(problem: VehicleDesignProblem, *, settings=None, starts: int = 2,
+def optimize_vehicle_design(problem: VehicleDesignProblem, *, settings=None, starts: int = 2,
                             seed: int = 0, callback=None) -> dict:
-    """Run the optimisation (module doc). **Returns:** the `Optimizer.run` dict plus `names`,
+    """Run the optimization (module doc). **Returns:** the `Optimizer.run` dict plus `names`,
     `params` (the best start's design, SI), `metrics` at it (dict), `objective_value`."""
     import jax.numpy as jnp
 
-    from jaxdamper.design.optimizer import Optimizer
+    from jaxdamper.design.auglag import Optimizer
     from jaxdamper.vehicle.roads import parse_road
     from jaxdamper.vehicle.sweep import _base_values
 
@@ -155,7 +155,7 @@ def check_vehicle_design(problem: VehicleDesignProblem, result: dict, *,
     """Verify an optimum (module doc). **Returns:** `sweep_points`, `sweep_feasible`,
     `sweep_better`, `sweep_best`, `resim` metrics, `constraint_holds`, `no_better_neighbour`,
     `passed`."""
-    from jaxdamper.design.optimize import factorial_neighbours
+    from jaxdamper.design.energy import factorial_neighbours
     from jaxdamper.vehicle.simulate import simulate_vehicle
     from jaxdamper.vehicle.sweep import build, vehicle_batch
 
@@ -203,7 +203,7 @@ def load_vehicle_design(design: Mapping, params: Optional[Mapping] = None,
     rms_body_acc_wk, minimised), `rtol`, `atol`, `max_steps`, `n_save`, `[design.variables]`
     {name = {low, high}}, `[design.constraints]` {metric = limit} (metric ≤ limit), and the
     flat `[params]` base."""
-    from jaxdamper.config import reject_unknown
+    from jaxdamper.toml_io import reject_unknown
 
     reject_unknown(where, design, DESIGN_KEYS, "key", f" in [{where}]")
     var = design.get("variables")
@@ -229,3 +229,12 @@ def load_vehicle_design(design: Mapping, params: Optional[Mapping] = None,
     return VehicleDesignProblem(names=tuple(names), lower=tuple(lower), upper=tuple(upper),
                                 limits=tuple((k, float(v)) for k, v in cons.items()),
                                 road=road, base=tuple((params or {}).items()), **kw)
+
+
+def optimise_vehicle_design(*args, **kwargs):
+    """Deprecated spelling of `optimize_vehicle_design`; same arguments."""
+    import warnings
+
+    warnings.warn("optimise_vehicle_design is renamed optimize_vehicle_design",
+                  DeprecationWarning, stacklevel=2)
+    return optimize_vehicle_design(*args, **kwargs)

@@ -96,8 +96,8 @@ def vehicle_sobol_from_config(path: str, cfg: Mapping, base=None) -> dict:
     """`sobol_from_config` for `model = "quarter-car"`: `cfg` the file's tables (`[sobol]`,
     optional flat `[params]` of vehicle and damper names); `base` an optional damper `Params`
     (the command line's parameter options) under the `[params]` table."""
-    from jaxdamper.config import reject_unknown
     from jaxdamper.params import params_as_dict
+    from jaxdamper.toml_io import reject_unknown
 
     s = cfg["sobol"]
     reject_unknown(path, s, sorted(VEHICLE_SOBOL_KEYS), "key", " in [sobol]")

@@ -6,8 +6,8 @@ The sweep engine (`jaxdamper.sweep`) hands a config whose `model` is `"quarter-c
 else (chunking, cost order, worker processes, zarr store, resume, Dask) is the engine's. Config
 keys beyond the damper sweep's: `damper_model` (default `full`, any of `DAMPER_MODELS`),
 `t_end`, `t_start` [s] (the metrics window), and `input` is the road in the `--road` spellings
-(`iso8608:C:20[:SEED]`, `bump:…`, `sine:…`, `csv:PATH`). `periods`, `n_per_period` and
-`stiff_threshold` do not apply and are ignored.
+(`iso8608:C:20[:SEED]`, `bump:…`, `sine:…`, `csv:PATH`). `periods` and `stiff_threshold` do
+not apply and are ignored (`n_per_period`, deprecated everywhere, is ignored with a warning).
 """
 
 from __future__ import annotations
@@ -27,11 +27,11 @@ __all__ = ["VehicleSweepConfig", "run_vehicle_chunk", "vehicle_kernel", "vehicle
 
 VEHICLE_CONFIG_KEYS = ("model", "damper_model", "input", "t_end", "t_start", "metrics", "base",
                        "grid", "sensitivities", "rtol", "atol", "max_steps", "chunk_size",
-                       "solver", "order", "title", "periods", "n_per_period", "stiff_threshold")
+                       "solver", "order", "title", "periods", "stiff_threshold")
 VEHICLE_DEFAULTS = dict(damper_model="full", input="iso8608:C:20", t_end=DEFAULT_T_END,
                         t_start=DEFAULT_T_START, metrics=list(VEHICLE_METRICS), rtol=1e-5,
                         atol=1e-7, max_steps=200_000, chunk_size=64, solver="tsit5",
-                        order="cost", sensitivities=[], title="", periods=1.0, n_per_period=2,
+                        order="cost", sensitivities=[], title="", periods=1.0,
                         stiff_threshold=1e6)
 
 
@@ -87,6 +87,9 @@ class VehicleSweepConfig(SweepConfig):
 
         if not isinstance(d, Mapping):
             raise _err("sweep config must be a TOML table")
+        from jaxdamper.toml_io import drop_deprecated
+
+        d = drop_deprecated(d, "quarter-car sweep config")
         unknown = [k for k in d if k not in VEHICLE_CONFIG_KEYS]
         if unknown:
             raise _err(f"unknown quarter-car sweep key {unknown[0]!r}: allowed keys are "
@@ -152,7 +155,7 @@ class VehicleSweepConfig(SweepConfig):
             model="quarter-car", periods=1.0, input=cfg["input"], metrics=tuple(metrics),
             base=tuple((k, float(v)) for k, v in base.items()), dims=tuple(dims),
             coords=tuple(coords), sensitivities=tuple(sens), rtol=rtol, atol=atol,
-            n_per_period=2, solver=cfg["solver"], order=cfg["order"], stiff_threshold=1e6,
+            solver=cfg["solver"], order=cfg["order"], stiff_threshold=1e6,
             title=str(cfg["title"]), damper_model=dm, t_end=t_end, t_start=t_start, **ints)
 
     def to_dict(self) -> dict:

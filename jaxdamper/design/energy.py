@@ -31,9 +31,10 @@ violation is below `constraint_tol`.
 **Checking the answer** (`check_design`): (1) a local sweep, a full factorial of ln p* ± δ (two
 sizes δ) clipped to the bounds, solved as one vmapped batch: no feasible neighbour may beat the
 optimum by more than `tolerance` (relative); (2) an independent re-simulation with `simulate`
-at tighter tolerance and 4× finer sampling: its last-period force must satisfy the limit to
-within `constraint_tol` (the optimiser constrains the peak over `n_per_period` samples; the
-finer-sampled peak may exceed it by O(sample spacing²)).
+at tighter tolerance, sampled at `samples_per_period` points of the last period: its sampled
+force must satisfy the limit to within `constraint_tol` (the optimizer constrains the peak the
+monitor takes inside every step, docs/metrics.md; the two differ by the solver tolerance and
+O(sample spacing²)).
 """
 
 from __future__ import annotations
@@ -58,7 +59,7 @@ from jaxdamper.derivatives.sensitivity import (
     static_options,
     with_values,
 )
-from jaxdamper.design.optimizer import METHODS, Optimizer, OptimizerSettings  # noqa: F401
+from jaxdamper.design.auglag import METHODS, Optimizer, OptimizerSettings  # noqa: F401
 from jaxdamper.inputs import eq41
 from jaxdamper.metrics import period_metrics
 from jaxdamper.params import Params
@@ -126,11 +127,11 @@ def _damper_fun(model, problem: DesignProblem, opts: SolveOptions):
     return fun
 
 
-def optimise_design(problem: DesignProblem, params: Optional[Params] = None, drive=None, *,
+def optimize_design(problem: DesignProblem, params: Optional[Params] = None, drive=None, *,
                     model: str = "full", options: Optional[SolveOptions] = None,
                     settings: Optional[OptimizerSettings] = None, starts: int = 4,
                     seed: int = 0, callback: Optional[Callable] = None) -> dict:
-    """Run the augmented-Lagrangian design optimisation (module doc) from `starts` starts.
+    """Run the augmented-Lagrangian design optimization (module doc) from `starts` starts.
 
     **Returns:** the `Optimizer.run` dict plus `names`, `params` (dict of the best start's
     design, SI), `energy` [J], `force_max`, `force_min` [N], `base` (the full parameter set
@@ -180,7 +181,8 @@ def factorial_neighbours(x, lower, upper, steps: Sequence[float]) -> np.ndarray:
 
 def check_design(problem: DesignProblem, result: dict, drive=None, *, model: str = "full",
                  options: Optional[SolveOptions] = None, steps: Sequence[float] = (0.01, 0.05),
-                 tolerance: float = 1e-3, constraint_tol: float = 2e-3) -> dict:
+                 tolerance: float = 1e-3, constraint_tol: float = 2e-3,
+                 samples_per_period: int = 4000) -> dict:
     """Verify an optimum (module doc): local factorial sweep and independent re-simulation.
 
     **Returns:** dict `sweep_points`, `sweep_feasible`, `sweep_best_energy` [J] (best feasible
@@ -207,7 +209,7 @@ def check_design(problem: DesignProblem, result: dict, drive=None, *, model: str
     v_opt = float(result["objective"][result["best"]])
     better = feas & (obj > v_opt + tolerance * abs(v_opt))
     # independent re-simulation: the public `simulate`, tighter tolerance, finer sampling
-    n_per = 4 * opts.n_per_period
+    n_per = int(samples_per_period)
     periods = opts.periods
     n_save = int(round(n_per * periods)) + 1
     traj = simulate(base, drive, model=model, periods=periods, n_save=n_save,
@@ -229,3 +231,11 @@ def check_design(problem: DesignProblem, result: dict, drive=None, *, model: str
                constraint_holds=bool(holds), no_better_neighbour=bool(better.sum() == 0))
     out["passed"] = out["constraint_holds"] and out["no_better_neighbour"]
     return out
+
+
+def optimise_design(*args, **kwargs):
+    """Deprecated spelling of `optimize_design` (the CLI's `optimize`); same arguments."""
+    import warnings
+
+    warnings.warn("optimise_design is renamed optimize_design", DeprecationWarning, stacklevel=2)
+    return optimize_design(*args, **kwargs)

@@ -1,6 +1,6 @@
-"""The generic optimiser behind `jaxdamper optimize`: maximise an objective under inequality
+"""The generic optimizer behind `jaxdamper optimize`: maximise an objective under inequality
 constraints over a box, several starts at once, by an augmented Lagrangian (PHR) with Adam inner
-steps on log-parameters (method: see `jaxdamper.design.optimize`). It knows nothing of dampers:
+steps on log-parameters (method: see `jaxdamper.design.energy`). It knows nothing of dampers:
 `fun(x, data) -> (objective, constraints, aux)` is any pure JAX function.
 """
 
@@ -20,7 +20,7 @@ import optax
 METHODS = ("augmented-lagrangian", "penalty")
 
 
-# ---- the generic optimiser ----------------------------------------------------------------
+# ---- the generic optimizer ----------------------------------------------------------------
 
 @dataclasses.dataclass(frozen=True)
 class OptimizerSettings:
@@ -118,7 +118,7 @@ class Optimizer:
                                       grad_norm=jnp.linalg.norm(grad), aux=aux)
 
     def run(self, x0, data, *, callback: Optional[Callable] = None) -> dict:
-        """Optimise from the starts `x0` (`[S, n]`, clipped into the box).
+        """Optimize from the starts `x0` (`[S, n]`, clipped into the box).
 
         **Returns:** dict with `x` `[S, n]` final points, `objective` `[S]`, `constraints`
         `[S, m]`, `aux` dict of `[S]`, `history` (list of per-iteration dicts of numpy arrays),
