@@ -36,11 +36,16 @@ from jaxdamper.models.algebraic import critical_velocity as critical_velocity
 from jaxdamper.models.algebraic import equivalent_velocity as equivalent_velocity
 from jaxdamper.models.algebraic import equivalent_velocity_force as equivalent_velocity_force
 from jaxdamper.models.algebraic import play_operator as play_operator
+from jaxdamper.models.base import AbstractDamperModel as AbstractDamperModel  # noqa: E402
+from jaxdamper.models.base import AbstractModel as AbstractModel
+from jaxdamper.models.base import AbstractPrescribedDamper as AbstractPrescribedDamper
 from jaxdamper.models.compressible import CompressibleModel as CompressibleModel  # noqa: E402
 from jaxdamper.models.flow import orifice_flow as orifice_flow  # noqa: E402
 from jaxdamper.models.flow import valve_flow as valve_flow
 from jaxdamper.models.full import DimensionlessFullModel as DimensionlessFullModel  # noqa: E402
 from jaxdamper.models.full import FullModel as FullModel
+from jaxdamper.models.qs_valve import QuasiStaticValveModel as QuasiStaticValveModel  # noqa: E402
+from jaxdamper.models.registry import damper_model as damper_model  # noqa: E402
 from jaxdamper.models.valve_flow import ValveFlowModel as ValveFlowModel  # noqa: E402
 from jaxdamper.params import ALL_NAMES as ALL_NAMES  # noqa: E402
 from jaxdamper.params import Params as Params

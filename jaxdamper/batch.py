@@ -27,6 +27,7 @@ from jaxdamper.solve import (
     DEFAULT_MAX_STEPS,
     DEFAULT_RTOL,
     ODE_MODELS,
+    SEPARATE_VALVE_MODELS,
     as_traced,
     ode_model,
 )
@@ -63,7 +64,8 @@ def model_for(model: str, p: Params, names: Sequence[str] = ()):
     if model not in ODE_MODELS:
         raise ValueError(f"model {model!r} has no ODE to differentiate: allowed are "
                          f"{', '.join(ODE_MODELS)}")
-    sep = model == "full" and (p.rebound is not None or any(n in REBOUND_FIELDS for n in names))
+    sep = model in SEPARATE_VALVE_MODELS and (p.rebound is not None
+                                              or any(n in REBOUND_FIELDS for n in names))
     return ode_model(model, separate_valves=sep)
 
 

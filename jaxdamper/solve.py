@@ -22,9 +22,14 @@ from jaxdamper._atomic import atomic_path
 from jaxdamper.groups import DimensionlessParams, dimensionless
 from jaxdamper.inputs import Drive, eq41
 from jaxdamper.models import algebraic as alg
-from jaxdamper.models.compressible import CompressibleModel
-from jaxdamper.models.full import DimensionlessFullModel, FullModel
-from jaxdamper.models.valve_flow import ValveFlowModel
+from jaxdamper.models.full import DimensionlessFullModel
+from jaxdamper.models.registry import (  # noqa: F401 (the names callers import here)
+    ALGEBRAIC_MODELS,
+    DAMPER_MODELS,
+    ODE_MODELS,
+    SEPARATE_VALVE_MODELS,
+    ode_model,
+)
 from jaxdamper.params import Params
 from jaxdamper.solver import LandingController, SeatedSolver
 from jaxdamper.solver.choice import (  # noqa: F401 (the names configs and the CLI import here)
@@ -36,24 +41,11 @@ from jaxdamper.solver.choice import (  # noqa: F401 (the names configs and the C
 )
 from jaxdamper.solver.status import status_code
 
-ODE_MODELS = ("full", "compressible", "valve-flow")
-ALGEBRAIC_MODELS = ("algebraic", "constant-pressure", "equivalent-velocity", "backlash")
-MODELS = ODE_MODELS + ALGEBRAIC_MODELS
+MODELS = DAMPER_MODELS  # every model `simulate` runs by name (`jaxdamper.models.registry`)
 
 DEFAULT_RTOL = 1e-6
 DEFAULT_ATOL = 1e-8
 DEFAULT_MAX_STEPS = 200_000
-
-
-def ode_model(name: str, separate_valves: bool = False):
-    """The ODE model object for a model name of the CLI contract."""
-    if name == "full":
-        return FullModel(separate_valves=separate_valves)
-    if name == "compressible":
-        return CompressibleModel()
-    if name == "valve-flow":
-        return ValveFlowModel()
-    raise ValueError(f"unknown ODE model {name!r}: allowed are {', '.join(ODE_MODELS)}")
 
 
 def step_controller(model, rtol, atol, dtmax=None):
@@ -193,14 +185,15 @@ def simulate(params: Optional[Params] = None, drive: Optional[Drive] = None, *,
     **Arguments:**
     - `params`: physical parameters (default: the reference set).
     - `drive`: displacement input (default: eq 41).
-    - `model`: one of `full`, `compressible`, `valve-flow`, `algebraic`, `constant-pressure`,
-      `equivalent-velocity`, `backlash`.
+    - `model`: a name of `jaxdamper.models.registry`: `full`, `compressible`, `valve-flow`,
+      `quasi-static-valve`, `algebraic`, `constant-pressure`, `equivalent-velocity`,
+      `backlash`.
     - `t_end` [s] or `periods` of the input (default: two periods).
     - `n_save`: samples from 0 to t_end inclusive.
     - `solver`: a diffrax solver (default Tsit5; pass `diffrax.Kvaerno5()` for stiff points).
     - `rtol`, `atol`: tolerances on the scaled states (see `models/full.py`).
-    - `separate_valves`: full model with separate compression/rebound valves (default: when
-      `params.rebound` is set).
+    - `separate_valves`: separate compression/rebound valves (`full`, `quasi-static-valve`;
+      default: when `params.rebound` is set).
 
     **Returns:** a `Trajectory`.
     """

@@ -90,7 +90,7 @@ def model_by_name(name: str, separate_valves: bool = False, friction: str = "tan
     if friction not in FRICTION_LAWS:
         raise ValueError(f"friction {friction!r}: allowed are {', '.join(FRICTION_LAWS)}")
     if name == "quasi-static-valve":
-        from jaxdamper.calibration.qs_valve import QuasiStaticValveModel
+        from jaxdamper.models.qs_valve import QuasiStaticValveModel
 
         return QuasiStaticValveModel(separate_valves=separate_valves, friction=friction)
     if friction != "tanh":

@@ -12,6 +12,8 @@ import json
 import math
 import os
 
+from jaxdamper.models.registry import ODE_MODELS
+
 from ._common import (
     UsageError,
     add_param_options,
@@ -22,7 +24,7 @@ from ._common import (
     print_json,
 )
 
-DYNO_MODELS = ("full", "compressible", "valve-flow", "quasi-static-valve")
+DYNO_MODELS = ODE_MODELS  # jaxdamper.models.registry
 
 
 def add_parser(sub):
@@ -193,14 +195,9 @@ def run(args) -> int:
         if name not in DYNO_MODELS:
             raise UsageError(f"--model {name!r}: allowed are {', '.join(DYNO_MODELS)}")
         p = params_from_args(args)
-        if name == "quasi-static-valve":
-            from jaxdamper.calibration.fit import model_by_name
+        from jaxdamper.batch import model_for
 
-            model = model_by_name(name, p.rebound is not None)
-        else:
-            from jaxdamper.batch import model_for
-
-            model = model_for(name, p)
+        model = model_for(name, p)
         label = name
     overlays = _overlays(args.overlay, args.config)
     from jaxdamper.dyno import continuous_profile, dyno, dyno_loops

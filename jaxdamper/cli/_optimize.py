@@ -194,10 +194,6 @@ def _target_damper(cfg, config_path):
     if cfg["fit"] is None:
         name = cfg["model"]
         p = cfg["params"]
-        if name == "quasi-static-valve":
-            from jaxdamper.calibration.fit import model_by_name
-
-            return model_by_name(name, p.rebound is not None), p, None, None
         return model_for(name, p, problem.names), p, None, None
     from ._dyno import fitted_damper
 

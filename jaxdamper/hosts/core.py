@@ -3,9 +3,9 @@ states inside the host's state vector, the seat indices shifted, the solve with 
 treatment of `jaxdamper.solver.SeatedSolver` and a monitor that takes the host's peaks from
 the integration.
 
-A host is an `eqx.Module` with `damper` (an ODE damper model: `damper_rhs`, `damper_force`,
-`seats`), `N_HOST` leading states of its own and `n_int` trailing integrals, and methods
-`make_args`, `initial_state`, `rhs`, `outputs` and `peaks(t, y, args)` (a dict of the
+A host is a `jaxdamper.models.coupling.AbstractHost` (a `damper`, `N_HOST` leading states of
+its own and trailing integrals; `make_args`, `initial_state`, `rhs`, `outputs`) with
+`peaks(t, y, args)` (a dict of the
 quantities whose running maxima the monitor keeps, plus `stroke` and `energy`: the energy
 at the largest stroke is kept too, the landing-gear engineer's energy to maximum stroke).
 """
@@ -19,6 +19,7 @@ import equinox as eqx
 import jax.numpy as jnp
 
 from jaxdamper.metrics.monitor import THETAS, refined_max
+from jaxdamper.models.coupling import damper_initial, force_split, shifted_seats  # noqa: F401
 from jaxdamper.solve import DEFAULT_MAX_STEPS, as_traced, step_controller
 from jaxdamper.solver import SeatedSolver
 from jaxdamper.solver.status import status_code
@@ -62,23 +63,6 @@ class HostMonitor(eqx.Module):
         out["energy_at_stroke"] = jnp.where(best_s > m["stroke"], best_e,
                                             m["energy_at_stroke"])
         return out
-
-
-def shifted_seats(host) -> tuple:
-    return tuple((host.N_HOST + x, host.N_HOST + v) for x, v in host.damper.seats)
-
-
-def damper_initial(damper, dargs):
-    """The damper's own initial states (without the work state of a prescribed input)."""
-    return damper.initial_state(dargs)[:-1]
-
-
-def force_split(damper, t, sd, dargs, y, ydot):
-    """(F_a, m_eff) with F = F_a + m_eff·ÿ: every damper force is affine in ÿ (the inertia
-    term m·ÿ of eq 7/35/38), so a host solves for ÿ in closed form, with no algebraic loop."""
-    zero = jnp.zeros_like(ydot)
-    Fa = damper.damper_force(t, sd, dargs, (y, ydot, zero))
-    return Fa, damper.damper_force(t, sd, dargs, (y, ydot, zero + 1.0)) - Fa
 
 
 def solve_host(host, args, ts, solver=None, rtol=1e-6, atol=1e-8,

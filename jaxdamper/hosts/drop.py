@@ -29,7 +29,8 @@ from typing import Any
 import equinox as eqx
 import jax.numpy as jnp
 
-from jaxdamper.hosts.core import GRAVITY, damper_initial, force_split, shifted_seats
+from jaxdamper.hosts.core import GRAVITY
+from jaxdamper.models.coupling import AbstractHost, damper_initial, force_split, tyre_contact
 
 DROP_FIELDS = ("M", "m_w", "v_sink", "k_h", "F_h0", "k_t", "c_t", "L")
 DROP_UNITS = dict(M="kg", m_w="kg", v_sink="m/s", k_h="N/m", F_h0="N", k_t="N/m", c_t="N s/m",
@@ -63,7 +64,7 @@ class DropArgs(eqx.Module):
     dargs: Any
 
 
-class DropTest(eqx.Module):
+class DropTest(AbstractHost):
     """The drop test with `damper` (an ODE damper model) in the strut."""
 
     damper: Any
@@ -73,12 +74,8 @@ class DropTest(eqx.Module):
                "acceleration_g", "u_mass", "u_wheel")
 
     @property
-    def n_damper(self):
-        return self.damper.n_state - 1  # its own states (the work state is the host's)
-
-    @property
-    def seats(self):
-        return shifted_seats(self)
+    def n_state(self):
+        return self.N_HOST + self.n_damper + 2
 
     def make_args(self, hp: DropParams, params, drive=None) -> DropArgs:
         return DropArgs(hp=hp, dargs=self.damper.make_args(params, None))
@@ -94,8 +91,7 @@ class DropTest(eqx.Module):
         uM, vM, uw, vw = s[0], s[1], s[2], s[3]
         sd = s[self.N_HOST:-2]
         y, ydot = uM - uw, vM - vw
-        Ft_raw = hp.k_t * uw + hp.c_t * vw
-        Ft = jnp.where(Ft_raw > 0.0, Ft_raw, 0.0)
+        _, Ft = tyre_contact(0.0, hp.k_t, hp.c_t, uw, vw)
         spring = hp.k_h * y + hp.F_h0
         Fa, m_eff = force_split(self.damper, t, sd, args.dargs, y, ydot)
         B = -GRAVITY * hp.L + Ft / hp.m_w

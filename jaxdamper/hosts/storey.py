@@ -21,7 +21,8 @@ from typing import Any
 import equinox as eqx
 import jax.numpy as jnp
 
-from jaxdamper.hosts.core import GRAVITY, damper_initial, force_split, shifted_seats
+from jaxdamper.hosts.core import GRAVITY
+from jaxdamper.models.coupling import AbstractHost, damper_initial, force_split
 
 STOREY_FIELDS = ("m_st", "k_st", "c_st")
 STOREY_UNITS = dict(m_st="kg", k_st="N/m", c_st="N s/m")
@@ -48,7 +49,7 @@ class StoreyArgs(eqx.Module):
     force: Any      # callable t -> force on the mass [N] (None for a ground motion)
 
 
-class Storey(eqx.Module):
+class Storey(AbstractHost):
     """The mass–spring–damper host with `damper` (an ODE damper model) in the brace."""
 
     damper: Any
@@ -57,8 +58,8 @@ class Storey(eqx.Module):
     columns = ("t", "drift", "drift_rate", "damper_force", "abs_acceleration_g", "ground_acc")
 
     @property
-    def seats(self):
-        return shifted_seats(self)
+    def n_state(self):
+        return self.N_HOST + self.n_damper + 3
 
     def make_args(self, hp: StoreyParams, params, ground=None, force=None) -> StoreyArgs:
         if (ground is None) == (force is None):

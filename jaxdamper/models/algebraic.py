@@ -7,9 +7,11 @@ jit-able and vectorised over time.
 
 from __future__ import annotations
 
+import equinox as eqx
 import jax
 import jax.numpy as jnp
 
+from jaxdamper.models.base import AbstractDamperModel
 from jaxdamper.params import Params
 
 
@@ -108,3 +110,80 @@ def m1_coefficients(p: Params) -> dict:
     """d1, d2, d3, m of eq 7 from physical parameters."""
     return dict(d1=p.d1, d2=p.d2, d3=p.d3, m=p.m)
 
+
+# ---- the algebraic laws as damper models of a host's kinematics (`AbstractDamperModel`) ----
+class AlgebraicDamper(AbstractDamperModel):
+    """An algebraic damper law (M1 eq 7, M2 eq 9/10, M3 section 3.2) in a host (a vehicle):
+    no states, F(ẏ, ÿ). M4 (backlash) has memory: `BacklashDamper` carries the piston."""
+
+    law: str = eqx.field(static=True, default="algebraic")
+    n_state = 1          # the (absent) work state of the ODE models' convention
+    seats = ()
+
+    @property
+    def name(self):
+        return self.law
+
+    def make_args(self, p: Params, drive=None):
+        return p
+
+    def damper_rhs(self, t, sd, p, kin):
+        return jnp.zeros((0,), dtype=jnp.result_type(float))
+
+    def damper_force(self, t, sd, p, kin):
+        _, v, a = kin
+        c = m1_coefficients(p)
+        if self.law == "algebraic":
+            return algebraic_force(v, a, **c)
+        if self.law == "constant-pressure":
+            return constant_pressure_force(v, a, **c, d1_bypass=p.d1_bypass,
+                                               f_crit=p.critical_force)
+        return equivalent_velocity_force(v, a, **c, d1_bypass=p.d1_bypass,
+                                             d2_bypass=p.d2_bypass, f_crit=p.critical_force)
+
+    def valve_lifts(self, sd, p):
+        return ()
+
+
+class BacklashDamper(AbstractDamperModel):
+    """M4 (section 4.1, eq 12; docs/models.md) in a host (a vehicle): M1 behind a free play of
+    half-width δ_b = `backlash` between the damper's input y and its piston x.
+
+    The play operator is rate independent and has memory, so the piston position is a state
+    (`damper_rhs` gives its rate), not an algebraic function of y, ẏ:
+
+        ẋ = ẏ  while the play is taken up and y moves on outward
+               ((y − x ≥ δ_b and ẏ > 0) or (y − x ≤ −δ_b and ẏ < 0)),  else ẋ = 0
+        F  = m·ÿ + [d1·ẋ + d2·ẋ|ẋ| + d3·sign(ẋ)]     (the bracket only while engaged)
+
+    as `jaxdamper.models.algebraic.backlash_force` for a prescribed stroke (the piston starts
+    centred: x = y = 0 at rest). While engaged, x and y advance with the same stage rates, so the
+    Runge–Kutta update keeps y − x exactly at its value; a release (ẏ through 0) is continuous;
+    an engagement is a jump of ẋ and F (the knock of the play) that the step-size control
+    locates by rejecting steps whose error estimate it spoils, as it does a valve landing.
+    """
+
+    n_state = 2          # the play state, plus the (absent) work state of the ODE convention
+    seats = ()
+    name = "backlash"
+
+    def make_args(self, p: Params, drive=None):
+        return p
+
+    def _engaged(self, sd, p, kin):
+        y, v, _ = kin
+        gap = y - sd[0]
+        return ((gap >= p.backlash) & (v > 0)) | ((gap <= -p.backlash) & (v < 0))
+
+    def damper_rhs(self, t, sd, p, kin):
+        v = kin[1]
+        return jnp.stack([jnp.where(self._engaged(sd, p, kin), v, 0.0)])
+
+    def damper_force(self, t, sd, p, kin):
+        _, v, a = kin
+        c = m1_coefficients(p)
+        xd = jnp.where(self._engaged(sd, p, kin), v, 0.0)
+        return algebraic_force(xd, a, **c)
+
+    def valve_lifts(self, sd, p):
+        return ()

@@ -26,7 +26,10 @@ import equinox as eqx
 import jax.numpy as jnp
 
 from jaxdamper.groups import DimensionlessParams, scales
-from jaxdamper.models.compressible import (
+from jaxdamper.models.base import AbstractModel, AbstractPrescribedDamper
+from jaxdamper.models.flow import safe_sqrt_abs, valve_flow, valve_R
+from jaxdamper.models.seat import seat_acceleration
+from jaxdamper.models.terms import (
     add_rig_force,
     at_state_temperature,
     cavitation_args,
@@ -41,9 +44,6 @@ from jaxdamper.models.compressible import (
     thermal_rhs,
     with_casing,
 )
-from jaxdamper.models.driven import prescribed_rhs
-from jaxdamper.models.flow import safe_sqrt_abs, valve_flow, valve_R
-from jaxdamper.models.seat import seat_acceleration
 from jaxdamper.params import Params
 
 
@@ -65,7 +65,7 @@ class FullArgs(eqx.Module):
     e_seat: object = None
 
 
-class FullModel(eqx.Module):
+class FullModel(AbstractPrescribedDamper):
     """M7 in physical units (eq 36/37). `separate_valves=True` uses `Params.rebound`."""
 
     separate_valves: bool = eqx.field(static=True, default=False)
@@ -156,9 +156,6 @@ class FullModel(eqx.Module):
         """Valve lifts X [m], one per valve (for the metrics of `metrics.py`)."""
         return tuple(self._valve_states(sd, args)[0])
 
-    def rhs(self, t, s, args):
-        return prescribed_rhs(self, t, s, args)
-
     def outputs(self, t, s, args):
         p = args.p
         y, ydot, yddot = args.drive(t)
@@ -192,7 +189,7 @@ class DimensionlessArgs(eqx.Module):
     drive: ScaledDrive
 
 
-class DimensionlessFullModel(eqx.Module):
+class DimensionlessFullModel(AbstractModel):
     """M7 in the dimensionless form of eq 39/40 (time τ, columns tau,Y,dY,G,Z,H,dH)."""
 
     name = "full-dimensionless"

@@ -15,10 +15,10 @@ import equinox as eqx
 import jax.numpy as jnp
 
 from jaxdamper.groups import scales
-from jaxdamper.models.compressible import add_rig_force, at_oil_temperature
-from jaxdamper.models.driven import prescribed_rhs
+from jaxdamper.models.base import AbstractPrescribedDamper
 from jaxdamper.models.flow import orifice_pressure, valve_R
 from jaxdamper.models.seat import seat_acceleration
+from jaxdamper.models.terms import add_rig_force, at_oil_temperature
 from jaxdamper.params import Params, head_loss_D2, laminar_D1
 
 
@@ -52,7 +52,7 @@ class ValveFlowArgs(eqx.Module):
     e_seat: object = None  # docs/models.md §10 seat restitution; None = the inelastic seat
 
 
-class ValveFlowModel(eqx.Module):
+class ValveFlowModel(AbstractPrescribedDamper):
     """M5 (eq 13–22) as an ODE model for `simulate`."""
 
     name = "valve-flow"
@@ -107,9 +107,6 @@ class ValveFlowModel(eqx.Module):
     def valve_speed_scales(self, args):
         """Physical speed [m/s] of one unit of the scaled valve velocity state."""
         return (args.v_ref,)
-
-    def rhs(self, t, s, args):
-        return prescribed_rhs(self, t, s, args)
 
     def outputs(self, t, s, args):
         y, ydot, _ = args.drive(t)

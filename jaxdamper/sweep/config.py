@@ -25,6 +25,7 @@ from typing import Any, Mapping
 import numpy as np
 
 from jaxdamper.metrics import METRICS
+from jaxdamper.models.registry import ODE_MODELS
 from jaxdamper.sweep.cost import predicted_cost, stiffness_ratio
 
 STATUS_NONFINITE = 100
@@ -33,7 +34,7 @@ CONFIG_KEYS = ("model", "periods", "input", "metrics", "base", "grid", "sensitiv
                "stiff_threshold", "title")
 SOLVERS = ("tsit5", "kvaerno5", "auto")
 ORDERS = ("cost", "grid")
-SWEEP_MODELS = ("full", "compressible", "valve-flow")
+SWEEP_MODELS = ODE_MODELS  # `jaxdamper.models.registry`
 # Sweep models that later layers provide, registered by them on import (imports point backwards
 # along the pipeline): name -> (config_from_dict, run_chunk). jaxdamper.vehicle registers
 # "quarter-car" (the damper in a vehicle, docs/vehicle.md).

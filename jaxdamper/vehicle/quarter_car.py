@@ -38,12 +38,13 @@ from typing import Any
 import equinox as eqx
 import jax.numpy as jnp
 
-from jaxdamper.models import algebraic as alg
+from jaxdamper.models import registry as _registry
+from jaxdamper.models.coupling import AbstractHost, force_split, tyre_contact
 from jaxdamper.params import Params
 from jaxdamper.vehicle.iso2631 import N_WK, wk_rhs
 
 __all__ = ["VehicleParams", "VEHICLE_FIELDS", "VEHICLE_UNITS", "GRAVITY", "DAMPER_MODELS",
-           "AlgebraicDamper", "BacklashDamper", "QuarterCar", "quarter_car", "INTEGRALS",
+           "QuarterCar", "quarter_car", "INTEGRALS",
            "split_changes", "replace_vehicle"]
 
 GRAVITY = 9.80665  # m/s^2 (standard gravity)
@@ -100,100 +101,12 @@ def split_changes(changes):
     return veh, dmp
 
 
-# ---- damper models as force laws of the vehicle's kinematics -------------------------------
-class AlgebraicDamper(eqx.Module):
-    """An algebraic damper law (M1 eq 7, M2 eq 9/10, M3 section 3.2) in the coupled model:
-    no states, F(ẏ, ÿ). M4 (backlash) has memory: `BacklashDamper` carries the piston."""
-
-    law: str = eqx.field(static=True, default="algebraic")
-    n_state = 1          # the (absent) work state of the ODE models' convention
-    seats = ()
-
-    @property
-    def name(self):
-        return self.law
-
-    def make_args(self, p: Params, drive=None):
-        return p
-
-    def damper_rhs(self, t, sd, p, kin):
-        return jnp.zeros((0,), dtype=jnp.result_type(float))
-
-    def damper_force(self, t, sd, p, kin):
-        _, v, a = kin
-        c = alg.m1_coefficients(p)
-        if self.law == "algebraic":
-            return alg.algebraic_force(v, a, **c)
-        if self.law == "constant-pressure":
-            return alg.constant_pressure_force(v, a, **c, d1_bypass=p.d1_bypass,
-                                               f_crit=p.critical_force)
-        return alg.equivalent_velocity_force(v, a, **c, d1_bypass=p.d1_bypass,
-                                             d2_bypass=p.d2_bypass, f_crit=p.critical_force)
-
-    def valve_lifts(self, sd, p):
-        return ()
-
-
-class BacklashDamper(eqx.Module):
-    """M4 (section 4.1, eq 12; docs/models.md) in the coupled model: M1 behind a free play of
-    half-width δ_b = `backlash` between the damper's input y and its piston x.
-
-    The play operator is rate independent and has memory, so the piston position is a state
-    (`damper_rhs` gives its rate), not an algebraic function of y, ẏ:
-
-        ẋ = ẏ  while the play is taken up and y moves on outward
-               ((y − x ≥ δ_b and ẏ > 0) or (y − x ≤ −δ_b and ẏ < 0)),  else ẋ = 0
-        F  = m·ÿ + [d1·ẋ + d2·ẋ|ẋ| + d3·sign(ẋ)]     (the bracket only while engaged)
-
-    as `jaxdamper.models.algebraic.backlash_force` for a prescribed stroke (the piston starts
-    centred: x = y = 0 at rest). While engaged, x and y advance with the same stage rates, so the
-    Runge–Kutta update keeps y − x exactly at its value; a release (ẏ through 0) is continuous;
-    an engagement is a jump of ẋ and F (the knock of the play) that the step-size control
-    locates by rejecting steps whose error estimate it spoils, as it does a valve landing.
-    """
-
-    n_state = 2          # the play state, plus the (absent) work state of the ODE convention
-    seats = ()
-    name = "backlash"
-
-    def make_args(self, p: Params, drive=None):
-        return p
-
-    def _engaged(self, sd, p, kin):
-        y, v, _ = kin
-        gap = y - sd[0]
-        return ((gap >= p.backlash) & (v > 0)) | ((gap <= -p.backlash) & (v < 0))
-
-    def damper_rhs(self, t, sd, p, kin):
-        v = kin[1]
-        return jnp.stack([jnp.where(self._engaged(sd, p, kin), v, 0.0)])
-
-    def damper_force(self, t, sd, p, kin):
-        _, v, a = kin
-        c = alg.m1_coefficients(p)
-        xd = jnp.where(self._engaged(sd, p, kin), v, 0.0)
-        return alg.algebraic_force(xd, a, **c)
-
-    def valve_lifts(self, sd, p):
-        return ()
-
-
-DAMPER_MODELS = ("full", "compressible", "valve-flow", "algebraic", "constant-pressure",
-                 "equivalent-velocity", "backlash")
+DAMPER_MODELS = _registry.DAMPER_MODELS
 
 
 def damper_model(name: str, separate_valves: bool = False):
-    """The damper object for a model name (`DAMPER_MODELS`)."""
-    if name in ("algebraic", "constant-pressure", "equivalent-velocity"):
-        return AlgebraicDamper(law=name)
-    if name == "backlash":
-        return BacklashDamper()
-    if name not in DAMPER_MODELS:
-        raise ValueError(f"damper model {name!r} is invalid: allowed are "
-                         f"{', '.join(DAMPER_MODELS)}")
-    from jaxdamper.solve import ode_model
-
-    return ode_model(name, separate_valves=separate_valves)
+    """The damper object for a model name (`DAMPER_MODELS`, `jaxdamper.models.registry`)."""
+    return _registry.damper_model(name, separate_valves=separate_valves)
 
 
 # ---- the coupled model -----------------------------------------------------------------------
@@ -225,22 +138,20 @@ class QuarterCarArgs(eqx.Module):
     t_meas: Any   # start of the metrics window [s] (the travel maximum is taken from here)
 
 
-class QuarterCar(eqx.Module):
-    """The quarter-car with `damper` (an ODE model object or `AlgebraicDamper`) inside.
+class QuarterCar(AbstractHost):
+    """The quarter-car with `damper` (any `AbstractDamperModel` of
+    `jaxdamper.models.registry`) inside.
 
-    Same interface as the damper models (`make_args`, `initial_state`, `rhs`, `outputs`,
-    `seats`, `columns`), so `jaxdamper.vehicle.solve.solve_vehicle` integrates it with the
-    solver core of `jaxdamper.solve` and the same seat treatment.
+    A host (`jaxdamper.models.coupling.AbstractHost`: `make_args`, `initial_state`, `rhs`,
+    `outputs`, `seats`, `columns`), so `jaxdamper.vehicle.solve.solve_vehicle` integrates it
+    with the solver core of `jaxdamper.solve` and the same seat treatment.
     """
 
     damper: Any
+    N_HOST = N_VEH
     name = "quarter-car"
     columns = ("t", "z_s", "z_u", "road", "travel", "damper_force", "tyre_force",
                "body_acc", "body_acc_wk", "damper_velocity", "ydot_s", "ydot_u")
-
-    @property
-    def n_damper(self) -> int:
-        return self.damper.n_state - 1
 
     @property
     def i_wk(self) -> int:
@@ -253,10 +164,6 @@ class QuarterCar(eqx.Module):
     @property
     def n_state(self) -> int:
         return self.i_int + len(INTEGRALS)
-
-    @property
-    def seats(self):
-        return tuple((N_VEH + x, N_VEH + v) for x, v in self.damper.seats)
 
     def make_args(self, vehicle: VehicleParams, params: Params, road,
                   t_meas=0.0) -> QuarterCarArgs:
@@ -281,15 +188,12 @@ class QuarterCar(eqx.Module):
         zr, vr = args.road(t)
         travel, dtravel = zs - zu, vs - vu
         y, ydot = -v.r_m * travel, -v.r_m * dtravel       # compression positive
-        F_raw = args.F_st + v.k_t * (zr - zu) + v.c_t * (vr - vu)
+        F_raw, Fc = tyre_contact(args.F_st, v.k_t, v.c_t, zr - zu, vr - vu)
         contact = F_raw > 0.0
-        Fc = jnp.where(contact, F_raw, 0.0)
         Fdyn = Fc - args.F_st
         spring = v.k_s * travel
         # damper force is affine in yddot: F = Fa + m_eff*yddot (closed form, no loop)
-        zero = jnp.zeros_like(ydot)
-        Fa = self.damper.damper_force(t, sd, args.dargs, (y, ydot, zero))
-        m_eff = self.damper.damper_force(t, sd, args.dargs, (y, ydot, zero + 1.0)) - Fa
+        Fa, m_eff = force_split(self.damper, t, sd, args.dargs, y, ydot)
         B = v.r_m * ((spring + Fdyn) / v.m_u + spring / v.m_s)
         C = v.r_m**2 * (1.0 / v.m_s + 1.0 / v.m_u)
         yddot = (B - C * (Fa - args.F_rest)) / (1.0 + C * m_eff)

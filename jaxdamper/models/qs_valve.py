@@ -17,9 +17,9 @@ import equinox as eqx
 import jax.numpy as jnp
 
 from jaxdamper.groups import scales
-from jaxdamper.models.compressible import add_rig_force, at_oil_temperature, orifice_flow_by_sign
-from jaxdamper.models.driven import prescribed_rhs
+from jaxdamper.models.base import AbstractPrescribedDamper, prescribed_rhs
 from jaxdamper.models.flow import valve_flow, valve_R
+from jaxdamper.models.terms import add_rig_force, at_oil_temperature, orifice_flow_by_sign
 from jaxdamper.params import Params
 
 
@@ -36,7 +36,7 @@ class QSArgs(eqx.Module):
     rig: bool = eqx.field(static=True, default=True)
 
 
-class QuasiStaticValveModel(eqx.Module):
+class QuasiStaticValveModel(AbstractPrescribedDamper):
     """Compressible damper with quasi-static blow-off valve(s); `separate_valves=True` uses
     `Params.rebound` for z < 0 (otherwise one symmetric valve driven by |z|, as the paper).
 
