@@ -14,6 +14,7 @@ from jaxdamper.design import optimum as optimum  # noqa: E402
 from jaxdamper.design import work_per_cycle as work_per_cycle
 from jaxdamper.dyno import DynoCurve as DynoCurve  # noqa: E402
 from jaxdamper.dyno import dyno_curve as dyno_curve
+from jaxdamper.extensions import register_hosts as _register_hosts  # noqa: E402
 from jaxdamper.figures import figure_data as figure_data  # noqa: E402
 from jaxdamper.figures import make_figures as make_figures
 from jaxdamper.groups import DimensionlessParams as DimensionlessParams  # noqa: E402
@@ -28,6 +29,7 @@ from jaxdamper.inputs import parse_input as parse_input
 from jaxdamper.inputs import read_csv as read_csv
 from jaxdamper.inputs import sine as sine
 from jaxdamper.metrics import METRICS as METRICS  # noqa: E402
+from jaxdamper.metrics import PeriodMetrics as PeriodMetrics
 from jaxdamper.metrics import period_metrics as period_metrics
 from jaxdamper.models.algebraic import algebraic_force as algebraic_force  # noqa: E402
 from jaxdamper.models.algebraic import backlash_force as backlash_force
@@ -60,6 +62,7 @@ from jaxdamper.solve import solve_ode as solve_ode
 from jaxdamper.solver import SeatedSolver as SeatedSolver  # noqa: E402
 from jaxdamper.solver import Status as Status
 from jaxdamper.sweep import SweepConfig as SweepConfig  # noqa: E402
+from jaxdamper.sweep import SweepSummary as SweepSummary
 from jaxdamper.sweep import load_config as load_config
 from jaxdamper.sweep import open_dataset as open_dataset
 from jaxdamper.sweep import run_chunk as run_chunk
@@ -68,6 +71,8 @@ from jaxdamper.sweep import run_sweep_distributed as run_sweep_distributed
 from jaxdamper.vehicle import VehicleParams as VehicleParams  # noqa: E402
 from jaxdamper.vehicle import simulate_vehicle as simulate_vehicle
 from jaxdamper.vehicle import vehicle_metrics as vehicle_metrics
+
+_register_hosts()  # the quarter-car with the sweep, sensitivity and Sobol engines
 
 try:  # the installed distribution's version (pyproject.toml is the one source)
     from importlib.metadata import PackageNotFoundError as _PNF

@@ -1,8 +1,20 @@
-"""The one batching engine: period metrics (`jaxdamper.metrics.period_metrics`) of many
-parameter points in one vmapped, jitted solve per chunk. Sweeps (`jaxdamper.sweep`), Sobol indices,
-design checks and the figures' maps all evaluate batches through `point_metrics` /
-`batch_metrics`; the sweep adds forward-mode sensitivities and NaN-masking of failed points on
-top of the same per-point function.
+"""The one batching engine: metrics of many parameter points in one vmapped, jitted solve per
+chunk of a fixed size (the last chunk padded by repeating a point, so every call has one shape
+and compiles once).
+
+Everything that evaluates points in batches goes through it: the damper's `batch_metrics`
+(Sobol indices, design checks, the figures' maps, the dyno's checks), the sweep's chunk
+kernel (`jaxdamper.sweep.chunk`) and the quarter-car's (`jaxdamper.vehicle.sweep`: its sweeps,
+`vehicle_batch`, Sobol, design). The engine's parts:
+
+* `vmap_points(point)`: the kernel, `jit(vmap(point))` over per-point values, with the base
+  values and the tolerances shared (traced: a new tolerance does not recompile);
+* `point_outputs`: one point's stored variables from its metric function: the metrics, their
+  forward-mode derivatives `d_<metric>_d_<param>` (`sens_name`) from the same pass, `n_steps`,
+  `status`; non-finite values of a successful solve flag `Status.NONFINITE_VALUES` and every
+  value of a failed point is NaN;
+* `pad_rows`, `run_chunked`, `stored`: padding a chunk to its compiled size, running a batch
+  chunk by chunk and collecting it, and the variables' stored types.
 
 A batch reproduces single solves to about 1e-7 relative, not bitwise: vmapped kernels
 reassociate floating-point sums, which can move a step acceptance at the margin.
@@ -20,7 +32,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxdamper.inputs import eq41
-from jaxdamper.metrics import period_metrics
+from jaxdamper.metrics import PeriodMetrics, period_metrics
 from jaxdamper.params import ALL_NAMES, REBOUND_FIELDS, Params
 from jaxdamper.solve import (
     DEFAULT_ATOL,
@@ -31,9 +43,103 @@ from jaxdamper.solve import (
     as_traced,
     ode_model,
 )
+from jaxdamper.solver.status import Status
 
 __all__ = ["SolveOptions", "batch_metrics", "point_metrics", "check_names", "with_values",
-           "model_for"]
+           "model_for", "vmap_points", "point_outputs", "pad_rows", "run_chunked", "stored",
+           "sens_name", "STATUS_NONFINITE"]
+
+# the status of a point whose solver succeeded but whose values are not finite
+STATUS_NONFINITE = int(Status.NONFINITE_VALUES)
+
+
+def sens_name(metric: str, param: str) -> str:
+    """The variable of ∂metric/∂param: `d_<metric>_d_<param>`."""
+    return f"d_{metric}_d_{param}"
+
+
+# ---- the engine -------------------------------------------------------------------------------
+
+
+def vmap_points(point):
+    """`jit(vmap(point))` for `point(base, values, rtol, atol)`: `values` batched (a pytree of
+    `[B]` or `[B, n]` arrays), the base values and tolerances shared."""
+    return jax.jit(jax.vmap(point, in_axes=(None, 0, None, None)))
+
+
+def pad_rows(a, size: int):
+    """`a` (first axis: points) padded to `size` points by repeating its last point."""
+    a = np.asarray(a)
+    return np.concatenate([a, np.repeat(a[-1:], size - a.shape[0], axis=0)])
+
+
+def run_chunked(call, columns, chunk: int) -> dict:
+    """Run `call(chunk_columns) -> {name: [chunk] array}` over `columns` (a dict of arrays, or
+    one array, whose first axis is the points) in chunks of `chunk` points, each padded to
+    `chunk` (one compiled shape), and collect the results of the real points as numpy
+    arrays."""
+    cols = columns if isinstance(columns, dict) else {None: columns}
+    n = len(next(iter(cols.values())))
+    chunk = max(1, min(int(chunk), n))
+    parts: dict = {}
+    for start in range(0, n, chunk):
+        m = min(chunk, n - start)
+        part = {k: jnp.asarray(pad_rows(v[start:start + chunk], chunk)) for k, v in cols.items()}
+        res = call(part if None not in part else part[None])
+        for k, v in res.items():
+            parts.setdefault(k, []).append(np.asarray(v)[:m])
+    return {k: np.concatenate(v) for k, v in parts.items()}
+
+
+def stored(out, n: int, variables) -> dict:
+    """The first `n` points of the kernel's `out`, as the store keeps them: `n_steps` and
+    `status` int64, everything else float64."""
+    res = {}
+    for k in variables:
+        v = np.asarray(out[k])[:n]
+        res[k] = v.astype(np.int64) if k in ("n_steps", "status") else v.astype(np.float64)
+    return res
+
+
+def point_outputs(metrics_of, metrics: tuple, sens: tuple, theta0) -> dict:
+    """One point's stored variables from `metrics_of(theta) -> ({metric: value}, (n_steps,
+    status))`: the metrics, their forward-mode derivatives `d_<metric>_d_<param>` at `theta0`
+    when `sens` is given (values from the same pass), `n_steps` and `status`; a point whose
+    solver succeeded but whose values are not finite gets `STATUS_NONFINITE`, and every value of
+    a failed point is NaN. The damper's and the quarter-car's chunk kernels use it."""
+    if sens:
+        jac, (main, (n_steps, status)) = _jac_with_value(metrics_of, theta0)
+        out = dict(main)
+        for i, s in enumerate(sens):
+            for m in metrics:
+                out[sens_name(m, s)] = jac[m][i]
+    else:
+        main, (n_steps, status) = metrics_of(())
+        out = dict(main)
+    finite = jnp.all(jnp.stack([jnp.isfinite(v) for v in out.values()]))
+    status = jnp.where((status == 0) & ~finite, STATUS_NONFINITE, status)
+    ok = status == 0
+    out = {k: jnp.where(ok, v, jnp.nan) for k, v in out.items()}
+    out["n_steps"] = n_steps
+    out["status"] = status
+    return out
+
+
+def _jac_with_value(f, theta0):
+    """Jacobian of f's first output by forward mode (one jvp per parameter, vmapped), plus the
+    primal outputs, in one traced pass."""
+    n = theta0.shape[0]
+    basis = jnp.eye(n, dtype=theta0.dtype)
+
+    def one_dir(v):
+        primal, tangent, aux = jax.jvp(lambda th: f(th), (theta0,), (v,), has_aux=True)
+        return primal, tangent, aux
+
+    primal, tangents, aux = jax.vmap(one_dir, out_axes=(None, 0, None))(basis)
+    return tangents, (primal, aux)
+
+
+# ---- the damper's period metrics at a batch of points --------------------------------------
 
 
 def check_names(wrt: Sequence[str]) -> tuple:
@@ -102,7 +208,8 @@ def static_options(opts: "SolveOptions") -> "SolveOptions":
     return dataclasses.replace(opts, rtol=None, atol=None)
 
 
-def point_metrics(model, base, names, v, drive, opts, adjoint, rtol, atol):
+def point_metrics(model, base, names, v, drive, opts, adjoint, rtol, atol) -> PeriodMetrics:
+    """`period_metrics` at the point `base` with `names` set to `v`."""
     p = with_values(base, names, v)
     return period_metrics(model, p, drive, periods=opts.periods, solver=opts.solver, rtol=rtol,
                           atol=atol, max_steps=opts.max_steps, adjoint=adjoint)
@@ -124,7 +231,7 @@ def batch_metrics(names, values, params: Optional[Params] = None, drive=None, *,
     `params` the base set (default reference); `chunk` points per vmapped call (the last chunk
     is padded by repeating a point, so every call has the same shape and compiles once).
 
-    **Returns:** dict of numpy arrays of shape `[B]` (the keys of `period_metrics`).
+    **Returns:** dict of numpy arrays of shape `[B]` (the keys of `PeriodMetrics`).
     """
     names = check_names(names)
     opts = options or SolveOptions()
@@ -135,18 +242,9 @@ def batch_metrics(names, values, params: Optional[Params] = None, drive=None, *,
     if vals.ndim != 2 or vals.shape[1] != len(names):
         raise ValueError(f"values must have shape [B, {len(names)}], got {vals.shape}")
     _check_points(names, vals)
-    out = {}
-    chunk = max(1, min(int(chunk), vals.shape[0]))
-    for start in range(0, vals.shape[0], chunk):
-        part = vals[start:start + chunk]
-        pad = chunk - part.shape[0]
-        if pad:
-            part = np.concatenate([part, np.repeat(part[-1:], pad, axis=0)])
-        res = _batch_metrics(m, base, names, jnp.asarray(part), drive, static_options(opts),
-                             jnp.asarray(opts.rtol), jnp.asarray(opts.atol))
-        for k, v in res.items():
-            out.setdefault(k, []).append(np.asarray(v)[:chunk - pad])
-    return {k: np.concatenate(v) for k, v in out.items()}
+    sopts, rtol, atol = static_options(opts), jnp.asarray(opts.rtol), jnp.asarray(opts.atol)
+    return run_chunked(lambda part: _batch_metrics(m, base, names, part, drive, sopts, rtol,
+                                                   atol), vals, chunk)
 
 
 def _check_points(names, vals):

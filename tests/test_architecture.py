@@ -16,7 +16,7 @@ ROOT = pathlib.Path(jaxdamper.__file__).parent
 # package and any earlier layer. Level-0 modules are utilities with no physics (files,
 # config, versions).
 LAYERS = [
-    {"_atomic", "_limits", "_mpl", "provenance", "toml_io"},
+    {"_atomic", "_limits", "_mpl", "provenance", "results", "toml_io"},
     {"config"},  # the deprecated name of toml_io, which it re-exports
     {"params"},
     {"groups"},
@@ -30,6 +30,7 @@ LAYERS = [
     {"design"},
     {"figures", "calibration"},
     {"vehicle", "hosts"},
+    {"extensions"},  # registers the hosts with the engines: the one place that ties them
     {"plots"},
     {"cli"},
 ]
@@ -112,6 +113,42 @@ def test_modules_of_a_package_import_backwards_along_its_pipeline(package):
                                   "FullModel", "eq41", "read_csv"])
 def test_readme_names_are_public(name):
     assert hasattr(jaxdamper, name)
+
+
+def test_no_module_registers_itself_on_import():
+    """The engines' host tables are filled in `jaxdamper/extensions.py` only: no other module
+    writes into a `HOST_MODELS` table or calls a `register_host_model` at import time."""
+    bad = []
+    for f in sorted(ROOT.rglob("*.py")):
+        rel = f.relative_to(ROOT.parent).as_posix()
+        if rel == "jaxdamper/extensions.py":
+            continue
+        for node in ast.parse(f.read_text()).body:  # module level: what runs on import
+            for sub in ast.walk(node):
+                if isinstance(node, (ast.FunctionDef, ast.ClassDef)):
+                    break
+                name = getattr(sub.func, "attr", getattr(sub.func, "id", "")) \
+                    if isinstance(sub, ast.Call) else ""
+                if "register" in name and not (rel == "jaxdamper/__init__.py"
+                                               and name == "_register_hosts"):
+                    bad.append(f"{rel}:{sub.lineno} calls {name}")
+                if isinstance(sub, ast.Subscript) and isinstance(sub.ctx, ast.Store) \
+                        and getattr(sub.value, "id", getattr(sub.value, "attr", "")) \
+                        == "HOST_MODELS":
+                    bad.append(f"{rel}:{sub.lineno}")
+    assert not bad, bad
+
+
+def test_the_hosts_are_registered_with_the_engines():
+    import sys
+
+    from jaxdamper.extensions import HOSTS
+
+    assert set(HOSTS) == {"quarter-car", "drop-test", "storey"}
+    for mod in ("jaxdamper.sweep.config", "jaxdamper.derivatives.sensitivity",
+                "jaxdamper.derivatives.sobol"):
+        table = sys.modules[mod].HOST_MODELS
+        assert set(table) == {"quarter-car"}, mod
 
 
 def test_subpackages_declare_their_public_names():

@@ -59,6 +59,8 @@ def params_from_args(args, extra=None, use_set: bool = True) -> Params:
 def print_json(obj) -> None:
     """One JSON object on stdout, or nothing: the text is built first, so a value that cannot be
     written (NaN, inf) raises before half an object is printed."""
+    if hasattr(obj, "to_dict"):  # a typed result (`jaxdamper.results.MappingResult`)
+        obj = obj.to_dict()
     try:
         text = json.dumps(obj, allow_nan=False)
     except ValueError:

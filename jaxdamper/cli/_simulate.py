@@ -7,6 +7,7 @@ import math
 import numpy as np
 
 from jaxdamper._limits import check_memory
+from jaxdamper.extensions import HOSTS as _HOSTS
 from jaxdamper.groups import DimensionlessParams, dimensionless
 from jaxdamper.inputs import parse_input
 from jaxdamper.solve import (
@@ -30,7 +31,7 @@ from ._common import (
     print_json,
 )
 
-HOSTS = ("drop-test", "storey")
+HOSTS = tuple(h for h in _HOSTS if h != "quarter-car")  # the force-driven hosts
 GROUP_SET_NAMES = ("c1", "c2", "c3", "c4", "c5", "T", "nu", "xi", "f", "h")
 
 

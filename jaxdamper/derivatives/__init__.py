@@ -8,9 +8,9 @@ from jaxdamper.derivatives.sensitivity import (
     sensitivity,
     sensitivity_batch,
 )
-from jaxdamper.derivatives.sobol import damper_sobol, sobol_from_config, sobol_indices
+from jaxdamper.derivatives.sobol import SobolResult, damper_sobol, sobol_from_config, sobol_indices
 
 __all__ = [
     "Sensitivity", "SolveOptions", "batch_metrics", "sensitivity", "sensitivity_batch",
-    "damper_sobol", "sobol_from_config", "sobol_indices",
+    "SobolResult", "damper_sobol", "sobol_from_config", "sobol_indices",
 ]

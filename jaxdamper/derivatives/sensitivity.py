@@ -61,16 +61,31 @@ from jaxdamper.batch import (  # noqa: F401  (re-exported)
 from jaxdamper.inputs import eq41
 from jaxdamper.metrics import METRICS, UNITS
 from jaxdamper.params import PARAM_FIELDS, REBOUND_FIELDS, Params
+from jaxdamper.solver.choice import ADJOINTS, Adjoint
 
 SMOOTH_METRICS = ("energy", "force_max", "force_min", "valve_travel_max")
 PIECEWISE_CONSTANT_METRICS = ("valve_open_fraction", "valve_openings", "valve_impacts")
-MODES = ("forward", "reverse")
-# Models that later layers provide, registered on import (imports point backwards):
-# name -> function with `sensitivity`'s signature. jaxdamper.vehicle registers "quarter-car".
-EXTRA_MODELS: dict = {}
+MODES = ADJOINTS  # the `Adjoint` strategies by name: forward, reverse
+# Models that a host layer provides: name -> function with `sensitivity`'s signature; filled by
+# `jaxdamper.extensions.register_hosts` ("quarter-car"), through `register_host_model`.
+HOST_MODELS: dict = {}
+
+
+def register_host_model(name: str, fn) -> None:
+    """Make `sensitivity(model=name, ...)` call `fn` with its arguments."""
+    HOST_MODELS[name] = fn
 
 
 # ---- parameters as a traced vector --------------------------------------------------------
+
+
+def _mode(mode) -> Adjoint:
+    """`"forward"`, `"reverse"` or an `Adjoint` -> the `Adjoint` strategy (one-line
+    `ValueError` naming the allowed ones otherwise)."""
+    try:
+        return Adjoint(mode)
+    except ValueError:
+        raise ValueError(f"unknown mode {mode!r}: allowed are {', '.join(MODES)}") from None
 
 
 def check_metric(metric: str) -> str:
@@ -107,13 +122,13 @@ def _tangent_solver(opts):
 
 def _value_and_grad_impl(model, base, names, values, drive, metric, mode, opts, rtol, atol):
     """(metrics dict, ∂metric/∂values [n]) at one point."""
-    adjoint = diffrax.ForwardMode() if mode == "forward" else diffrax.RecursiveCheckpointAdjoint()
+    adjoint = mode.diffrax_adjoint()
 
     def f(v):
         m = point_metrics(model, base, names, v, drive, opts, adjoint, rtol, atol)
         return m[metric], m
 
-    transform = jax.jacfwd if mode == "forward" else jax.grad
+    transform = mode.transform
     g, m = transform(f, has_aux=True)(values)
     return m, g
 
@@ -191,19 +206,19 @@ def sensitivity(metric: str = "energy", wrt: Sequence[str] = ("beta", "d", "delt
     - `wrt`: parameter names (`jaxdamper.ALL_NAMES`), SI.
     - `params`: the point (default the reference set); `drive`: input (default eq 41).
     - `model`: `full`, `compressible` or `valve-flow`.
-    - `mode`: `forward` (jacfwd + ForwardMode) or `reverse` (grad + RecursiveCheckpointAdjoint).
+    - `mode`: an `Adjoint` strategy or its name: `forward` (jacfwd + ForwardMode) or `reverse`
+      (grad + RecursiveCheckpointAdjoint).
     - `options`: `SolveOptions` (periods, samples, solver, tolerances).
     - `fd_check`, `fd_step`, `fd_tol`: the finite-difference consistency check.
 
     **Returns:** a `Sensitivity`.
     """
-    if model in EXTRA_MODELS:
-        return EXTRA_MODELS[model](metric, wrt, params, drive, mode=mode, options=options,
+    if model in HOST_MODELS:
+        return HOST_MODELS[model](metric, wrt, params, drive, mode=mode, options=options,
                                    fd_check=fd_check, fd_step=fd_step, fd_tol=fd_tol)
     metric = check_metric(metric)
     names = check_names(wrt)
-    if mode not in MODES:
-        raise ValueError(f"unknown mode {mode!r}: allowed are {', '.join(MODES)}")
+    mode = _mode(mode)
     if not (np.isfinite(fd_step) and 0 < fd_step < 0.5):
         raise ValueError(f"fd_step={fd_step!r} is invalid: must be a number in (0, 0.5)")
     opts = options or SolveOptions()
@@ -212,7 +227,7 @@ def sensitivity(metric: str = "energy", wrt: Sequence[str] = ("beta", "d", "delt
     drive = drive if drive is not None else eq41()
     vals = np.array([effective_value(p, n) for n in names])
     base = as_arrays(p)
-    copts = _tangent_solver(opts) if mode == "forward" else opts
+    copts = _tangent_solver(opts) if mode is Adjoint.FORWARD else opts
     res, g = _value_and_grad(m, base, names, jnp.asarray(vals), drive, metric, mode,
                              static_options(copts),
                              jnp.asarray(opts.rtol), jnp.asarray(opts.atol))
@@ -222,8 +237,8 @@ def sensitivity(metric: str = "energy", wrt: Sequence[str] = ("beta", "d", "delt
     out = Sensitivity(metric=metric, unit=UNITS[metric], value=value,
                       values=dict(zip(names, map(float, vals))),
                       gradient=dict(zip(names, map(float, g))),
-                      normalised=dict(zip(names, _normalised(g, vals, value))), mode=mode,
-                      metrics=metrics)
+                      normalised=dict(zip(names, _normalised(g, vals, value))),
+                      mode=mode.value, metrics=metrics)
     if metrics["status"] != 0:
         out.flags.append("solver_failed")
     if not np.all(np.isfinite(g)):
@@ -277,8 +292,7 @@ def sensitivity_batch(metric: str, wrt: Sequence[str], values, params: Optional[
     """
     metric = check_metric(metric)
     names = check_names(wrt)
-    if mode not in MODES:
-        raise ValueError(f"unknown mode {mode!r}: allowed are {', '.join(MODES)}")
+    mode = _mode(mode)
     opts = options or SolveOptions()
     p = _rebound_base(params if params is not None else Params(), names)
     m = model_for(model, p, names)
@@ -286,7 +300,7 @@ def sensitivity_batch(metric: str, wrt: Sequence[str], values, params: Optional[
     if vals.ndim != 2 or vals.shape[1] != len(names):
         raise ValueError(f"values must have shape [B, {len(names)}], got {vals.shape}")
     _check_points(names, vals)
-    copts = _tangent_solver(opts) if mode == "forward" else opts
+    copts = _tangent_solver(opts) if mode is Adjoint.FORWARD else opts
     res, g = _batch_value_and_grad(m, as_arrays(p), names, jnp.asarray(vals),
                                    drive if drive is not None else eq41(), metric, mode,
                                    static_options(copts),

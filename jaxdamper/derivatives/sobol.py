@@ -15,8 +15,9 @@ analytic indices (`ishigami_indices`, tests/test_sobol.py).
 
 from __future__ import annotations
 
+import dataclasses
 import math
-from typing import Callable, Mapping, Optional, Sequence
+from typing import Any, Callable, Mapping, Optional, Sequence
 
 import numpy as np
 
@@ -24,6 +25,7 @@ from jaxdamper.batch import SolveOptions, batch_metrics, check_names
 from jaxdamper.inputs import parse_input
 from jaxdamper.metrics import METRICS
 from jaxdamper.params import Params
+from jaxdamper.results import MappingResult
 from jaxdamper.solve import (
     DEFAULT_ATOL,
     DEFAULT_MAX_STEPS,
@@ -77,6 +79,28 @@ def parse_ranges(ranges: Mapping) -> tuple:
     return tuple(names), np.array(lo), np.array(hi), np.array(logs)
 
 
+@dataclasses.dataclass(frozen=True)
+class SobolResult(MappingResult):
+    """Sobol indices (`sobol_indices`): `names` of the D parameters, `n_base` N, `n_evaluations`
+    (N·(D+2)), `indices` `{output: {S1, S1_conf, ST, ST_conf}}` (lists of D floats; conf = 95 %
+    bootstrap half-width); from a config also `metrics`, `ranges` (`{name: [low, high,
+    log]}`), `n_failed`, and for the quarter-car `model`, `damper_model`, `road`. Mapping
+    access as the dict it replaces (`r["indices"]`, `r.to_dict()` for JSON)."""
+
+    _optional = ("metrics", "ranges", "n_failed", "model", "damper_model", "road")
+
+    names: list
+    n_base: int
+    n_evaluations: int
+    indices: dict
+    metrics: Optional[list] = None
+    ranges: Optional[dict] = None
+    n_failed: Optional[int] = None
+    model: Optional[str] = None
+    damper_model: Optional[str] = None
+    road: Optional[Any] = None
+
+
 def check_range_ends(names, lows, highs, base) -> None:
     """Both ends of every range must be a valid parameter at the base point (the physical
     ranges of `jaxdamper.params`), checked before any solve (issue 23: a range outside them
@@ -91,7 +115,7 @@ def check_range_ends(names, lows, highs, base) -> None:
 
 def sobol_indices(func: Callable[[np.ndarray], Mapping[str, np.ndarray]], names: Sequence[str],
                   lows, highs, *, log=None, n_base: int = 256, seed: int = 0,
-                  n_bootstrap: int = 200) -> dict:
+                  n_bootstrap: int = 200) -> SobolResult:
     """First-order and total Sobol indices of every output of `func`.
 
     **Arguments:** `func` maps points `X` `[M, D]` (in the parameters' own units) to a dict of
@@ -124,7 +148,8 @@ def sobol_indices(func: Callable[[np.ndarray], Mapping[str, np.ndarray]], names:
         r = analyze.analyze(problem, y, calc_second_order=False, num_resamples=n_bootstrap,
                             seed=np.random.default_rng(seed), print_to_console=False)
         indices[key] = {k: [float(v) for v in r[k]] for k in ("S1", "S1_conf", "ST", "ST_conf")}
-    return dict(names=list(names), n_base=n, n_evaluations=int(x.shape[0]), indices=indices)
+    return SobolResult(names=list(names), n_base=n, n_evaluations=int(x.shape[0]),
+                       indices=indices)
 
 
 def damper_sobol(ranges: Mapping, metrics: Sequence[str] = ("energy", "force_max"),
@@ -158,16 +183,20 @@ def damper_sobol(ranges: Mapping, metrics: Sequence[str] = ("energy", "force_max
         return {m: res[m] for m in metrics}
 
     out = sobol_indices(func, names, lo, hi, log=logs, n_base=n_base, seed=seed)
-    out.update(metrics=list(metrics), ranges={n: [float(a), float(b), bool(g)]
-                                              for n, a, b, g in zip(names, lo, hi, logs)},
-               n_failed=0)
-    return out
+    return dataclasses.replace(out, metrics=list(metrics), n_failed=0,
+                               ranges={n: [float(a), float(b), bool(g)]
+                                       for n, a, b, g in zip(names, lo, hi, logs)})
 
 
-# Models that later layers provide, registered on import (imports point backwards): name ->
-# function(path, config tables, base Params) returning `damper_sobol`'s dict.
-# jaxdamper.vehicle registers "quarter-car" (jaxdamper/vehicle/sobol.py).
-EXTRA_MODELS: dict = {}
+# Models that a host layer provides: name -> function(path, config tables, base Params)
+# returning a `SobolResult`; filled by `jaxdamper.extensions.register_hosts` ("quarter-car",
+# jaxdamper/vehicle/sobol.py), through `register_host_model`.
+HOST_MODELS: dict = {}
+
+
+def register_host_model(name: str, fn) -> None:
+    """Make `sobol_from_config` hand a `[sobol]` table with `model = name` to `fn`."""
+    HOST_MODELS[name] = fn
 
 _CONFIG_KEYS = {"n_base", "metrics", "model", "input", "periods", "seed", "rtol", "atol",
                 "max_steps", "solver", "chunk", "ranges"}
@@ -189,8 +218,8 @@ def sobol_from_config(path: str, base: Optional[Params] = None) -> dict:
     if not isinstance(s.get("model", "full"), str):
         raise ValueError(f"{path}: model={s['model']!r} in [sobol] is invalid: must be a model "
                          "name such as full or quarter-car")
-    if s.get("model") in EXTRA_MODELS:
-        return EXTRA_MODELS[s["model"]](path, cfg, base)
+    if s.get("model") in HOST_MODELS:
+        return HOST_MODELS[s["model"]](path, cfg, base)
     reject_unknown(path, s, sorted(_CONFIG_KEYS), "key", " in [sobol]")
     params = params_from_mapping(cfg.get("params", {}), base=base)
     try:

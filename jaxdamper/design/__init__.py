@@ -6,7 +6,13 @@ section 6 (eq 43–47)."""
 from jaxdamper.design.auglag import Optimizer, OptimizerSettings
 from jaxdamper.design.clicks import click_grid, grid_size, search_clicks
 from jaxdamper.design.config import load_config
-from jaxdamper.design.energy import DesignProblem, check_design, optimize_design
+from jaxdamper.design.energy import (
+    DesignCheck,
+    DesignProblem,
+    DesignResult,
+    check_design,
+    optimize_design,
+)
 from jaxdamper.design.energy import optimise_design as optimise_design  # deprecated alias
 from jaxdamper.design.optimum_linear import (
     PAPER_D1_HIGH,
@@ -28,7 +34,8 @@ from jaxdamper.design.target import (
 )
 
 __all__ = [
-    "DesignProblem", "Optimizer", "OptimizerSettings", "check_design", "load_config",
+    "DesignCheck", "DesignProblem", "DesignResult", "Optimizer", "OptimizerSettings",
+    "check_design", "load_config",
     "optimize_design", "final_json", "history_rows", "plot_history", "PAPER_D1_HIGH",
     "PAPER_D1_LOW", "PAPER_OPTIMUM", "gradient_ascent", "optimum", "work_per_cycle",
     "work_per_quarter", "CurveEvaluator", "CurveProblem", "TargetCurve", "Variable",

@@ -41,7 +41,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from typing import Callable, Optional, Sequence
+from typing import Any, Callable, Optional, Sequence
 
 import diffrax
 import jax.numpy as jnp
@@ -63,6 +63,7 @@ from jaxdamper.design.auglag import METHODS, Optimizer, OptimizerSettings  # noq
 from jaxdamper.inputs import eq41
 from jaxdamper.metrics import period_metrics
 from jaxdamper.params import Params
+from jaxdamper.results import MappingResult
 
 # ---- the damper design problem ------------------------------------------------------------
 
@@ -130,12 +131,10 @@ def _damper_fun(model, problem: DesignProblem, opts: SolveOptions):
 def optimize_design(problem: DesignProblem, params: Optional[Params] = None, drive=None, *,
                     model: str = "full", options: Optional[SolveOptions] = None,
                     settings: Optional[OptimizerSettings] = None, starts: int = 4,
-                    seed: int = 0, callback: Optional[Callable] = None) -> dict:
+                    seed: int = 0, callback: Optional[Callable] = None) -> "DesignResult":
     """Run the augmented-Lagrangian design optimization (module doc) from `starts` starts.
 
-    **Returns:** the `Optimizer.run` dict plus `names`, `params` (dict of the best start's
-    design, SI), `energy` [J], `force_max`, `force_min` [N], `base` (the full parameter set
-    at the optimum, a `Params`) and `optimizer` (for `n_traces`).
+    **Returns:** a `DesignResult`.
     """
     opts = options or SolveOptions()
     p = params if params is not None else Params()
@@ -154,11 +153,64 @@ def optimize_design(problem: DesignProblem, params: Optional[Params] = None, dri
     res = opt.run(x0s, data, callback=callback)
     b = res["best"]
     design = {n: float(v) for n, v in zip(problem.names, np.exp(res["x"][b]))}
-    res.update(names=problem.names, params=design, energy=float(res["aux"]["energy"][b]),
-               force_max=float(res["aux"]["force_max"][b]),
-               force_min=float(res["aux"]["force_min"][b]), base=p.replace(**design),
-               optimizer=opt)
-    return res
+    return DesignResult(**res, names=problem.names, params=design,
+                        energy=float(res["aux"]["energy"][b]),
+                        force_max=float(res["aux"]["force_max"][b]),
+                        force_min=float(res["aux"]["force_min"][b]), base=p.replace(**design),
+                        optimizer=opt)
+
+
+@dataclasses.dataclass(frozen=True)
+class DesignResult(MappingResult):
+    """An optimized design (`optimize_design`): the multi-start optimizer's run (`x` `[S, n]`
+    final points in ln p, `objective` `[S]`, `constraints` `[S, m]`, `aux` per-start metrics,
+    `history`, `iterations`, `converged`, `best` start, `feasible` `[S]`, `wall_time_s`),
+    and the best start's `names`, `params` (dict, SI), `energy` [J], `force_max`,
+    `force_min` [N], `base` (the full `Params` at the optimum) and `optimizer` (its
+    `n_traces` counts compilations). Mapping access as the dict it replaces."""
+
+    x: Any
+    objective: Any
+    constraints: Any
+    aux: dict
+    history: list
+    iterations: int
+    converged: bool
+    best: int
+    feasible: Any
+    wall_time_s: float
+    names: tuple
+    params: dict
+    energy: float
+    force_max: float
+    force_min: float
+    base: Params
+    optimizer: Any
+
+
+@dataclasses.dataclass(frozen=True)
+class DesignCheck(MappingResult):
+    """The check of an optimum (`check_design`, module doc): the local factorial sweep
+    (`sweep_points`, `sweep_feasible`, `sweep_best_energy` [J] of the best feasible
+    neighbour, `sweep_better`: feasible neighbours better than the optimum by more than
+    `tolerance`), the independent re-simulation (`resim_energy` [J], `resim_force_max`,
+    `resim_force_min` [N], `resim_status`), `constraint_tol`, `optimum_energy`, and the
+    verdicts `constraint_holds`, `no_better_neighbour`, `passed`."""
+
+    sweep_points: int
+    sweep_feasible: int
+    sweep_best_energy: Optional[float]
+    sweep_better: int
+    tolerance: float
+    constraint_tol: float
+    optimum_energy: float
+    resim_energy: float
+    resim_force_max: float
+    resim_force_min: float
+    resim_status: int
+    constraint_holds: bool
+    no_better_neighbour: bool
+    passed: bool
 
 
 def factorial_neighbours(x, lower, upper, steps: Sequence[float]) -> np.ndarray:
@@ -185,10 +237,7 @@ def check_design(problem: DesignProblem, result: dict, drive=None, *, model: str
                  samples_per_period: int = 4000) -> dict:
     """Verify an optimum (module doc): local factorial sweep and independent re-simulation.
 
-    **Returns:** dict `sweep_points`, `sweep_feasible`, `sweep_best_energy` [J] (best feasible
-    neighbour), `sweep_better` (feasible neighbours better than the optimum by more than
-    `tolerance`, relative), `resim_energy` [J], `resim_force_max`, `resim_force_min` [N],
-    `constraint_holds`, `no_better_neighbour`, `passed`.
+    **Returns:** a `DesignCheck`.
     """
     from jaxdamper.solve import simulate
 
@@ -224,13 +273,13 @@ def check_design(problem: DesignProblem, result: dict, drive=None, *, model: str
         holds &= resim["resim_force_max"] <= problem.force_max_limit * (1 + constraint_tol)
     if problem.force_min_limit is not None:
         holds &= -resim["resim_force_min"] <= problem.force_min_limit * (1 + constraint_tol)
-    out = dict(sweep_points=int(len(vals)), sweep_feasible=int(feas.sum()),
-               sweep_best_energy=float(np.max(obj[feas])) if feas.any() else None,
-               sweep_better=int(better.sum()), tolerance=tolerance,
-               constraint_tol=constraint_tol, optimum_energy=e_opt, **resim,
-               constraint_holds=bool(holds), no_better_neighbour=bool(better.sum() == 0))
-    out["passed"] = out["constraint_holds"] and out["no_better_neighbour"]
-    return out
+    no_better = bool(better.sum() == 0)
+    return DesignCheck(sweep_points=int(len(vals)), sweep_feasible=int(feas.sum()),
+                       sweep_best_energy=float(np.max(obj[feas])) if feas.any() else None,
+                       sweep_better=int(better.sum()), tolerance=tolerance,
+                       constraint_tol=constraint_tol, optimum_energy=e_opt, **resim,
+                       constraint_holds=bool(holds), no_better_neighbour=no_better,
+                       passed=bool(holds) and no_better)
 
 
 def optimise_design(*args, **kwargs):

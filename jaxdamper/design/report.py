@@ -47,7 +47,7 @@ def final_json(result: dict, problem: DesignProblem, check: Optional[dict] = Non
                        for s in range(result["x"].shape[0])],
                all_params=params_as_dict(result["base"]))
     if check is not None:
-        out["check"] = check
+        out["check"] = dict(check)
     return out
 
 

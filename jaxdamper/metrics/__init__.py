@@ -10,10 +10,12 @@ from jaxdamper.metrics.monitor import THETAS, PeriodMonitor, refined_max
 from jaxdamper.metrics.period import (
     METRICS,
     UNITS,
+    PeriodMetrics,
     last_period_times,
     period_metrics,
     solve_period,
 )
 
-__all__ = ["THETAS", "PeriodMonitor", "refined_max", "METRICS", "UNITS", "last_period_times",
+__all__ = ["THETAS", "PeriodMonitor", "refined_max", "METRICS", "UNITS", "PeriodMetrics",
+           "last_period_times",
            "period_metrics", "solve_period"]

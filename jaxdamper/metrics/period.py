@@ -31,13 +31,14 @@ constant in the parameters (zero derivative almost everywhere; the sensitivities
 from __future__ import annotations
 
 import warnings
-from typing import Optional
+from typing import Any, Optional
 
 import diffrax
 import equinox as eqx
 import jax.numpy as jnp
 
 from jaxdamper.metrics.monitor import PeriodMonitor
+from jaxdamper.results import MappingResult
 from jaxdamper.solve import (
     DEFAULT_ATOL,
     DEFAULT_MAX_STEPS,
@@ -116,6 +117,23 @@ def _solve_period(model, args, t_s, t_end, solver, rtol, atol, max_steps, adjoin
     return sol.ys[-1], values, stats
 
 
+class PeriodMetrics(MappingResult, eqx.Module):
+    """The metrics of the last period (module docstring): a pytree of scalars (of arrays under
+    `jax.vmap`), read as attributes or as a mapping (`m["energy"]`, `m.keys()`,
+    `m.to_dict()`). `status` is a `jaxdamper.solver.Status` code."""
+
+    energy: Any
+    force_max: Any
+    force_min: Any
+    valve_open_fraction: Any
+    valve_openings: Any
+    valve_travel_max: Any
+    valve_impacts: Any
+    valve_impact_velocity_max: Any
+    n_steps: Any
+    status: Any
+
+
 def last_period_times(period, periods, n_per_period: int):
     """`n_per_period + 1` times spanning the last of `periods` periods, endpoints included
     (for saving a trajectory to plot; the metrics do not use it)."""
@@ -128,9 +146,9 @@ def period_metrics(model, params, drive, *, periods: float = 2.0,
                    solver: Optional[diffrax.AbstractSolver] = None, rtol=DEFAULT_RTOL,
                    atol=DEFAULT_ATOL, max_steps: int = DEFAULT_MAX_STEPS,
                    adjoint: Optional[diffrax.AbstractAdjoint] = None,
-                   samples: int = 1) -> dict:
+                   samples: int = 1) -> PeriodMetrics:
     """Solve `model` (an ODE model object, e.g. `FullModel()`) for `params` over `drive` and
-    return the metrics of the last period as a dict of scalars (see module docstring).
+    return the metrics of the last period, a `PeriodMetrics` (see module docstring).
 
     Pure and traceable: vmap it over a batch of `Params`, or differentiate it (jvp for a few
     parameters; grad with `adjoint=diffrax.RecursiveCheckpointAdjoint()`, `jaxdamper.solver`
@@ -151,11 +169,9 @@ def period_metrics(model, params, drive, *, periods: float = 2.0,
     y_end, mon, stats = solve_period(model, args, t_end - period, t_end, solver,
                                      jnp.asarray(rtol), jnp.asarray(atol), max_steps, adjoint,
                                      samples)
-    res = dict(energy=(y_end[-1] - mon["w_start"]) * args.work_scale,
-               force_max=mon["f_max"], force_min=mon["f_min"],
-               valve_open_fraction=mon["open_time"] / period,
-               valve_openings=mon["openings"], valve_travel_max=mon["x_max"],
-               valve_impacts=mon["impacts"], valve_impact_velocity_max=mon["v_impact"])
-    res["n_steps"] = stats["n_steps"]
-    res["status"] = stats["result"]
-    return res
+    return PeriodMetrics(energy=(y_end[-1] - mon["w_start"]) * args.work_scale,
+                         force_max=mon["f_max"], force_min=mon["f_min"],
+                         valve_open_fraction=mon["open_time"] / period,
+                         valve_openings=mon["openings"], valve_travel_max=mon["x_max"],
+                         valve_impacts=mon["impacts"], valve_impact_velocity_max=mon["v_impact"],
+                         n_steps=stats["n_steps"], status=stats["result"])

@@ -1,11 +1,13 @@
 """The jitted chunk kernel: chunk `i` of a sweep, solved by one vmapped, jitted call.
 
 `run_chunk(config, i)` solves the points `config.chunk_points(i)` with one vmapped, jitted call
-of `period_metrics` (compiled once per process and chunk shape/solver). The grid's parameters,
-the sensitivities' parameters and the tolerances are traced arguments; the sweep's fixed
-parameters (`[base]` over the reference set) are compiled in as constants, which XLA folds into
-the right-hand side: measured 2.1x less CPU per chunk than passing them traced
-(benchmarks/results/sweep.md), at the price of one compile per base set (one per sweep).
+of `period_metrics` (compiled once per process and chunk shape/solver), built from the
+batching engine's parts (`jaxdamper.batch`: `vmap_points`, `point_outputs`, `pad_rows`).
+The grid's parameters, the sensitivities' parameters and the tolerances are traced
+arguments; the sweep's fixed parameters (`[base]` over the reference set) are compiled in as
+constants, which XLA folds into the right-hand side: measured 2.1x less CPU per chunk than
+passing them traced (benchmarks/results/sweep.md), at the price of one compile per base set
+(one per sweep).
 A chunk is an independent unit of work: a pure function of (config, chunk index) whose
 values go to one region of the store (`jaxdamper.sweep.storage`).
 `jaxdamper.sweep.pool` runs the chunks in local worker processes, `jaxdamper.sweep.distributed`
@@ -20,8 +22,9 @@ from typing import Optional
 
 import numpy as np
 
+from jaxdamper.batch import pad_rows, point_outputs, stored, vmap_points
 from jaxdamper.solve import solver_by_name
-from jaxdamper.sweep.config import EXTRA_MODELS, STATUS_NONFINITE, SweepConfig, sens_name
+from jaxdamper.sweep.config import HOST_MODELS, SweepConfig
 
 CACHE_ENV = "JAXDAMPER_JAX_CACHE"
 
@@ -73,7 +76,6 @@ def _kernel(model_name: str, separate: bool, input_spec: str, metrics: tuple, se
     static setting (its period fixes the measured period [t_s, t_end]). The metrics are taken
     by the integration itself (`jaxdamper.metrics`): nothing but the end state is saved."""
     import diffrax
-    import jax
     import jax.numpy as jnp
 
     from jaxdamper.inputs import parse_input
@@ -108,51 +110,7 @@ def _kernel(model_name: str, separate: bool, input_spec: str, metrics: tuple, se
                                 else jnp.asarray(getattr(base, s), float) for s in sens])
         return point_outputs(metrics_of, metrics, sens, theta0)
 
-    batched = jax.vmap(point, in_axes=(None, 0, None, None))
-    return jax.jit(batched)
-
-
-def point_outputs(metrics_of, metrics: tuple, sens: tuple, theta0) -> dict:
-    """One point's store variables from `metrics_of(theta) -> ({metric: value}, (n_steps,
-    status))`: the metrics, their forward-mode derivatives `d_<metric>_d_<param>` at `theta0`
-    when `sens` is given (values from the same pass), `n_steps` and `status`; a point whose
-    solver succeeded but whose values are not finite gets `STATUS_NONFINITE`, and every value of
-    a failed point is NaN. Shared by the damper and the quarter-car chunk kernels."""
-    import jax.numpy as jnp
-
-    if sens:
-        jac, (main, (n_steps, status)) = _jac_with_value(metrics_of, theta0)
-        out = dict(main)
-        for i, s in enumerate(sens):
-            for m in metrics:
-                out[sens_name(m, s)] = jac[m][i]
-    else:
-        main, (n_steps, status) = metrics_of(())
-        out = dict(main)
-    finite = jnp.all(jnp.stack([jnp.isfinite(v) for v in out.values()]))
-    status = jnp.where((status == 0) & ~finite, STATUS_NONFINITE, status)
-    ok = status == 0
-    out = {k: jnp.where(ok, v, jnp.nan) for k, v in out.items()}
-    out["n_steps"] = n_steps
-    out["status"] = status
-    return out
-
-
-def _jac_with_value(f, theta0):
-    """Jacobian of f's first output by forward mode (one jvp per parameter, vmapped), plus the
-    primal outputs, in one traced pass."""
-    import jax
-    import jax.numpy as jnp
-
-    n = theta0.shape[0]
-    basis = jnp.eye(n, dtype=theta0.dtype)
-
-    def one_dir(v):
-        primal, tangent, aux = jax.jvp(lambda th: f(th), (theta0,), (v,), has_aux=True)
-        return primal, tangent, aux
-
-    primal, tangents, aux = jax.vmap(one_dir, out_axes=(None, 0, None))(basis)
-    return tangents, (primal, aux)
+    return vmap_points(point)
 
 
 def run_chunk(config: SweepConfig, chunk_index: int) -> dict:
@@ -166,11 +124,11 @@ def run_chunk(config: SweepConfig, chunk_index: int) -> dict:
     """
     import jax.numpy as jnp
 
-    if config.model in EXTRA_MODELS:
-        return EXTRA_MODELS[config.model][1](config, chunk_index)
+    if config.model in HOST_MODELS:
+        return HOST_MODELS[config.model][1](config, chunk_index)
     flat = config.chunk_points(chunk_index)
     n = len(flat)
-    padded = np.concatenate([flat, np.repeat(flat[-1:], config.chunk_size - n)])
+    padded = pad_rows(flat, config.chunk_size)
     cols = {k: jnp.asarray(v, dtype=jnp.float64) for k, v in config.flat_columns(padded).items()}
     base = config.base_params()
     separate = base.rebound is not None or any(d.startswith("reb_") for d in config.dims)
@@ -181,9 +139,5 @@ def run_chunk(config: SweepConfig, chunk_index: int) -> dict:
                  config.chunk_solver(chunk_index), config.periods, config.max_steps,
                  _frozen(base))
     out = fn(None, cols, jnp.asarray(config.rtol), jnp.asarray(config.atol))
-    res = {}
-    for k in config.variables:
-        v = np.asarray(out[k])[:n]
-        res[k] = v.astype(np.int64) if k in ("n_steps", "status") else v.astype(np.float64)
-    return res
+    return stored(out, n, config.variables)
 

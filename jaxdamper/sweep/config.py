@@ -9,8 +9,10 @@ Status codes in the dataset: 0 = success, 1…13 = diffrax's result code (1 = ma
 `STATUS_NONFINITE` (100) = the solver reported success but a metric is NaN/inf. The metrics of a
 failed point are NaN; its neighbours are unaffected.
 
-Sweep models of later layers register themselves in `EXTRA_MODELS` (name -> (config_from_dict,
-run_chunk)); `SweepConfig.from_dict` and `jaxdamper.sweep.chunk.run_chunk` hand them on.
+Sweep models of a host layer (the quarter-car) are in `HOST_MODELS` (name -> (config_from_dict,
+run_chunk)), filled by `jaxdamper.extensions.register_hosts` (explicitly, in one place; no
+module registers itself on import); `SweepConfig.from_dict` and
+`jaxdamper.sweep.chunk.run_chunk` hand them on.
 """
 
 from __future__ import annotations
@@ -24,21 +26,27 @@ from typing import Any, Mapping
 
 import numpy as np
 
+from jaxdamper.batch import STATUS_NONFINITE, sens_name  # noqa: F401 (re-exported)
 from jaxdamper.metrics import METRICS
 from jaxdamper.models.registry import ODE_MODELS
 from jaxdamper.sweep.cost import predicted_cost, stiffness_ratio
 
-STATUS_NONFINITE = 100
 CONFIG_KEYS = ("model", "periods", "input", "metrics", "base", "grid", "sensitivities", "rtol",
                "atol", "max_steps", "chunk_size", "solver", "order",
                "stiff_threshold", "title")
 SOLVERS = ("tsit5", "kvaerno5", "auto")
 ORDERS = ("cost", "grid")
 SWEEP_MODELS = ODE_MODELS  # `jaxdamper.models.registry`
-# Sweep models that later layers provide, registered by them on import (imports point backwards
-# along the pipeline): name -> (config_from_dict, run_chunk). jaxdamper.vehicle registers
-# "quarter-car" (the damper in a vehicle, docs/vehicle.md).
-EXTRA_MODELS: dict = {}
+# Sweep models that a host layer provides: name -> (config_from_dict, run_chunk); filled by
+# `jaxdamper.extensions.register_hosts` ("quarter-car": the damper in a vehicle,
+# docs/vehicle.md), through `register_host_model`.
+HOST_MODELS: dict = {}
+
+
+def register_host_model(name: str, from_dict, run_chunk) -> None:
+    """Make the sweep engine hand configs with `model = name` to `from_dict` and their chunks
+    to `run_chunk(config, chunk_index)` (`jaxdamper.extensions` calls this)."""
+    HOST_MODELS[name] = (from_dict, run_chunk)
 DEFAULTS = dict(periods=2.0, input="eq41", metrics=list(METRICS), rtol=1e-5, atol=1e-7,
                 max_steps=200_000, chunk_size=128, solver="tsit5",
                 order="cost", stiff_threshold=1e6, sensitivities=[], title="")
@@ -205,9 +213,9 @@ class SweepConfig:
         model = d.get("model", "full")
         if not isinstance(model, str):
             raise _err(f"model={model!r} is invalid: must be one of "
-                       f"{', '.join(SWEEP_MODELS + tuple(EXTRA_MODELS))}")
-        if model in EXTRA_MODELS:
-            return EXTRA_MODELS[model][0](d)
+                       f"{', '.join(SWEEP_MODELS + tuple(HOST_MODELS))}")
+        if model in HOST_MODELS:
+            return HOST_MODELS[model][0](d)
         from jaxdamper.toml_io import drop_deprecated
 
         d = drop_deprecated(d, "sweep config")
@@ -219,7 +227,7 @@ class SweepConfig:
         model = cfg.get("model", "full")
         if model not in SWEEP_MODELS:
             raise _err(f"model={model!r} is invalid: allowed are "
-                       f"{', '.join(SWEEP_MODELS + tuple(EXTRA_MODELS))}")
+                       f"{', '.join(SWEEP_MODELS + tuple(HOST_MODELS))}")
         periods = _number("periods", cfg["periods"])
         if periods < 1:
             raise _err(f"periods={periods!r} is invalid: must be >= 1 (the last period is "
@@ -409,10 +417,6 @@ def input_content_digest(spec) -> "str | None":
             return hashlib.sha256(fh.read()).hexdigest()
     except OSError:
         return None
-
-
-def sens_name(metric: str, param: str) -> str:
-    return f"d_{metric}_d_{param}"
 
 
 def load_config(path: str) -> SweepConfig:

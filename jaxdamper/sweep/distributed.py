@@ -198,7 +198,7 @@ def run_sweep_distributed(config, out: str, *, resume: bool = False,
       `default_cache_dir`; None: off).
     - `on_chunk_written`: called as `f(index, info)` after each chunk is in the store.
 
-    **Returns:** `run_sweep`'s summary (`points`, `chunks`, `chunks_computed`,
+    **Returns:** a `SweepSummary` (`points`, `chunks`, `chunks_computed`,
     `chunks_skipped`, `points_computed`, `seconds`, `points_per_s`, `failures`, `complete`,
     `out`) plus `failed_chunks` (chunk index -> error, for tasks that raised or killed their
     workers too often; every other chunk is written and `resume` retries these),
@@ -287,12 +287,15 @@ def run_sweep_distributed(config, out: str, *, resume: bool = False,
     wall = time.perf_counter() - t_start
     n_pts = sum(info["points"] for info in infos)
     table = _worker_table(infos, wall)
-    return dict(points=config.n_points, chunks=config.n_chunks, chunks_computed=len(infos),
-                chunks_skipped=len(done), points_computed=n_pts, seconds=wall,
-                points_per_s=n_pts / wall if wall > 0 else math.nan, failures=failures,
-                complete=complete, out=out, failed_chunks=failed, n_workers=len(table),
-                workers=table, client_fetch_s=client_s["fetch"],
-                client_write_s=client_s["write"])
+    from jaxdamper.sweep.pool import SweepSummary
+
+    return SweepSummary(points=config.n_points, chunks=config.n_chunks,
+                        chunks_computed=len(infos), chunks_skipped=len(done),
+                        points_computed=n_pts, seconds=wall,
+                        points_per_s=n_pts / wall if wall > 0 else math.nan,
+                        failures=failures, complete=complete, out=out, failed_chunks=failed,
+                        n_workers=len(table), workers=table, client_fetch_s=client_s["fetch"],
+                        client_write_s=client_s["write"])
 
 
 def worker_lines(summary: dict) -> list:

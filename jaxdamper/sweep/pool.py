@@ -12,14 +12,16 @@ Dask cluster.
 from __future__ import annotations
 
 import concurrent.futures as cf
+import dataclasses
 import json
 import multiprocessing
 import os
 import sys
 import time
-from typing import Optional, Sequence
+from typing import Any, Optional, Sequence
 
 import jaxdamper.sweep.chunk as _chunk
+from jaxdamper.results import MappingResult
 from jaxdamper.sweep.config import SweepConfig, config_from_json
 
 
@@ -213,9 +215,7 @@ def run_sweep(config: SweepConfig, out: str, resume: bool = False, progress: boo
       this call (deterministic interruption, for tests).
     - `jobs`: worker processes (default: one per core; 1 = compute in this process).
 
-    **Returns:** summary dict: `points`, `chunks`, `chunks_computed`, `chunks_skipped`,
-    `seconds`, `points_per_s` (points computed in this call / wall time), `failures`
-    (points with status != 0 in the whole store, after finalising), `complete`.
+    **Returns:** a `SweepSummary` (the data itself: `open_dataset(out)`).
     """
     from jaxdamper.sweep import storage as _storage
     t0 = time.perf_counter()
@@ -247,10 +247,11 @@ def run_sweep(config: SweepConfig, out: str, resume: bool = False, progress: boo
         # a store finalised earlier is left exactly as it is (resume of a finished sweep)
         failures = _storage.finalize(out, config)
     dt = time.perf_counter() - t0
-    return dict(points=config.n_points, chunks=config.n_chunks, chunks_computed=len(todo),
-                chunks_skipped=len(done), points_computed=n_pts, seconds=dt,
-                points_per_s=n_pts / dt if dt > 0 else float("nan"), failures=failures,
-                complete=complete, out=out)
+    return SweepSummary(points=config.n_points, chunks=config.n_chunks,
+                        chunks_computed=len(todo), chunks_skipped=len(done),
+                        points_computed=n_pts, seconds=dt,
+                        points_per_s=n_pts / dt if dt > 0 else float("nan"),
+                        failures=failures, complete=complete, out=out)
 
 
 class _env_default:
@@ -330,6 +331,36 @@ def progress_bar(config, n_chunks_todo, progress):
 
     total = min(config.n_points, n_chunks_todo * config.chunk_size)
     return tqdm(total=total, unit="pt", desc="sweep", file=sys.stderr, smoothing=0.1)
+
+
+@dataclasses.dataclass(frozen=True)
+class SweepSummary(MappingResult):
+    """What `run_sweep` (and `run_sweep_distributed`) did: `points`, `chunks` of the sweep,
+    `chunks_computed` in this call, `chunks_skipped` (done before: resumed),
+    `points_computed`, `seconds` (wall), `points_per_s` (points computed in this call / wall
+    time), `failures` (points with status != 0 in the whole store, after finalising; None
+    while incomplete), `complete`, `out` (the store: `open_dataset(out)` reads it). A
+    distributed sweep adds `failed_chunks`, `n_workers`, `workers` (per-worker table) and
+    the client's `client_fetch_s`, `client_write_s`. Mapping access as the dict it replaces
+    (`s["complete"]`, `s.to_dict()`)."""
+
+    _optional = ("failed_chunks", "n_workers", "workers", "client_fetch_s", "client_write_s")
+
+    points: int
+    chunks: int
+    chunks_computed: int
+    chunks_skipped: int
+    points_computed: int
+    seconds: float
+    points_per_s: float
+    failures: Optional[int]
+    complete: bool
+    out: str
+    failed_chunks: Optional[dict] = None
+    n_workers: Optional[int] = None
+    workers: Optional[Any] = None
+    client_fetch_s: Optional[float] = None
+    client_write_s: Optional[float] = None
 
 
 def summary_line(s: dict) -> str:

@@ -30,8 +30,6 @@ from jaxdamper.vehicle.sensitivity import vehicle_sensitivity as vehicle_sensiti
 from jaxdamper.vehicle.simulate import VehicleRun as VehicleRun
 from jaxdamper.vehicle.simulate import simulate_vehicle as simulate_vehicle
 from jaxdamper.vehicle.sobol import vehicle_sobol as vehicle_sobol
-
-# importing the sweep module registers `model = "quarter-car"` with the sweep engine
 from jaxdamper.vehicle.sweep import VehicleSweepConfig as VehicleSweepConfig
 from jaxdamper.vehicle.sweep import vehicle_batch as vehicle_batch
 

@@ -108,8 +108,8 @@ def vehicle_sensitivity(metric: str = "rms_body_acc_wk",
     return out
 
 
-def _as_project_sensitivity(metric, wrt, params=None, drive=None, *, mode="forward",
-                            options=None, fd_check=True, fd_step=1e-3, fd_tol=2e-2):
+def sensitivity_as_damper(metric, wrt, params=None, drive=None, *, mode="forward",
+                          options=None, fd_check=True, fd_step=1e-3, fd_tol=2e-2):
     """`jaxdamper.sensitivity(..., model="quarter-car")`: `params` the point (mapping, Params,
     VehicleParams or a pair), `drive` the road spec (default iso8608:C:20), `options` a
     `SolveOptions` (its rtol, atol, max_steps are used). Forward mode only."""
@@ -125,13 +125,3 @@ def _as_project_sensitivity(metric, wrt, params=None, drive=None, *, mode="forwa
     return vehicle_sensitivity(metric, wrt, params, road, fd_check=fd_check, fd_step=fd_step,
                                fd_tol=fd_tol, **kw)
 
-
-def _register():
-    import importlib
-
-    # the module, not the function `jaxdamper.derivatives.sensitivity` it re-exports
-    _s = importlib.import_module("jaxdamper.derivatives.sensitivity")
-    _s.EXTRA_MODELS["quarter-car"] = _as_project_sensitivity
-
-
-_register()

@@ -85,11 +85,12 @@ def vehicle_sobol(ranges: Mapping, metrics: Sequence[str] = ("rms_body_acc_wk",
         return {m: res[m] for m in metrics}
 
     out = sobol_indices(func, names, lo, hi, log=logs, n_base=n_base, seed=seed)
-    out.update(model="quarter-car", damper_model=damper_model, road=road,
-               metrics=list(metrics), n_failed=0,
-               ranges={n: [float(a), float(b), bool(g)] for n, a, b, g in zip(names, lo, hi,
-                                                                              logs)})
-    return out
+    import dataclasses
+
+    return dataclasses.replace(
+        out, model="quarter-car", damper_model=damper_model, road=road, metrics=list(metrics),
+        n_failed=0, ranges={n: [float(a), float(b), bool(g)]
+                            for n, a, b, g in zip(names, lo, hi, logs)})
 
 
 def vehicle_sobol_from_config(path: str, cfg: Mapping, base=None) -> dict:
@@ -143,12 +144,3 @@ def _solver(name):
         raise ValueError(f"solver={name!r} in [sobol] is invalid: allowed are tsit5, kvaerno5")
     return name
 
-
-def _register():
-    import importlib
-
-    _s = importlib.import_module("jaxdamper.derivatives.sobol")
-    _s.EXTRA_MODELS["quarter-car"] = vehicle_sobol_from_config
-
-
-_register()

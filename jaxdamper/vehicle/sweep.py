@@ -213,11 +213,10 @@ def vehicle_kernel(damper_model: str, separate: bool, road_spec: str, metrics: t
     damper names alike, traced); returns {metric: [n], d_<metric>_d_<param>: [n], n_steps,
     status} with NaN metrics where the solve failed (status != 0) or a value is not finite."""
     import diffrax
-    import jax
     import jax.numpy as jnp
 
+    from jaxdamper.batch import point_outputs, vmap_points
     from jaxdamper.solve import solver_by_name
-    from jaxdamper.sweep.chunk import point_outputs
     from jaxdamper.vehicle.metrics import vehicle_metrics
     from jaxdamper.vehicle.quarter_car import quarter_car
     from jaxdamper.vehicle.roads import parse_road
@@ -243,7 +242,7 @@ def vehicle_kernel(damper_model: str, separate: bool, road_spec: str, metrics: t
                             else jnp.asarray(base_vals[s], float) for s in sens]) if sens else None
         return point_outputs(metrics_of, metrics, sens, theta0)
 
-    return jax.jit(jax.vmap(point, in_axes=(None, 0, None, None)))
+    return vmap_points(point)
 
 
 def _base_values(base: Mapping[str, float], names: Sequence[str]) -> dict:
@@ -269,9 +268,11 @@ def run_vehicle_chunk(config: VehicleSweepConfig, chunk_index: int) -> dict:
     padded to `chunk_size`, {variable: np.ndarray of the chunk's point count})."""
     import jax.numpy as jnp
 
+    from jaxdamper.batch import pad_rows, stored
+
     flat = config.chunk_points(chunk_index)
     n = len(flat)
-    padded = np.concatenate([flat, np.repeat(flat[-1:], config.chunk_size - n)])
+    padded = pad_rows(flat, config.chunk_size)
     cols = {k: jnp.asarray(v, dtype=jnp.float64) for k, v in config.flat_columns(padded).items()}
     separate = any(d.startswith("reb_") for d in config.dims) or any(
         k.startswith("reb_") for k, _ in config.base)
@@ -284,11 +285,7 @@ def run_vehicle_chunk(config: VehicleSweepConfig, chunk_index: int) -> dict:
                         config.t_start, config.max_steps)
     out = fn({k: jnp.asarray(v) for k, v in base_vals.items()}, cols, jnp.asarray(config.rtol),
              jnp.asarray(config.atol))
-    res = {}
-    for k in config.variables:
-        v = np.asarray(out[k])[:n]
-        res[k] = v.astype(np.int64) if k in ("n_steps", "status") else v.astype(np.float64)
-    return res
+    return stored(out, n, config.variables)
 
 
 def vehicle_batch(values: Mapping[str, Sequence[float]], base: Mapping[str, float] = None, *,
@@ -306,7 +303,6 @@ def vehicle_batch(values: Mapping[str, Sequence[float]], base: Mapping[str, floa
 
     base = dict(base or {})
     cols = {k: np.asarray(v, dtype=float) for k, v in values.items()}
-    n = len(next(iter(cols.values())))
     for k in list(cols) + list(base):
         if k not in ALL_VEHICLE_NAMES:
             raise _err(f"unknown parameter {k!r}: allowed names are {', '.join(ALL_VEHICLE_NAMES)}")
@@ -321,27 +317,10 @@ def vehicle_batch(values: Mapping[str, Sequence[float]], base: Mapping[str, floa
           (separate or not k.startswith("reb_"))}
     fn = vehicle_kernel(damper_model, separate, road, tuple(metrics), tuple(sensitivities),
                         solver, float(t_end), float(t_start), int(max_steps))
-    chunk = max(1, min(int(chunk), n))
-    parts = []
-    for i in range(0, n, chunk):
-        sl = {k: v[i:i + chunk] for k, v in cols.items()}
-        m = len(next(iter(sl.values())))
-        sl = {k: jnp.asarray(np.concatenate([v, np.repeat(v[-1:], chunk - m)]))
-              for k, v in sl.items()}
-        out = fn(bv, sl, jnp.asarray(rtol), jnp.asarray(atol))
-        parts.append({k: np.asarray(v)[:m] for k, v in out.items()})
-    return {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
+    from jaxdamper.batch import run_chunked
+
+    rt, at = jnp.asarray(rtol), jnp.asarray(atol)
+    return run_chunked(lambda part: fn(bv, part, rt, at), cols, chunk)
 
 
 UNITS = dict(VEHICLE_UNITS)
-
-
-def _register():
-    """Make `model = "quarter-car"` known to the sweep engine (which cannot import this later
-    layer): its configs and chunks are handed here."""
-    from jaxdamper.sweep.config import EXTRA_MODELS
-
-    EXTRA_MODELS["quarter-car"] = (VehicleSweepConfig.from_dict, run_vehicle_chunk)
-
-
-_register()
