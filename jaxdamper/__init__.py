@@ -18,6 +18,7 @@ from jaxdamper.design import optimum as optimum  # noqa: E402
 from jaxdamper.design import work_per_cycle as work_per_cycle
 from jaxdamper.dyno import DynoCurve as DynoCurve  # noqa: E402
 from jaxdamper.dyno import dyno_curve as dyno_curve
+from jaxdamper.extensions import register_hosts as _register_hosts  # noqa: E402
 from jaxdamper.figures import figure_data as figure_data  # noqa: E402
 from jaxdamper.figures import make_figures as make_figures
 from jaxdamper.groups import DimensionlessParams as DimensionlessParams  # noqa: E402
@@ -32,6 +33,7 @@ from jaxdamper.inputs import parse_input as parse_input
 from jaxdamper.inputs import read_csv as read_csv
 from jaxdamper.inputs import sine as sine
 from jaxdamper.metrics import METRICS as METRICS  # noqa: E402
+from jaxdamper.metrics import PeriodMetrics as PeriodMetrics
 from jaxdamper.metrics import period_metrics as period_metrics
 from jaxdamper.models.algebraic import algebraic_force as algebraic_force  # noqa: E402
 from jaxdamper.models.algebraic import backlash_force as backlash_force
@@ -40,12 +42,16 @@ from jaxdamper.models.algebraic import critical_velocity as critical_velocity
 from jaxdamper.models.algebraic import equivalent_velocity as equivalent_velocity
 from jaxdamper.models.algebraic import equivalent_velocity_force as equivalent_velocity_force
 from jaxdamper.models.algebraic import play_operator as play_operator
+from jaxdamper.models.base import AbstractDamperModel as AbstractDamperModel  # noqa: E402
+from jaxdamper.models.base import AbstractModel as AbstractModel
+from jaxdamper.models.base import AbstractPrescribedDamper as AbstractPrescribedDamper
 from jaxdamper.models.compressible import CompressibleModel as CompressibleModel  # noqa: E402
 from jaxdamper.models.flow import orifice_flow as orifice_flow  # noqa: E402
 from jaxdamper.models.flow import valve_flow as valve_flow
 from jaxdamper.models.full import DimensionlessFullModel as DimensionlessFullModel  # noqa: E402
 from jaxdamper.models.full import FullModel as FullModel
-from jaxdamper.models.seat import SeatedSolver as SeatedSolver  # noqa: E402
+from jaxdamper.models.qs_valve import QuasiStaticValveModel as QuasiStaticValveModel  # noqa: E402
+from jaxdamper.models.registry import damper_model as damper_model  # noqa: E402
 from jaxdamper.models.valve_flow import ValveFlowModel as ValveFlowModel  # noqa: E402
 from jaxdamper.params import ALL_NAMES as ALL_NAMES  # noqa: E402
 from jaxdamper.params import Params as Params
@@ -57,7 +63,10 @@ from jaxdamper.solve import Trajectory as Trajectory
 from jaxdamper.solve import simulate as simulate
 from jaxdamper.solve import simulate_dimensionless as simulate_dimensionless
 from jaxdamper.solve import solve_ode as solve_ode
+from jaxdamper.solver import SeatedSolver as SeatedSolver  # noqa: E402
+from jaxdamper.solver import Status as Status
 from jaxdamper.sweep import SweepConfig as SweepConfig  # noqa: E402
+from jaxdamper.sweep import SweepSummary as SweepSummary
 from jaxdamper.sweep import load_config as load_config
 from jaxdamper.sweep import open_dataset as open_dataset
 from jaxdamper.sweep import run_chunk as run_chunk
@@ -66,6 +75,8 @@ from jaxdamper.sweep import run_sweep_distributed as run_sweep_distributed
 from jaxdamper.vehicle import VehicleParams as VehicleParams  # noqa: E402
 from jaxdamper.vehicle import simulate_vehicle as simulate_vehicle
 from jaxdamper.vehicle import vehicle_metrics as vehicle_metrics
+
+_register_hosts()  # the quarter-car with the sweep, sensitivity and Sobol engines
 
 try:  # the installed distribution's version (pyproject.toml is the one source)
     from importlib.metadata import PackageNotFoundError as _PNF

@@ -95,7 +95,7 @@ def model_by_name(name: str, separate_valves: bool = False, friction: str = "tan
     if compliance not in COMPLIANCE_LAWS:
         raise ValueError(f"compliance {compliance!r}: allowed are {', '.join(COMPLIANCE_LAWS)}")
     if name == "quasi-static-valve":
-        from jaxdamper.calibration.qs_valve import QuasiStaticValveModel
+        from jaxdamper.models.qs_valve import QuasiStaticValveModel
 
         return QuasiStaticValveModel(separate_valves=separate_valves, friction=friction,
                                      compliance=compliance)

@@ -8,8 +8,8 @@ import os
 import sys
 import tempfile
 
-from jaxdamper.config import read_toml, reject_unknown  # noqa: F401  (re-exported for the subcommands)
 from jaxdamper.params import Params, params_from_mapping
+from jaxdamper.toml_io import read_toml, reject_unknown  # noqa: F401  (re-exported for the subcommands)
 
 
 class UsageError(Exception):
@@ -59,6 +59,8 @@ def params_from_args(args, extra=None, use_set: bool = True) -> Params:
 def print_json(obj) -> None:
     """One JSON object on stdout, or nothing: the text is built first, so a value that cannot be
     written (NaN, inf) raises before half an object is printed."""
+    if hasattr(obj, "to_dict"):  # a typed result (`jaxdamper.results.MappingResult`)
+        obj = obj.to_dict()
     try:
         text = json.dumps(obj, allow_nan=False)
     except ValueError:

@@ -7,7 +7,7 @@ from typing import Optional
 
 import numpy as np
 
-from jaxdamper.design.optimize import DesignProblem
+from jaxdamper.design.energy import DesignProblem
 from jaxdamper.params import params_as_dict
 
 
@@ -47,7 +47,7 @@ def final_json(result: dict, problem: DesignProblem, check: Optional[dict] = Non
                        for s in range(result["x"].shape[0])],
                all_params=params_as_dict(result["base"]))
     if check is not None:
-        out["check"] = check
+        out["check"] = dict(check)
     return out
 
 

@@ -9,8 +9,10 @@ Status codes in the dataset: 0 = success, 1…13 = diffrax's result code (1 = ma
 `STATUS_NONFINITE` (100) = the solver reported success but a metric is NaN/inf. The metrics of a
 failed point are NaN; its neighbours are unaffected.
 
-Sweep models of later layers register themselves in `EXTRA_MODELS` (name -> (config_from_dict,
-run_chunk)); `SweepConfig.from_dict` and `jaxdamper.sweep.chunk.run_chunk` hand them on.
+Sweep models of a host layer (the quarter-car) are in `HOST_MODELS` (name -> (config_from_dict,
+run_chunk)), filled by `jaxdamper.extensions.register_hosts` (explicitly, in one place; no
+module registers itself on import); `SweepConfig.from_dict` and
+`jaxdamper.sweep.chunk.run_chunk` hand them on.
 """
 
 from __future__ import annotations
@@ -24,22 +26,29 @@ from typing import Any, Mapping
 
 import numpy as np
 
+from jaxdamper.batch import STATUS_NONFINITE, sens_name  # noqa: F401 (re-exported)
 from jaxdamper.metrics import METRICS
+from jaxdamper.models.registry import ODE_MODELS
 from jaxdamper.sweep.cost import predicted_cost, stiffness_ratio
 
-STATUS_NONFINITE = 100
 CONFIG_KEYS = ("model", "periods", "input", "metrics", "base", "grid", "sensitivities", "rtol",
-               "atol", "max_steps", "n_per_period", "chunk_size", "solver", "order",
+               "atol", "max_steps", "chunk_size", "solver", "order",
                "stiff_threshold", "title")
 SOLVERS = ("tsit5", "kvaerno5", "auto")
 ORDERS = ("cost", "grid")
-SWEEP_MODELS = ("full", "compressible", "valve-flow")
-# Sweep models that later layers provide, registered by them on import (imports point backwards
-# along the pipeline): name -> (config_from_dict, run_chunk). jaxdamper.vehicle registers
-# "quarter-car" (the damper in a vehicle, docs/vehicle.md).
-EXTRA_MODELS: dict = {}
+SWEEP_MODELS = ODE_MODELS  # `jaxdamper.models.registry`
+# Sweep models that a host layer provides: name -> (config_from_dict, run_chunk); filled by
+# `jaxdamper.extensions.register_hosts` ("quarter-car": the damper in a vehicle,
+# docs/vehicle.md), through `register_host_model`.
+HOST_MODELS: dict = {}
+
+
+def register_host_model(name: str, from_dict, run_chunk) -> None:
+    """Make the sweep engine hand configs with `model = name` to `from_dict` and their chunks
+    to `run_chunk(config, chunk_index)` (`jaxdamper.extensions` calls this)."""
+    HOST_MODELS[name] = (from_dict, run_chunk)
 DEFAULTS = dict(periods=2.0, input="eq41", metrics=list(METRICS), rtol=1e-5, atol=1e-7,
-                max_steps=200_000, n_per_period=200, chunk_size=128, solver="tsit5",
+                max_steps=200_000, chunk_size=128, solver="tsit5",
                 order="cost", stiff_threshold=1e6, sensitivities=[], title="")
 SPACINGS = ("logspace", "linspace", "values")
 
@@ -168,10 +177,9 @@ class SweepConfig:
 
     **Attributes:** `model` (an ODE model name), `periods` of the input (the last is measured),
     `input` spec (`eq41`, `sine:A:OMEGA`, `csv:PATH`), `metrics` (names from
-    `jaxdamper._metrics.METRICS`), `base` fixed parameters (SI), `dims` grid parameter names in
+    `jaxdamper.metrics.METRICS`), `base` fixed parameters (SI), `dims` grid parameter names in
     order, `coords` their values (tuple of 1-D arrays), `sensitivities` parameter names for
-    forward-mode derivatives, solver settings `rtol`, `atol`, `max_steps`, `n_per_period`
-    (deprecated and ignored: the metrics are taken by the integration itself, docs/metrics.md),
+    forward-mode derivatives, solver settings `rtol`, `atol`, `max_steps`,
     `solver` (`tsit5`, `kvaerno5`, `auto`), `order` (`cost` or `grid`), `chunk_size`,
     `stiff_threshold` (for `auto`: periods·t_period/T above which Kvaerno5 is used).
     """
@@ -187,7 +195,6 @@ class SweepConfig:
     rtol: float
     atol: float
     max_steps: int
-    n_per_period: int
     chunk_size: int
     solver: str
     order: str
@@ -206,9 +213,12 @@ class SweepConfig:
         model = d.get("model", "full")
         if not isinstance(model, str):
             raise _err(f"model={model!r} is invalid: must be one of "
-                       f"{', '.join(SWEEP_MODELS + tuple(EXTRA_MODELS))}")
-        if model in EXTRA_MODELS:
-            return EXTRA_MODELS[model][0](d)
+                       f"{', '.join(SWEEP_MODELS + tuple(HOST_MODELS))}")
+        if model in HOST_MODELS:
+            return HOST_MODELS[model][0](d)
+        from jaxdamper.toml_io import drop_deprecated
+
+        d = drop_deprecated(d, "sweep config")
         unknown = [k for k in d if k not in CONFIG_KEYS]
         if unknown:
             raise _err(f"unknown sweep key {unknown[0]!r}: allowed keys are "
@@ -217,15 +227,15 @@ class SweepConfig:
         model = cfg.get("model", "full")
         if model not in SWEEP_MODELS:
             raise _err(f"model={model!r} is invalid: allowed are "
-                       f"{', '.join(SWEEP_MODELS + tuple(EXTRA_MODELS))}")
+                       f"{', '.join(SWEEP_MODELS + tuple(HOST_MODELS))}")
         periods = _number("periods", cfg["periods"])
         if periods < 1:
             raise _err(f"periods={periods!r} is invalid: must be >= 1 (the last period is "
                        f"measured)")
         if not isinstance(cfg["input"], str):
             raise _err(f"input={cfg['input']!r} is invalid: must be a string like eq41")
-        from jaxdamper.config import refuse_compressed
         from jaxdamper.inputs import parse_input
+        from jaxdamper.toml_io import refuse_compressed
 
         if cfg["input"].startswith("csv:"):
             refuse_compressed(cfg["input"][4:], "input")
@@ -253,7 +263,7 @@ class SweepConfig:
         rtol, atol = _number("rtol", cfg["rtol"]), _number("atol", cfg["atol"])
         _check_tolerances(rtol, atol)
         ints = {}
-        for key, lo in (("max_steps", 1), ("n_per_period", 2), ("chunk_size", 1)):
+        for key, lo in (("max_steps", 1), ("chunk_size", 1)):
             v = cfg[key]
             if isinstance(v, bool) or not isinstance(v, int) or v < lo:
                 raise _err(f"{key}={v!r} is invalid: must be an integer >= {lo}")
@@ -267,7 +277,7 @@ class SweepConfig:
         n_points = math.prod(shape)
         # a chunk never holds more points than the grid (chunk_size = 1e9 on 12 points is 12)
         ints["chunk_size"] = min(ints["chunk_size"], n_points)
-        check_sizes(shape, ints["chunk_size"], ints["n_per_period"], len(sens))
+        check_sizes(shape, ints["chunk_size"], len(sens))
         return SweepConfig(model=model, periods=periods, input=cfg["input"],
                            metrics=tuple(metrics),
                            base=tuple((k, float(v)) for k, v in base.items()),
@@ -300,8 +310,8 @@ class SweepConfig:
         return dict(model=self.model, periods=self.periods, input=self.input,
                     metrics=list(self.metrics), base=dict(self.base), grid=grid,
                     sensitivities=list(self.sensitivities), rtol=self.rtol, atol=self.atol,
-                    max_steps=self.max_steps, n_per_period=self.n_per_period,
-                    chunk_size=self.chunk_size, solver=self.solver, order=self.order,
+                    max_steps=self.max_steps, chunk_size=self.chunk_size, solver=self.solver,
+                    order=self.order,
                     stiff_threshold=self.stiff_threshold, title=self.title)
 
     @functools.cached_property
@@ -309,9 +319,16 @@ class SweepConfig:
         """Hash of everything that determines the values (a resumed store must match it): the
         config without its title and chunk size (neither changes a value), plus the content
         of a `csv:` input file (editing the file changes the sweep)."""
+        return self.digest_with()
+
+    def digest_with(self, **legacy) -> str:
+        """The digest with `legacy` keys added to the config, as a store written by an older
+        version hashed them (`n_per_period`, which changed no value either: a store written
+        before it was deprecated resumes, `storage.check_resumable`)."""
         d = self.to_dict()
         d.pop("title")
         d.pop("chunk_size", None)
+        d.update(legacy)
         content = input_content_digest(self.input)
         if content is not None:
             d["input_sha256"] = content
@@ -366,16 +383,17 @@ class SweepConfig:
 
 # Memory a sweep holds per grid point on the host (the cost order, the grid columns and
 # their temporaries, the store's index, finalize's buffers) and per chunk point inside the
-# solve (the save grid of n_per_period + 1 samples of every state, the solver's stages and
-# the tangents of the sensitivities): generous upper bounds, see `jaxdamper._limits`.
+# solve (the solver's stages, its dense output and the monitor's values, and the tangents of
+# the sensitivities; nothing is saved on a grid): generous upper bounds, see
+# `jaxdamper._limits`.
 HOST_BYTES_PER_POINT = 8 * 24
 
 
-def _chunk_point_bytes(n_per_period: int, n_sens: int) -> int:
-    return 8 * 32 * (n_per_period + 64) * (1 + n_sens)
+def _chunk_point_bytes(n_sens: int) -> int:
+    return 8 * 32 * 64 * (1 + n_sens)
 
 
-def check_sizes(shape: tuple, chunk_size: int, n_per_period: int, n_sens: int) -> None:
+def check_sizes(shape: tuple, chunk_size: int, n_sens: int) -> None:
     """Refuse, with one line saying how much memory it needs, a grid or chunk too large for
     this machine (before anything is allocated)."""
     from jaxdamper._limits import check_memory
@@ -384,8 +402,8 @@ def check_sizes(shape: tuple, chunk_size: int, n_per_period: int, n_sens: int) -
     check_memory(f"a grid of {n} points ({' x '.join(map(str, shape))})",
                  n * (HOST_BYTES_PER_POINT + 8 * len(shape)),
                  "use fewer grid points or split the sweep into several configs")
-    check_memory(f"chunk_size={chunk_size} (with n_per_period={n_per_period} and {n_sens} "
-                 f"sensitivities)", chunk_size * _chunk_point_bytes(n_per_period, n_sens),
+    check_memory(f"chunk_size={chunk_size} (with {n_sens} sensitivities)",
+                 chunk_size * _chunk_point_bytes(n_sens),
                  "use a smaller chunk_size")
 
 
@@ -401,13 +419,9 @@ def input_content_digest(spec) -> "str | None":
         return None
 
 
-def sens_name(metric: str, param: str) -> str:
-    return f"d_{metric}_d_{param}"
-
-
 def load_config(path: str) -> SweepConfig:
     """Read and validate a sweep TOML file."""
-    from jaxdamper.config import read_toml
+    from jaxdamper.toml_io import read_toml
 
     d = read_toml(path)
     try:
