@@ -74,7 +74,7 @@ def test_air_compressibility_is_the_isothermal_gas_law():
     """β of compliance="air" against the derivative of an ideal gas bubble's volume: a volume
     fraction φ(p) = φ_r·P_r/p (isothermal, Boyle) has compressibility −dφ/dp = φ_r·P_r/p²
     (central difference here), so β(P_r) = φ_r/P_r sets φ_r; p = p_atm + p_gas + |z|."""
-    from jaxdamper.calibration.qs_valve import P_REF, compressibility
+    from jaxdamper.models.qs_valve import P_REF, compressibility
 
     beta = 5e-8
     phi_r = beta * P_REF

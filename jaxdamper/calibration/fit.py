@@ -80,36 +80,19 @@ DEFAULT_ATOL = 1e-8
 FIT_MAX_STEPS = 400_000
 
 
-FRICTION_LAWS = ("tanh", "dahl")
-COMPLIANCE_LAWS = ("constant", "air")  # qs_valve.COMPLIANCE_LAWS
-
-
 def model_by_name(name: str, separate_valves: bool = False, friction: str = "tanh",
                   compliance: str = "constant"):
-    """The ODE model a fit uses: the quasi-static-valve model (calibration default; seal
-    friction `"tanh"` or Dahl's presliding `"dahl"`) or one of the paper's M5–M7 (`full`,
-    `compressible`, `valve-flow`, tanh friction only); `compliance` `"constant"` or `"air"`
-    (entrained air, quasi-static-valve only)."""
-    if friction not in FRICTION_LAWS:
-        raise ValueError(f"friction {friction!r}: allowed are {', '.join(FRICTION_LAWS)}")
-    if compliance not in COMPLIANCE_LAWS:
-        raise ValueError(f"compliance {compliance!r}: allowed are {', '.join(COMPLIANCE_LAWS)}")
-    if name == "quasi-static-valve":
-        from jaxdamper.models.qs_valve import QuasiStaticValveModel
+    """The ODE model a fit uses (`FIT_MODELS`), from the one registry
+    (`jaxdamper.models.registry`): the quasi-static-valve model (calibration default; seal
+    friction `"tanh"` or Dahl's presliding `"dahl"`; `compliance` `"constant"` or `"air"`,
+    entrained air) or one of the paper's M5–M7 (`full`, `compressible`, `valve-flow`: tanh
+    friction, constant compliance)."""
+    from jaxdamper.models.registry import damper_model
 
-        return QuasiStaticValveModel(separate_valves=separate_valves, friction=friction,
-                                     compliance=compliance)
-    if compliance != "constant":
-        raise ValueError(f"compliance {compliance!r} is available for the quasi-static-valve "
-                         f"model only, not {name}")
-    if friction != "tanh":
-        raise ValueError(f"friction {friction!r} is available for the quasi-static-valve model "
-                         f"only, not {name}")
     if name not in FIT_MODELS:
         raise ValueError(f"model {name!r} cannot be fitted: allowed are {', '.join(FIT_MODELS)}")
-    from jaxdamper.solve import ode_model
-
-    return ode_model(name, separate_valves=separate_valves)
+    return damper_model(name, separate_valves=separate_valves, friction=friction,
+                        compliance=compliance)
 
 
 def _forces(model, p: Params, drive, ts, rtol, atol, max_steps, adjoint):

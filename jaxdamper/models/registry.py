@@ -15,7 +15,7 @@ from __future__ import annotations
 from jaxdamper.models.algebraic import AlgebraicDamper, BacklashDamper
 from jaxdamper.models.compressible import CompressibleModel
 from jaxdamper.models.full import FullModel
-from jaxdamper.models.qs_valve import QuasiStaticValveModel
+from jaxdamper.models.qs_valve import COMPLIANCE_LAWS, QuasiStaticValveModel
 from jaxdamper.models.valve_flow import ValveFlowModel
 
 ODE_MODELS = ("full", "compressible", "valve-flow", "quasi-static-valve")
@@ -25,23 +25,25 @@ DAMPER_MODELS = ODE_MODELS + ALGEBRAIC_MODELS
 SEPARATE_VALVE_MODELS = ("full", "quasi-static-valve")
 FRICTION_LAWS = ("tanh", "dahl")  # the quasi-static valve's seal friction (issue 18)
 
-_FACTORIES = {
-    "full": lambda sep, friction: FullModel(separate_valves=sep),
-    "compressible": lambda sep, friction: CompressibleModel(),
-    "valve-flow": lambda sep, friction: ValveFlowModel(),
-    "quasi-static-valve": lambda sep, friction: QuasiStaticValveModel(separate_valves=sep,
-                                                                      friction=friction),
-    "algebraic": lambda sep, friction: AlgebraicDamper(law="algebraic"),
-    "constant-pressure": lambda sep, friction: AlgebraicDamper(law="constant-pressure"),
-    "equivalent-velocity": lambda sep, friction: AlgebraicDamper(law="equivalent-velocity"),
-    "backlash": lambda sep, friction: BacklashDamper(),
+_FACTORIES = {  # name -> (separate_valves, friction, compliance) -> model
+    "full": lambda sep, *_: FullModel(separate_valves=sep),
+    "compressible": lambda *_: CompressibleModel(),
+    "valve-flow": lambda *_: ValveFlowModel(),
+    "quasi-static-valve": lambda sep, friction, compliance: QuasiStaticValveModel(
+        separate_valves=sep, friction=friction, compliance=compliance),
+    "algebraic": lambda *_: AlgebraicDamper(law="algebraic"),
+    "constant-pressure": lambda *_: AlgebraicDamper(law="constant-pressure"),
+    "equivalent-velocity": lambda *_: AlgebraicDamper(law="equivalent-velocity"),
+    "backlash": lambda *_: BacklashDamper(),
 }
 assert tuple(_FACTORIES) == DAMPER_MODELS
 
 
-def damper_model(name: str, separate_valves: bool = False, friction: str = "tanh"):
+def damper_model(name: str, separate_valves: bool = False, friction: str = "tanh",
+                 compliance: str = "constant"):
     """The damper model object for `name` (`DAMPER_MODELS`); `separate_valves` for the
-    models in `SEPARATE_VALVE_MODELS`, `friction` (`tanh`, `dahl`) for the quasi-static valve.
+    models in `SEPARATE_VALVE_MODELS`, `friction` (`tanh`, `dahl`) and `compliance`
+    (`constant`, `air`: entrained air, issue 18) for the quasi-static valve.
     Raises `ValueError` naming the allowed values."""
     if name not in _FACTORIES:
         raise ValueError(f"damper model {name!r} is invalid: allowed are "
@@ -51,11 +53,17 @@ def damper_model(name: str, separate_valves: bool = False, friction: str = "tanh
     if friction != "tanh" and name != "quasi-static-valve":
         raise ValueError(f"friction {friction!r} is available for the quasi-static-valve model "
                          f"only, not {name}")
-    return _FACTORIES[name](bool(separate_valves), friction)
+    if compliance not in COMPLIANCE_LAWS:
+        raise ValueError(f"compliance {compliance!r}: allowed are {', '.join(COMPLIANCE_LAWS)}")
+    if compliance != "constant" and name != "quasi-static-valve":
+        raise ValueError(f"compliance {compliance!r} is available for the quasi-static-valve "
+                         f"model only, not {name}")
+    return _FACTORIES[name](bool(separate_valves), friction, compliance)
 
 
-def ode_model(name: str, separate_valves: bool = False, friction: str = "tanh"):
+def ode_model(name: str, separate_valves: bool = False, friction: str = "tanh",
+              compliance: str = "constant"):
     """The ODE model object for a model name of the CLI contract (`ODE_MODELS`)."""
     if name not in ODE_MODELS:
         raise ValueError(f"unknown ODE model {name!r}: allowed are {', '.join(ODE_MODELS)}")
-    return damper_model(name, separate_valves, friction)
+    return damper_model(name, separate_valves, friction, compliance)
