@@ -197,18 +197,15 @@ def run_optimize(args, cfg) -> int:
     """The quarter-car branch of `jaxdamper optimize CONFIG --out DIR [--json]` (`cfg` the
     parsed TOML): minimise the objective under the [design.constraints], check the optimum,
     write DIR/result.json (with provenance) and DIR/history.csv."""
-    import csv
     import json
 
-    import numpy as np
-
-    from jaxdamper._atomic import atomic_path
     from jaxdamper.design.auglag import OptimizerSettings
     from jaxdamper.provenance import provenance
     from jaxdamper.vehicle.design import (
         check_vehicle_design,
         load_vehicle_design,
         optimize_vehicle_design,
+        write_vehicle_design,
     )
 
     reject_unknown(args.config, cfg, ("design", "optimizer", "check", "params"), "table")
@@ -240,29 +237,9 @@ def run_optimize(args, cfg) -> int:
     chk = dict(cfg.get("check", {}))
     if not getattr(args, "no_check", False) and chk.pop("enabled", True):
         check = check_vehicle_design(problem, res, **chk)
-    out = dict(model="quarter-car", damper_model=problem.damper_model, road=problem.road,
-               params=res["params"], metrics=res["metrics"], objective=problem.objective,
-               objective_value=res["objective_value"], limits=dict(problem.limits),
-               iterations=res["iterations"], converged=bool(res["converged"]),
-               n_traces=res["optimizer"].n_traces, wall_time_s=res["wall_time_s"],
-               check=check, provenance=provenance(dict(config_file=os.path.abspath(args.config),
-                                                       config=cfg, starts=starts)))
-    os.makedirs(args.out, exist_ok=True)
-    names = list(problem.names)
-    cons = [c for c, _ in problem.limits]
-    with atomic_path(os.path.join(args.out, "history.csv")) as tmp:
-        with open(tmp, "w", newline="") as fh:
-            w = csv.writer(fh)
-            w.writerow(["iteration", "start"] + names + [problem.objective] + cons)
-            for rec in res["history"]:
-                for s in range(rec["x"].shape[0]):
-                    row = [rec["iteration"], s] + [float(np.exp(v)) for v in rec["x"][s]]
-                    row += [-float(rec["objective"][s])]
-                    row += [float(rec["aux"][c][s]) for c in cons]
-                    w.writerow(row)
-    with atomic_path(os.path.join(args.out, "result.json")) as tmp:
-        with open(tmp, "w") as fh:
-            json.dump(out, fh, indent=1, allow_nan=False, default=float)
+    out = write_vehicle_design(args.out, problem, res, check,
+                               provenance(dict(config_file=os.path.abspath(args.config),
+                                               config=cfg, starts=starts)))
     if args.json:
         print(json.dumps(out, allow_nan=False, default=float))
     else:

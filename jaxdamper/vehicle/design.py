@@ -21,9 +21,11 @@ from typing import Mapping, Optional, Sequence
 
 import numpy as np
 
+from jaxdamper.results import MappingResult
 from jaxdamper.vehicle.metrics import DEFAULT_T_END, DEFAULT_T_START, VEHICLE_METRICS
 
-__all__ = ["VehicleDesignProblem", "optimize_vehicle_design", "check_vehicle_design",
+__all__ = ["VehicleDesignProblem", "VehicleDesignResult", "VehicleDesignCheck",
+           "optimize_vehicle_design", "check_vehicle_design", "write_vehicle_design",
            "SMOOTH_VEHICLE_METRICS", "load_vehicle_design"]
 
 SMOOTH_VEHICLE_METRICS = tuple(m for m in VEHICLE_METRICS if m != "tyre_lift_off")
@@ -116,10 +118,55 @@ def _fun(problem: VehicleDesignProblem):
     return fun
 
 
+@dataclasses.dataclass(frozen=True)
+class VehicleDesignResult(MappingResult):
+    """An optimized quarter-car design (`optimize_vehicle_design`): the multi-start optimizer's
+    run (`x` `[S, n]` final points in ln p, `objective` `[S]` (−metric, maximised),
+    `constraints` `[S, m]`, `aux` per-start metrics, `history`, `iterations`, `converged`,
+    `best` start, `feasible` `[S]`, `wall_time_s`) and the best start's `names`, `params`
+    (SI), `metrics` and `objective_value` (the metric, minimised); `optimizer` counts its
+    compilations (`n_traces`). Mapping access as the dict it replaces."""
+
+    x: object
+    objective: object
+    constraints: object
+    aux: dict
+    history: list
+    iterations: int
+    converged: bool
+    best: int
+    feasible: object
+    wall_time_s: float
+    names: tuple
+    params: dict
+    metrics: dict
+    objective_value: float
+    optimizer: object
+
+
+@dataclasses.dataclass(frozen=True)
+class VehicleDesignCheck(MappingResult):
+    """The check of a quarter-car optimum (`check_vehicle_design`): the local factorial sweep
+    (`sweep_points`, `sweep_feasible`, `sweep_better`: feasible neighbours better by more than
+    `tolerance`, `sweep_best`), the optimum's value (`optimum`), the re-simulation's metrics
+    (`resim`), `constraint_holds` (within `constraint_tol`), `no_better_neighbour`, `passed`."""
+
+    sweep_points: int
+    sweep_feasible: int
+    sweep_better: int
+    sweep_best: Optional[float]
+    optimum: float
+    resim: dict
+    constraint_holds: bool
+    no_better_neighbour: bool
+    tolerance: float
+    constraint_tol: float
+    passed: bool
+
+
 def optimize_vehicle_design(problem: VehicleDesignProblem, *, settings=None, starts: int = 2,
-                            seed: int = 0, callback=None) -> dict:
-    """Run the optimization (module doc). **Returns:** the `Optimizer.run` dict plus `names`,
-    `params` (the best start's design, SI), `metrics` at it (dict), `objective_value`."""
+                            seed: int = 0, callback=None) -> VehicleDesignResult:
+    """Run the optimization (module doc). **Returns:** a `VehicleDesignResult`."""
     import jax.numpy as jnp
 
     from jaxdamper.design.auglag import Optimizer
@@ -140,21 +187,20 @@ def optimize_vehicle_design(problem: VehicleDesignProblem, *, settings=None, sta
              if k not in problem.names and not k.startswith("reb_")},
             road, jnp.asarray(problem.rtol), jnp.asarray(problem.atol))
     opt = Optimizer(_fun(problem), lo, hi, settings)
-    res = opt.run(x0s, data, callback=callback)
+    res = dict(opt.run(x0s, data, callback=callback))
     b = res["best"]
-    res.update(names=problem.names,
-               params={n: float(v) for n, v in zip(problem.names, np.exp(res["x"][b]))},
-               metrics={k: float(v[b]) for k, v in res["aux"].items()},
-               objective_value=-float(res["objective"][b]), optimizer=opt)
-    return res
+    return VehicleDesignResult(
+        **res, names=problem.names,
+        params={n: float(v) for n, v in zip(problem.names, np.exp(res["x"][b]))},
+        metrics={k: float(v[b]) for k, v in res["aux"].items()},
+        objective_value=-float(res["objective"][b]), optimizer=opt)
 
 
-def check_vehicle_design(problem: VehicleDesignProblem, result: dict, *,
+def check_vehicle_design(problem: VehicleDesignProblem, result, *,
                          steps: Sequence[float] = (0.02, 0.1), tolerance: float = 2e-3,
-                         constraint_tol: float = 5e-3) -> dict:
-    """Verify an optimum (module doc). **Returns:** `sweep_points`, `sweep_feasible`,
-    `sweep_better`, `sweep_best`, `resim` metrics, `constraint_holds`, `no_better_neighbour`,
-    `passed`."""
+                         constraint_tol: float = 5e-3) -> VehicleDesignCheck:
+    """Verify an optimum (module doc) given a `VehicleDesignResult` (or a mapping with its
+    `params` and `objective_value`). **Returns:** a `VehicleDesignCheck`."""
     from jaxdamper.design.energy import factorial_neighbours
     from jaxdamper.vehicle.simulate import simulate_vehicle
     from jaxdamper.vehicle.sweep import build, vehicle_batch
@@ -181,14 +227,53 @@ def check_vehicle_design(problem: VehicleDesignProblem, result: dict, *,
                            max_steps=4 * problem.max_steps)
     holds = run.status == 0 and all(run.metrics[c] <= lim * (1 + constraint_tol)
                                     for c, lim in problem.limits)
-    out = dict(sweep_points=int(len(vals)), sweep_feasible=int(feas.sum()),
-               sweep_better=int(better.sum()),
-               sweep_best=float(np.min(obj[feas])) if feas.any() else None,
-               optimum=v_opt, resim={k: (bool(x) if isinstance(x, bool) else float(x))
-                                     for k, x in run.metrics.items()},
-               constraint_holds=bool(holds), no_better_neighbour=bool(better.sum() == 0),
-               tolerance=tolerance, constraint_tol=constraint_tol)
-    out["passed"] = out["constraint_holds"] and out["no_better_neighbour"]
+    no_better = bool(better.sum() == 0)
+    return VehicleDesignCheck(
+        sweep_points=int(len(vals)), sweep_feasible=int(feas.sum()),
+        sweep_better=int(better.sum()),
+        sweep_best=float(np.min(obj[feas])) if feas.any() else None,
+        optimum=v_opt, resim={k: (bool(x) if isinstance(x, bool) else float(x))
+                              for k, x in run.metrics.items()},
+        constraint_holds=bool(holds), no_better_neighbour=no_better, tolerance=tolerance,
+        constraint_tol=constraint_tol, passed=bool(holds) and no_better)
+
+
+def write_vehicle_design(out_dir: str, problem: VehicleDesignProblem,
+                         result: VehicleDesignResult, check: Optional[VehicleDesignCheck],
+                         provenance: Mapping) -> dict:
+    """The design report of `jaxdamper optimize` on a quarter-car config: `out_dir/result.json`
+    (docs/cli.md `optimize`: the optimum's params, metrics, objective, limits, iterations,
+    convergence, compilations, the check, provenance) and `out_dir/history.csv` (every start's
+    iterate: design values, objective metric, constraint metrics), each written atomically.
+    **Returns:** the result.json dict."""
+    import csv
+    import json
+    import os
+
+    from jaxdamper._atomic import atomic_path
+
+    out = dict(model="quarter-car", damper_model=problem.damper_model, road=problem.road,
+               params=result["params"], metrics=result["metrics"], objective=problem.objective,
+               objective_value=result["objective_value"], limits=dict(problem.limits),
+               iterations=result["iterations"], converged=bool(result["converged"]),
+               n_traces=result["optimizer"].n_traces, wall_time_s=result["wall_time_s"],
+               check=None if check is None else dict(check), provenance=dict(provenance))
+    os.makedirs(out_dir, exist_ok=True)
+    names = list(problem.names)
+    cons = [c for c, _ in problem.limits]
+    with atomic_path(os.path.join(out_dir, "history.csv")) as tmp:
+        with open(tmp, "w", newline="") as fh:
+            w = csv.writer(fh)
+            w.writerow(["iteration", "start"] + names + [problem.objective] + cons)
+            for rec in result["history"]:
+                for s in range(rec["x"].shape[0]):
+                    row = [rec["iteration"], s] + [float(np.exp(v)) for v in rec["x"][s]]
+                    row += [-float(rec["objective"][s])]
+                    row += [float(rec["aux"][c][s]) for c in cons]
+                    w.writerow(row)
+    with atomic_path(os.path.join(out_dir, "result.json")) as tmp:
+        with open(tmp, "w") as fh:
+            json.dump(out, fh, indent=1, allow_nan=False, default=float)
     return out
 
 
