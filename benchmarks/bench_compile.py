@@ -1,5 +1,5 @@
-"""Compile of the sweep kernel (issue 21 item 1): where a worker's start goes, and what the
-persistent compilation cache saves.
+"""How long does a worker take to compile the sweep kernel, stage by stage, and what does the
+persistent compilation cache save? (issue 21 item 1)
 
     python benchmarks/bench_compile.py                  # all parts (~3 min on 2 cores)
     python benchmarks/bench_compile.py --parts stages
@@ -17,8 +17,8 @@ Every measurement is a fresh process (`--child`), so nothing is cached in memory
   cache entries both workers wrote (identical keys: one entry), and the same sweep again with
   the cache warm.
 
-Results: benchmarks/results/compile.json and compile.md. The machine is shared (2 cores, other
-jobs): CPU seconds are given beside wall seconds.
+Results: benchmarks/results/compile.json (rendered to compile.md by render.py). CPU seconds
+beside wall seconds: the machine is shared.
 """
 
 from __future__ import annotations
@@ -26,28 +26,11 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
-import re
-import subprocess
 import sys
 import tempfile
 import time
 
-HERE = os.path.dirname(os.path.abspath(__file__))
-ROOT = os.path.dirname(HERE)
-RESULTS_JSON = os.path.join(HERE, "results", "compile.json")
-RESULTS_MD = os.path.join(HERE, "results", "compile.md")
-BETA_D = os.path.join(ROOT, "sweeps", "beta_d.toml")
-
-
-def _config_text(extra_base: str = "", n=(100, 100)) -> str:
-    text = open(BETA_D).read()
-    text = text.replace("logspace = [1e-10, 1e-8, 100]", f"logspace = [1e-10, 1e-8, {n[0]}]")
-    text = text.replace("linspace = [1e-4, 2.5e-3, 100]", f"linspace = [1e-4, 2.5e-3, {n[1]}]")
-    if extra_base:  # the [base] line carries a comment in sweeps/beta_d.toml
-        text = re.sub(r"^\[base\].*$", lambda m: m.group(0) + "\n" + extra_base, text,
-                      count=1, flags=re.M)
-    return text
+from _common import Result, beta_d_text, run_process
 
 
 def _hlo_stats(text: str) -> dict:
@@ -73,7 +56,7 @@ def child(args) -> dict:
     import numpy as np
 
     with tempfile.NamedTemporaryFile("w", suffix=".toml", delete=False) as fh:
-        fh.write(_config_text(args.extra_base))
+        fh.write(beta_d_text(base=args.extra_base))
     config = load_config(fh.name)
     os.unlink(fh.name)
     flat = config.chunk_points(0)
@@ -111,123 +94,79 @@ def child(args) -> dict:
 
 
 def run_child(cache: str, extra_base: str = "") -> dict:
-    cmd = [sys.executable, os.path.abspath(__file__), "--child", "--cache", cache,
-           "--extra-base", extra_base]
-    env = dict(os.environ, PYTHONPATH=ROOT + os.pathsep + os.environ.get("PYTHONPATH", ""))
-    p = subprocess.run(cmd, capture_output=True, text=True, env=env, check=False)
-    if p.returncode != 0:
-        raise RuntimeError(p.stderr[-2000:])
-    return json.loads(p.stdout.strip().splitlines()[-1])
+    r = run_process([sys.executable, os.path.abspath(__file__), "--child", "--cache", cache,
+                     "--extra-base", extra_base])
+    return json.loads(r["stdout"].strip().splitlines()[-1])
 
 
-def part_stages(res, args):
+def part_stages(res):
+    rows, raw = [], {}
     with tempfile.TemporaryDirectory(prefix="bench_compile_") as tmp:
         cache = os.path.join(tmp, "cache")
-        rows = {}
-        rows["cold"] = run_child(cache)
-        rows["warm (second process, same cache)"] = run_child(cache)
-        rows["[base] delta = 61 (new constants)"] = run_child(cache, "delta = 61.0")
-        rows["no persistent cache"] = run_child("")
-    res["stages"] = rows
+        for label, c, base in (("cold", cache, ""), ("warm (second process, same cache)",
+                                                     cache, ""),
+                               ("[base] delta = 61 (new constants)", cache, "delta = 61.0"),
+                               ("no persistent cache", "", "")):
+            r = raw[label] = run_child(c, base)
+            rows.append([label, r["import_s"]] + [r[f"{s}_{k}_s"] for s in
+                        ("trace", "lower", "compile", "first_chunk") for k in ("wall", "cpu")]
+                        + [r.get("cache_entries")])
+            print(rows[-1], flush=True)
+    res.table("Stages of the BD-10k kernel (chunk 128, chunk 0's points), a fresh process each",
+              ["case", "import [s]", "trace wall [s]", "trace CPU [s]", "lower wall [s]",
+               "lower CPU [s]", "compile wall [s]", "compile CPU [s]", "first chunk wall [s]",
+               "first chunk CPU [s]", "cache entries"], rows)
+    r = raw["cold"]
+    hi, ho = r["hlo_in"], r["hlo_opt"]
+    res.note(f"HLO of the kernel: {hi['instructions']:,} operations ({hi['chars']:,} characters "
+             f"of StableHLO) as lowered; {ho.get('instructions', '?')} instructions "
+             f"({ho.get('while_loops', '?')} while loops) after XLA's optimisation. Chunk 0: "
+             f"{r['points']} points, {r['point_steps']:,} point-steps, {r['steps_max']:,} steps "
+             "for the slowest point.")
+    res.value("compile_cpu_s_cold", r["compile_cpu_s"])
+    res.value("trace_cpu_s_cold", r["trace_cpu_s"],
+              f"A worker's start on the BD-10k kernel: trace {r['trace_cpu_s']:.1f} CPU-s, "
+              f"lower {r['lower_cpu_s']:.1f}, XLA compile {r['compile_cpu_s']:.1f} cold and "
+              f"{raw['warm (second process, same cache)']['compile_cpu_s']:.1f} from the "
+              "persistent cache (issue 21 target ≤ 3 s per kernel).")
+    res.raw["stages"] = raw
 
 
-def part_pool(res, args):
-    import resource
-
-    sys.path.insert(0, ROOT)
+def part_pool(res):
     from jaxdamper.sweep.config import load_config
 
-    rows = {}
+    rows = []
     with tempfile.TemporaryDirectory(prefix="bench_compile_pool_") as tmp:
-        cache = os.path.join(tmp, "cache")
-        cfg = os.path.join(tmp, "c.toml")
+        cache, cfg = os.path.join(tmp, "cache"), os.path.join(tmp, "c.toml")
         with open(cfg, "w") as fh:
-            fh.write(_config_text(n=(16, 16)))
+            fh.write(beta_d_text(16, 16))
         n_chunks = load_config(cfg).n_chunks
         for label in ("empty cache", "warm cache"):
             out = os.path.join(tmp, label.replace(" ", "_") + ".zarr")
-            env = dict(os.environ, JAXDAMPER_JAX_CACHE=cache,
-                       PYTHONPATH=ROOT + os.pathsep + os.environ.get("PYTHONPATH", ""))
-            ru0 = resource.getrusage(resource.RUSAGE_CHILDREN)
-            t0 = time.perf_counter()
-            p = subprocess.run([sys.executable, "-m", "jaxdamper", "sweep", cfg, "--out", out,
-                                "--jobs", "2", "--json", "--no-progress"], capture_output=True,
-                               text=True, env=env, check=False)
-            wall = time.perf_counter() - t0
-            ru1 = resource.getrusage(resource.RUSAGE_CHILDREN)
-            if p.returncode != 0:
-                raise RuntimeError(p.stderr[-2000:])
-            rows[label] = dict(wall_s=wall, cpu_s=(ru1.ru_utime - ru0.ru_utime)
-                               + (ru1.ru_stime - ru0.ru_stime),
-                               cache_entries=len(os.listdir(cache)), chunks=n_chunks)
-    res["pool"] = rows
-
-
-PARTS = {"stages": part_stages, "pool": part_pool}
-
-
-def write_md(res):
-    L = ["# Compile of the sweep kernel (issue 21)", "",
-         f"`python benchmarks/bench_compile.py` — machine: {platform.machine()}, "
-         f"{os.cpu_count()} CPUs, {platform.system()}; load average at start {res['load']}. "
-         "The machine was shared with other jobs: CPU seconds beside wall seconds; every row "
-         "is a fresh process.", ""]
-    st = res.get("stages")
-    if st:
-        L += ["## Stages of the BD-10k kernel (chunk 128, chunk 0's points)", "",
-              "| case | import [s] | trace wall / CPU [s] | lower wall / CPU [s] | "
-              "compile wall / CPU [s] | first chunk wall / CPU [s] | cache entries |",
-              "|---|---:|---:|---:|---:|---:|---:|"]
-        for k, r in st.items():
-            L.append(f"| {k} | {r['import_s']:.1f} | {r['trace_wall_s']:.2f} / "
-                     f"{r['trace_cpu_s']:.2f} | {r['lower_wall_s']:.2f} / {r['lower_cpu_s']:.2f}"
-                     f" | {r['compile_wall_s']:.2f} / {r['compile_cpu_s']:.2f} | "
-                     f"{r['first_chunk_wall_s']:.2f} / {r['first_chunk_cpu_s']:.2f} | "
-                     f"{r.get('cache_entries', '–')} |")
-        r = st["cold"]
-        hi, ho = r["hlo_in"], r["hlo_opt"]
-        L += ["", "HLO of the kernel: "
-              f"{hi['instructions']:,} operations ({hi['chars']:,} characters of StableHLO) as "
-              "lowered; "
-              + (f"{ho['instructions']:,} instructions ({ho['while_loops']} while loops) after "
-                 "XLA's optimisation." if "instructions" in ho else "")
-              + f" Chunk 0: {r['points']} points, {r['point_steps']:,} point-steps, "
-              f"{r['steps_max']:,} steps for the slowest point.", ""]
-    pl = res.get("pool")
-    if pl:
-        L += ["## Two local workers (`jaxdamper sweep --jobs 2`, 256 points of BD-10k, 2 chunks)",
-              "", "| cache | wall [s] | CPU, all processes [s] | cache entries after |",
-              "|---|---:|---:|---:|"]
-        for k, r in pl.items():
-            L.append(f"| {k} | {r['wall_s']:.1f} | {r['cpu_s']:.1f} | {r['cache_entries']} |")
-        L.append("")
-    L += res.get("notes", [])
-    with open(RESULTS_MD, "w") as fh:
-        fh.write("\n".join(L) + "\n")
+            r = run_process([sys.executable, "-m", "jaxdamper", "sweep", cfg, "--out", out,
+                             "--jobs", "2", "--json", "--no-progress"],
+                            env=dict(JAXDAMPER_JAX_CACHE=cache))
+            rows.append([label, r["wall_s"], r["cpu_s"], len(os.listdir(cache)), n_chunks])
+    res.table("Two local workers (`jaxdamper sweep --jobs 2`, 256 points of BD-10k)",
+              ["cache", "wall [s]", "CPU, all processes [s]", "cache entries after",
+               "chunks"], rows)
 
 
 def main():
     ap = argparse.ArgumentParser()
-    ap.add_argument("--parts", default=",".join(PARTS))
+    ap.add_argument("--parts", default="stages,pool")
     ap.add_argument("--child", action="store_true")
     ap.add_argument("--cache", default="")
     ap.add_argument("--extra-base", default="")
-    ap.add_argument("--report-only", action="store_true")
     args = ap.parse_args()
     if args.child:
         print(json.dumps(child(args)))
         return
-    res = {}
-    if os.path.exists(RESULTS_JSON):
-        with open(RESULTS_JSON) as fh:
-            res = json.load(fh)
-    if not args.report_only:
-        res["load"] = round(os.getloadavg()[0], 1)
-        for part in args.parts.split(","):
-            PARTS[part](res, args)
-            with open(RESULTS_JSON, "w") as fh:
-                json.dump(res, fh, indent=1)
-    write_md(res)
+    res = Result("compile", "How long does a worker take to compile the sweep kernel, stage by "
+                 "stage, and what does the persistent compilation cache save?", __file__)
+    for part in args.parts.split(","):
+        dict(stages=part_stages, pool=part_pool)[part](res)
+    res.save()
 
 
 if __name__ == "__main__":
