@@ -215,9 +215,12 @@ class Result:
         if text:
             self.d.setdefault("headline", []).append(text)
 
-    def table(self, title: str, columns: list, rows: list, note: str = ""):
-        self.d["tables"].append(dict(title=title, note=note, columns=list(columns),
-                                     rows=[list(r) for r in rows]))
+    def table(self, title: str, columns: list, rows: list, note: str = "", formats=None):
+        """`formats`: optional format specs per column (".3f", ",d", "+.1e"; "" = default)."""
+        t = dict(title=title, note=note, columns=list(columns), rows=[list(r) for r in rows])
+        if formats:
+            t["formats"] = list(formats)
+        self.d["tables"].append(t)
 
     def note(self, text: str):
         self.d["notes"].append(text)

@@ -1,17 +1,17 @@
-"""Benchmark: cost of gradients through the solve, their accuracy, and the design optimiser.
+"""What does a gradient through the solve cost against a plain solve, how accurate is it, and
+how long does the design optimiser take?
 
     python benchmarks/bench_derivatives.py [--repeats 5] [--batch 8] [--full]
 
-Writes benchmarks/results/derivatives.md. All timings are medians of `--repeats` runs after a
-warm-up (compilation excluded, reported separately), measured side by side in this process;
-ratios are against the plain solve measured in the same loop.
+Writes benchmarks/results/derivatives.json (→ .md by render.py). All timings are medians of
+`--repeats` runs after a warm-up (compilation excluded, reported separately), measured side by
+side in this process; ratios are against the plain solve measured in the same loop.
 """
 
 from __future__ import annotations
 
 import argparse
 import os
-import platform
 import statistics
 import time
 
@@ -20,6 +20,7 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
+from _common import ROOT, Result, interleaved, timed
 
 import jaxdamper  # noqa: F401  (float64)
 from jaxdamper import FullModel, Params, eq41, sine
@@ -36,7 +37,6 @@ from jaxdamper.derivatives.sensitivity import (
 from jaxdamper.metrics import period_metrics
 
 NAMES = ("beta", "d", "delta", "k")
-HERE = os.path.dirname(os.path.abspath(__file__))
 
 
 def bench_costs(batch, repeats):
@@ -80,19 +80,12 @@ def bench_costs(batch, repeats):
         eqx.filter_jit(direct), None)
     fns = {(name, kind): fn for name, pair in cases.items()
            for kind, fn in zip(("single", "batch"), pair) if fn is not None}
-    first = {}
-    for key, fn in fns.items():
-        t0 = time.perf_counter()
-        jax.block_until_ready(fn())
-        first[key] = time.perf_counter() - t0
-    # round-robin repeats, so that load from other jobs hits every case alike
-    times = {key: [] for key in fns}
-    for _ in range(repeats):
-        for key, fn in fns.items():
-            t0 = time.perf_counter()
-            jax.block_until_ready(fn())
-            times[key].append(time.perf_counter() - t0)
-    med = {key: statistics.median(v) for key, v in times.items()}
+    first = {key: timed(lambda fn=fn: jax.block_until_ready(fn()))[0]
+             for key, fn in fns.items()}
+    # interleaved repeats, so that load from other jobs hits every case alike
+    times = interleaved({key: (lambda fn=fn: jax.block_until_ready(fn()))
+                         for key, fn in fns.items()}, repeats)
+    med = {key: statistics.median(v["wall"]) for key, v in times.items()}
     rows = []
     for name in cases:
         tb = med.get((name, "batch"))
@@ -182,7 +175,7 @@ def bench_optimiser():
 def bench_full_example():
     from jaxdamper.design import check_design, load_config, optimise_design
 
-    cfg = load_config(os.path.join(HERE, "..", "sweeps", "design.toml"))
+    cfg = load_config(os.path.join(ROOT, "sweeps", "design.toml"))
     t0 = time.perf_counter()
     r = optimise_design(cfg["problem"], cfg["params"], cfg["drive"], options=cfg["options"],
                         settings=cfg["settings"], starts=cfg["starts"], seed=cfg["seed"])
@@ -208,53 +201,43 @@ def main():
     if a.full:
         opt.append(bench_full_example())
     plain1, plainb = costs[0][1], costs[0][2]
-    lines = ["# Gradients and design", "",
-             f"`python benchmarks/bench_derivatives.py --repeats {a.repeats} --batch {a.batch}"
-             f"{' --full' if a.full else ''}` — {platform.processor() or platform.machine()}, "
-             f"{os.cpu_count()} cores (shared with other jobs; ratios measured side by side are "
-             f"the robust numbers), jax {jax.__version__}, diffrax {diffrax.__version__}.", "",
-             "## Cost of a 4-parameter gradient (β, d, δ, k) of the energy per cycle", "",
-             "Full model (M7), eq 41, two periods, Tsit5, rtol 1e-6, atol 1e-8. Median of "
-             f"{a.repeats} round-robin runs after a warm-up; per point in a vmapped batch of "
-             f"{a.batch} points "
-             "(β 1–4e-9 1/Pa, d 0.4–0.7 mm).", "",
-             "| case | single point [ms] | × plain | per point in batch [ms] | × plain | "
-             "compile+first run single / batch [s] |", "|---|---|---|---|---|---|"]
+    res = Result("derivatives", "What does a gradient through the solve cost against a plain "
+                 "solve, how accurate is it, and how long does the design optimiser take?",
+                 __file__)
+    rows = []
     for name, t1, tb, c1, cb in costs:
-        if t1 is None:
-            lines.append(f"| {name} | – | – | – | – | – |")
-            continue
-        lines.append(f"| {name} | {1e3 * t1:.1f} | {t1 / plain1:.2f} | "
-                     + (f"{1e3 * tb:.1f} | {tb / plainb:.2f} | {c1:.1f} / {cb:.1f} |"
-                        if tb is not None else f"– | – | {c1:.1f} / – |"))
-    lines += ["", "Jacobian-vector products cannot go through `RecursiveCheckpointAdjoint` (a "
-              "`custom_vjp`); forward mode uses `diffrax.ForwardMode()` (or `DirectAdjoint`).",
-              "", "## Gradient accuracy: AD against central finite differences", "",
-              "∂W/∂ln p for p = β, d, δ, k. AD at rtol 1e-10; reference: central differences "
-              "(step 1e-4 in ln p) of plain re-solves at rtol 1e-10. Error = max |AD − FD| / "
-              "max |FD| over the four parameters. Last columns: the tool's own consistency "
-              "check at the default rtol 1e-6 (step 1e-3).", "",
-              "| point | W [J] | openings | ∂W/∂ln β, ∂W/∂ln d, ∂W/∂ln δ, ∂W/∂ln k [J] | "
-              "error (tight) | check error (default tol) | flags |",
-              "|---|---|---|---|---|---|---|"]
-    for label, w, ad, err, cerr, flags, op in acc:
-        lines.append(f"| {label} | {w:.5g} | {op} | {', '.join(f'{v:.5g}' for v in ad)} | "
-                     f"{err:.1e} | {cerr:.1e} | {', '.join(flags) or 'none'} |")
-    lines += ["", "## Optimiser wall time", "",
-              "Wall time of `Optimizer.run` until it stopped (converged or step limit). For the "
-              "section 6 problem the step was compiled by a first run (second column); for the "
-              "damper problems the first (compiling) run is the one timed, so both columns "
-              "include compilation (~10 s).", "",
-              "| problem | wall time to stop [s] | incl. compile [s] | iterations | converged | "
-              "result | step traces |", "|---|---|---|---|---|---|---|"]
-    for name, wt, tot, it, conv, txt, ntr in opt:
-        lines.append(f"| {name} | {wt:.1f} | {tot:.1f} | {it} | {conv} | {txt} | {ntr} |")
-    lines.append("")
-    path = os.path.join(HERE, "results", "derivatives.md")
-    os.makedirs(os.path.dirname(path), exist_ok=True)
-    with open(path, "w") as fh:
-        fh.write("\n".join(lines))
-    print("\n".join(lines))
+        rows.append([name, 1e3 * t1, t1 / plain1, None if tb is None else 1e3 * tb,
+                     None if tb is None else tb / plainb, c1, cb])
+    res.table("Cost of a 4-parameter gradient (β, d, δ, k) of the energy per cycle",
+              ["case", "single point [ms]", "× plain", "per point in batch [ms]", "× plain",
+               "compile + first run, single [s]", "compile + first run, batch [s]"], rows,
+              note=f"Full model (M7), eq 41, two periods, Tsit5, rtol 1e-6, atol 1e-8. Median "
+              f"of {a.repeats} round-robin runs after a warm-up; per point in a vmapped batch "
+              f"of {a.batch} points (β 1–4e-9 1/Pa, d 0.4–0.7 mm). Jacobian-vector products "
+              "cannot go through `RecursiveCheckpointAdjoint` (a `custom_vjp`); forward mode "
+              "uses `diffrax.ForwardMode()` (or `DirectAdjoint`).")
+    res.value("forward_over_plain", rows[1][2])
+    res.value("reverse_over_plain", rows[2][2],
+              f"A 4-parameter gradient costs {rows[1][2]:.1f}× a plain solve forward, "
+              f"{rows[2][2]:.1f}× reverse (single point).")
+    res.table("Gradient accuracy: AD against central finite differences",
+              ["point", "W [J]", "openings", "∂W/∂ln β, ∂W/∂ln d, ∂W/∂ln δ, ∂W/∂ln k [J]",
+               "error (tight)", "check error (default tol)", "flags"],
+              [[label, w, op, ", ".join(f"{v:.5g}" for v in ad), err, cerr,
+                ", ".join(flags) or "none"] for label, w, ad, err, cerr, flags, op in acc],
+              formats=["", ".5g", "", "", ".1e", ".1e", ""],
+              note="∂W/∂ln p for p = β, d, δ, k. AD at rtol 1e-10; reference: central "
+              "differences (step 1e-4 in ln p) of plain re-solves at rtol 1e-10. Error = max "
+              "|AD − FD| / max |FD| over the four parameters. Last columns: the tool's own "
+              "consistency check at the default rtol 1e-6 (step 1e-3).")
+    res.table("Optimiser wall time", ["problem", "wall time to stop [s]", "incl. compile [s]",
+                                      "iterations", "converged", "result", "step traces"],
+              [list(r) for r in opt],
+              note="Wall time of `Optimizer.run` until it stopped (converged or step limit). "
+              "For the section 6 problem the step was compiled by a first run (second column); "
+              "for the damper problems the first (compiling) run is the one timed, so both "
+              "columns include compilation.")
+    res.save()
 
 
 if __name__ == "__main__":

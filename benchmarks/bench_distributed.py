@@ -1,4 +1,5 @@
-"""Distributed-sweep benchmark: writes benchmarks/results/distributed.md.
+"""What does a 2-worker Dask cluster give over one process and the local pool, what does each
+chunk cost on it, and what would 10⁶ points take on N machines? (results/distributed.json)
 
 Side by side in one run, on the sweep of `sweeps/beta_d.toml` (or a subset of its d values,
 `--d-every K`, so that it fits the time; the scaled-up figure is then an extrapolation and the
@@ -23,7 +24,6 @@ import argparse
 import dataclasses
 import json
 import os
-import platform
 import shutil
 import statistics
 import sys
@@ -31,10 +31,7 @@ import tempfile
 import time
 
 import numpy as np
-
-HERE = os.path.dirname(os.path.abspath(__file__))
-ROOT = os.path.join(HERE, "..")
-RESULTS = os.path.join(HERE, "results", "distributed.md")
+from _common import BETA_D, Result
 
 
 def _noop():
@@ -209,16 +206,17 @@ def main(argv=None):
     ap.add_argument("--repeats", type=int, default=2)
     ap.add_argument("--whole-once", action="store_true",
                     help="also run each mode once on the whole 10^4-point grid")
-    ap.add_argument("--out", default=RESULTS)
     args = ap.parse_args(argv)
 
     from jaxdamper.sweep.config import load_config
 
-    full = load_config(os.path.join(ROOT, "sweeps", "beta_d.toml"))
+    full = load_config(BETA_D)
+    res = Result("distributed", "What does a 2-worker Dask cluster give over one process and "
+                 "the local pool, what does a chunk cost on it, and what would 10⁶ points take "
+                 "on N machines?", __file__)
     config = subset_config(full, args.d_every)
     tmp = tempfile.mkdtemp(prefix="bench-dist-")
     cache = os.path.join(tmp, "jax-cache")
-    load0 = os.getloadavg()
     try:
         print(f"grid {config.shape} = {config.n_points} points, {config.n_chunks} chunks",
               flush=True)
@@ -242,13 +240,13 @@ def main(argv=None):
             whole = end_to_end(full, tmp, 1, cache)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
-    load1 = os.getloadavg()
-    write_results(args, full, config, comp, disp, t_write, rows, summaries, mismatches, whole,
-                  load0, load1)
+    write_results(res, args, full, config, comp, disp, t_write, rows, summaries, mismatches,
+                  whole)
+    res.save()
 
 
-def write_results(args, full, config, comp, disp, t_write, rows, summaries, mismatches, whole,
-                  load0, load1):
+def write_results(res, args, full, config, comp, disp, t_write, rows, summaries, mismatches,
+                  whole):
     med = {k: median(v) for k, v in rows.items()}
     base = med["one process (jobs=1)"]
     dask_s = summaries["dask, 2 workers"]
@@ -263,111 +261,57 @@ def write_results(args, full, config, comp, disp, t_write, rows, summaries, mism
     # the client's serial work per chunk, measured in the Dask run: fetch result + write store
     t_client = (dask_s["client_fetch_s"] + dask_s["client_write_s"]) / dask_s["chunks_computed"]
     scale = full.n_points / config.n_points
-    L = []
-    L.append("# Distributed sweeps: Dask local cluster vs one process\n")
-    L.append(f"Command: `python benchmarks/bench_distributed.py --d-every {args.d_every} "
-             f"--repeats {args.repeats}{' --whole-once' if args.whole_once else ''}`. "
-             f"Machine: {platform.machine()}, {os.cpu_count()} cores, "
-             f"CPU only, shared with other jobs while measured (load average "
-             f"{load0[0]:.1f} at the start, {load1[0]:.1f} at the end), so absolute times are "
-             f"upper bounds and ratios are the comparable figures. Timings are medians of the "
-             f"repeats, all modes interleaved in one run, each run a fresh process. "
-             + ("Every run's dataset is identical to the first.\n" if not mismatches else
-                f"**Datasets differing from the first run: {'; '.join(mismatches)}** (the "
-                f"code changed during the run, or a mode is not deterministic).\n"))
+    res.note("Every run's dataset is identical to the first." if not mismatches else
+             f"**Datasets differing from the first run: {'; '.join(mismatches)}**.")
     sub = "the whole grid" if args.d_every == 1 else (
-        f"measured on every {args.d_every}th d value of it (1/{scale:.0f} of the points)")
-    L.append(f"## End to end: `sweeps/beta_d.toml` ({full.n_points} points), {sub}\n")
-    L.append(f"Grid measured: {config.shape[0]} × {config.shape[1]} = {config.n_points} points, "
-             f"{config.n_chunks} chunks of {config.chunk_size}; compile and (for Dask) cluster "
-             f"start included.\n")
-    L.append("| mode | median s | runs | speed-up vs one process | points/s |")
-    L.append("|---|---|---|---|---|")
-    for k, v in rows.items():
-        L.append(f"| {k} | {med[k]:.1f} | {', '.join(f'{x:.1f}' for x in v)} | "
-                 f"{base / med[k]:.2f}× | {config.n_points / med[k]:.0f} |")
-    L.append("")
+        f"every {args.d_every}th d value (1/{scale:.0f} of the points)")
+    res.table(f"End to end: `sweeps/beta_d.toml`, {sub}: {config.n_points} points, "
+              f"{config.n_chunks} chunks", ["mode", "median [s]", "runs [s]",
+                                            "speed-up vs one process", "points/s"],
+              [[k, med[k], v, base / med[k], config.n_points / med[k]] for k, v in rows.items()],
+              note="Fresh processes, compile and (for Dask) cluster start included; modes "
+              "interleaved, repeat by repeat.")
+    res.value("dask_speedup_subset", base / med["dask, 2 workers"])
     if whole is not None:
         wrows, _, wmis = whole
         wbase = wrows["one process (jobs=1)"][0]
-        L.append(f"The whole grid ({full.n_points} points, {full.n_chunks} chunks), one run of "
-                 f"each mode, same run" + (f" (**differing datasets: {'; '.join(wmis)}**)"
-                                           if wmis else ", identical datasets") + ":\n")
-        L.append("| mode | s | speed-up vs one process | points/s |")
-        L.append("|---|---|---|---|")
-        for k, v in wrows.items():
-            L.append(f"| {k} | {v[0]:.1f} | {wbase / v[0]:.2f}× | {full.n_points / v[0]:.0f} |")
-        L.append("")
-    L.append("Per-worker throughput of the last Dask run (points per second of busy time):\n")
-    L.append("| worker | chunks | points | busy s | points/s | first chunk s |")
-    L.append("|---|---|---|---|---|---|")
-    for addr, r in sorted(dask_s["workers"].items()):
-        L.append(f"| {addr} | {r['chunks']} | {r['points']} | {r['busy_s']:.1f} | "
-                 f"{r['points_per_s']:.0f} | {r['first_chunk_s'] or float('nan'):.1f} |")
-    L.append("")
-    L.append("## Per-chunk costs\n")
-    L.append("| cost | seconds |")
-    L.append("|---|---|")
-    for c in comp:
-        L.append(f"| 2-worker cluster start ({c['label']}) | {c['start_s']:.2f} |")
-    for c in comp:
-        L.append(f"| first chunk in a fresh worker, {c['label']} | {c['first_s']:.2f} |")
-    L.append(f"| same chunk again (compiled; the cheapest chunk, {cheapest_chunk(config)}) | "
-             f"{comp[0]['steady_s']:.3f} |")
-    L.append(f"| mean steady chunk of this grid (Dask run: busy time less compiles, per chunk) | "
-             f"{t_chunk:.3f} |")
-    L.append(f"| task dispatch: no-op round trip, one at a time | {disp['noop_s'] * 1e3:.2f} ms |")
-    L.append(f"| task dispatch: many tasks in flight, per task | "
-             f"{disp['pipelined_s'] * 1e3:.2f} ms |")
-    L.append(f"| chunk result round trip ({len(config.variables)} variables × "
-             f"{config.chunk_size} points) | {disp['values_s'] * 1e3:.2f} ms |")
-    L.append(f"| store write by the client, per chunk (alone) | {t_write * 1e3:.2f} ms |")
-    L.append(f"| the client's serial work per chunk in the Dask run (fetch + write) | "
-             f"{t_client * 1e3:.2f} ms |")
-    L.append("")
-    warm, cold, raise_ = comp[1]["first_s"], comp[0]["first_s"], comp[2]["first_s"]
-    L.append(f"**Persistent compilation cache.** A fresh worker's first chunk takes "
-             f"{cold:.1f} s with a cold cache and {warm:.1f} s with a warm one "
-             f"({cold - warm:+.1f} s: XLA's compile is loaded from disk; tracing and lowering "
-             f"remain). With equinox's runtime checks as host callbacks (`EQX_ON_ERROR=raise`, "
-             f"its default) JAX refuses to cache the sweep kernel, and the first chunk takes "
-             f"{raise_:.1f} s even with a warm cache: that is why workers run with "
-             f"`EQX_ON_ERROR=nan`. It helps every restarted or added worker and every later "
-             f"sweep of the same shape; within one sweep each worker compiles once anyway "
-             f"(`_sweep` caches the compiled kernel per process).\n")
-    L.append("## On paper: a 10⁶-point sweep on N machines\n")
+        res.table(f"The whole grid ({full.n_points} points), one run of each mode"
+                  + (f" (differing datasets: {'; '.join(wmis)})" if wmis else ""),
+                  ["mode", "wall [s]", "speed-up vs one process", "points/s"],
+                  [[k, v[0], wbase / v[0], full.n_points / v[0]] for k, v in wrows.items()])
+    res.table("Per-worker throughput of the last Dask run", ["worker", "chunks", "points",
+              "busy [s]", "points/s", "first chunk [s]"],
+              [[a, r["chunks"], r["points"], r["busy_s"], r["points_per_s"], r["first_chunk_s"]]
+               for a, r in sorted(dask_s["workers"].items())])
+    costs = [[f"2-worker cluster start ({c['label']})", c["start_s"]] for c in comp]
+    costs += [[f"first chunk in a fresh worker, {c['label']}", c["first_s"]] for c in comp]
+    costs += [[f"same chunk again (compiled; the cheapest chunk, {cheapest_chunk(config)})",
+               comp[0]["steady_s"]],
+              ["mean steady chunk of this grid (Dask run: busy time less compiles)", t_chunk],
+              ["task dispatch: no-op round trip, one at a time", disp["noop_s"]],
+              ["task dispatch: many tasks in flight, per task", disp["pipelined_s"]],
+              [f"chunk result round trip ({len(config.variables)} variables × "
+               f"{config.chunk_size} points)", disp["values_s"]],
+              ["store write by the client, per chunk (alone)", t_write],
+              ["the client's serial work per chunk in the Dask run (fetch + write)", t_client]]
+    res.table("Per-chunk costs", ["cost", "seconds"], costs)
+    warm, cold = comp[1]["first_s"], comp[0]["first_s"]
+    res.note(f"A fresh worker's first chunk: {cold:.1f} s with a cold persistent cache, "
+             f"{warm:.1f} s warm, {comp[2]['first_s']:.1f} s with `EQX_ON_ERROR=raise` (host "
+             "callbacks: JAX does not cache the kernel; workers run with `EQX_ON_ERROR=nan`).")
     n_chunks = -(-10**6 // config.chunk_size)
-    per_machine_workers = 2
-    t_start = comp[1]["start_s"]
-    L.append(f"From the costs above: {n_chunks} chunks of {config.chunk_size} points; "
-             f"{per_machine_workers} single-threaded workers per machine (this machine's "
-             f"cores); steady chunk t_c = {t_chunk:.2f} s (this grid's mean, measured under the "
-             f"load above); the client's serial work per chunk t_s = result fetch + store "
-             f"write = {t_client * 1e3:.1f} ms (measured in the Dask run); one compile per worker "
-             f"({cold:.1f} s cold, "
-             f"{warm:.1f} s warm cache) and the cluster start ({t_start:.1f} s) paid once. "
-             f"Wall ≈ start + compile + {n_chunks}·max(t_c / W, t_s) for W workers; the client "
-             f"caps the rate at chunk_size / t_s = {config.chunk_size / t_client:.0f} points/s "
-             f"(W ≈ {t_chunk / t_client:.0f} workers), beyond which bigger chunks or several "
-             f"writers would be needed.\n")
-    L.append("| machines N | workers W | points/s | wall for 10⁶ points | limited by |")
-    L.append("|---|---|---|---|---|")
+    t_start, proj = comp[1]["start_s"], []
     for n in (1, 2, 4, 8, 16, 32, 64, 128):
-        w = n * per_machine_workers
+        w = 2 * n
         per = max(t_chunk / w, t_client)
-        wall = t_start + cold + n_chunks * per
-        lim = "workers" if t_chunk / w >= t_client else "client (store writes)"
-        L.append(f"| {n} | {w} | {config.chunk_size / per:.0f} | {_fmt_time(wall)} | {lim} |")
-    L.append("")
-    L.append("Not included: network transfer between machines (a chunk's result is "
-             f"{len(config.variables) * config.chunk_size * 8 / 1024:.0f} kB), a slower shared "
-             "filesystem for the store, and the tail (at most about one chunk's time while "
-             "the last workers finish; `_sweep` orders chunks costliest first, so it is a "
-             "cheap one).\n")
-    os.makedirs(os.path.dirname(args.out), exist_ok=True)
-    with open(args.out, "w") as fh:
-        fh.write("\n".join(L))
-    print("\n".join(L))
+        proj.append([n, w, config.chunk_size / per, _fmt_time(t_start + cold + n_chunks * per),
+                     "workers" if t_chunk / w >= t_client else "client (store writes)"])
+    res.table("On paper: a 10⁶-point sweep on N machines (2 workers each)",
+              ["machines N", "workers W", "points/s", "wall for 10⁶ points", "limited by"], proj,
+              note=f"Wall ≈ start + compile + {n_chunks}·max(t_c / W, t_s): steady chunk t_c = "
+              f"{t_chunk:.2f} s, the client's serial work per chunk t_s = {t_client * 1e3:.1f} "
+              f"ms, compile {cold:.1f} s, cluster start {t_start:.1f} s, all measured above. "
+              "Not included: network transfer, a slower shared filesystem, the tail.")
 
 
 def _fmt_time(s):

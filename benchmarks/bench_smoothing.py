@@ -1,5 +1,5 @@
-"""Issue 18 item 1, measured: the recording smoother on the shared long and tiled recordings
-(`python benchmarks/bench_smoothing.py`, writes benchmarks/results/smoothing.md).
+"""Does the recording smoother keep a long or tiled dyno recording's stroke and prediction?
+(issue 18 item 1; `python benchmarks/bench_smoothing.py`, writes results/smoothing.json)
 
 Needs ../shared/data/dyno/. One fit (`jaxdamper fit` of `t1_1_1_18_18_s6_n10_100psi.csv`, the
 default model and free set) is predicted over
@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import json
 import os
-import platform
 import resource
 import subprocess
 import sys
@@ -26,9 +25,8 @@ import tempfile
 import time
 
 import numpy as np
+from _common import ROOT, Result
 
-HERE = os.path.dirname(os.path.abspath(__file__))
-ROOT = os.path.dirname(HERE)
 DYNO = os.path.join(ROOT, "..", "shared", "data", "dyno")
 F100 = os.path.join(DYNO, "t1_3_3_18_18_s5_n100_50psi.csv")
 F11 = os.path.join(DYNO, "t1_1_1_18_18_s6_n10_100psi.csv")
@@ -116,45 +114,37 @@ def main():
     res_1, F_1 = predict(fit, r11, dict(r11.overrides))
 
     names = list(smoothers)
-    lines = ["# Recording smoother on long and tiled recordings (issue 18 item 1)", "",
-             f"Machine: {platform.machine()}, {os.cpu_count()} CPU cores shared with other "
-             f"jobs (load {load0:.1f} at start). Produced by `python "
-             "benchmarks/bench_smoothing.py`. Fit: `jaxdamper fit "
-             "t1_1_1_18_18_s6_n10_100psi.csv` (default model and free set, "
-             f"RMS {fit['rms']:.3g} N, wall {fit_wall:.0f} s), predicted over the recordings "
-             "below with the recording's own p_gas.", "",
-             "## The shared 100-cycle recording `t1_3_3_18_18_s5_n100_50psi.csv` "
-             f"(28 750 samples, raw stroke {np.ptp(raw.y) * 1e3:.3f} mm)", "",
-             "| smoother | stroke p-p [mm] | predict RMS [N] | of p-p | "
-             + " | ".join(f"vs {n} [% p-p]" for n in names) + " |",
-             "|---" * (4 + len(names)) + "|"]
-    for name, ptp, rms, rel, d in rows:
-        lines.append(f"| {name} | {ptp:.3f} | {rms:.3f} | {rel:.2f} % | "
-                     + " | ".join(f"{d[n]:.3f}" for n in names) + " |")
+    res = Result("smoothing", "Does the recording smoother keep a long or tiled dyno "
+                 "recording's stroke and prediction?", __file__)
+    res.d["load"]["start"] = round(load0, 2)
+    res.table(f"The shared 100-cycle recording `{os.path.basename(F100)}` ({len(raw.t):,} "
+              f"samples, raw stroke {np.ptp(raw.y) * 1e3:.3f} mm)",
+              ["smoother", "stroke p-p [mm]", "predict RMS [N]", "of p-p [%]"]
+              + [f"vs {n} [% p-p]" for n in names],
+              [[name, ptp, rms, rel] + [d[n] for n in names] for name, ptp, rms, rel, d in rows],
+              formats=["", ".3f", ".3f", ".2f"] + [".3f"] * len(names),
+              note=f"Fit: `jaxdamper fit {os.path.basename(F11)}` (default model and free set, "
+              f"RMS {fit['rms']:.3g} N, wall {fit_wall:.0f} s), predicted over the recording "
+              "with its own p_gas.")
     ref = "GCV splines on 3000-sample windows"
     rel_diff = abs(rows[0][2] - smoothers[ref][2]["rms"]) / smoothers[ref][2]["rms"] * 100
-    lines += ["", f"Target: predict with the new smoother within 2 % of the same prediction "
-              f"with a correct smoother (reference: {ref}): the predicted-force RMS differs "
-              f"by **{rel_diff:.2f} %** ({rows[0][2]:.3f} N vs "
-              f"{smoothers[ref][2]['rms']:.3f} N), and the two predicted forces differ by "
-              f"{rows[0][4][ref]:.3f} % of the measured peak-to-peak (RMS). CPU time of the "
-              f"prediction with the new smoother {cpu_predict:.1f} s.", "",
-              "## `t1_1_1_18_18_s6_n10_100psi.csv` tiled 10× (26 500 samples, timestamps "
-              "continued, 9 jumps of 19.8 mm at the seams)", "",
-              "| smoother | stroke p-p [mm] | predict RMS [N] |", "|---|---|---|",
-              f"| raw | {np.ptp(tiled.y) * 1e3:.3f} | – |",
-              f"| global GCV spline (old) | {np.ptp(gcv_tiled) * 1e3:.3f} | – |",
-              f"| new, tiled | {np.ptp(tiled.y_smooth) * 1e3:.3f} | {res_t['rms']:.3f} |",
-              f"| new, the untiled recording | {np.ptp(r11.y_smooth) * 1e3:.3f} | "
-              f"{res_1['rms']:.3f} |", "",
-              "The tiled prediction's RMS includes the 9 seams, where the model is restarted "
-              "by nothing: the displacement jumps 19.8 mm between two samples.", "",
-              f"Process CPU time (user+sys of this script and its children): "
-              f"{_cpu():.0f} s."]
-    path = os.path.join(HERE, "results", "smoothing.md")
-    with open(path, "w") as fh:
-        fh.write("\n".join(lines) + "\n")
-    print("\n".join(lines))
+    res.value("predict_rms_rel_diff_pct", rel_diff,
+              f"Predicting with the new smoother is within **{rel_diff:.2f} %** of the same "
+              f"prediction with a correct smoother ({ref}; target 2 %); the two predicted "
+              f"forces differ by {rows[0][4][ref]:.3f} % of the measured peak-to-peak (RMS).")
+    res.note(f"CPU time of the prediction with the new smoother {cpu_predict:.1f} s; process "
+             f"CPU time (user+sys of this script and its children) {_cpu():.0f} s.")
+    res.table(f"`{os.path.basename(F11)}` tiled 10× ({len(tt):,} samples, timestamps "
+              "continued, 9 jumps at the seams)", ["smoother", "stroke p-p [mm]",
+                                                    "predict RMS [N]"],
+              [["raw", np.ptp(tiled.y) * 1e3, None],
+               ["global GCV spline (old)", np.ptp(gcv_tiled) * 1e3, None],
+               ["new, tiled", np.ptp(tiled.y_smooth) * 1e3, res_t["rms"]],
+               ["new, the untiled recording", np.ptp(r11.y_smooth) * 1e3, res_1["rms"]]],
+              formats=["", ".3f", ".3f"],
+              note="The tiled prediction's RMS includes the 9 seams, where the model is "
+              "restarted by nothing: the displacement jumps between two samples.")
+    res.save()
 
 
 def _cpu():

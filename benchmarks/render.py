@@ -27,9 +27,12 @@ ORDER = ("sweep", "compile", "step_cost", "memory", "batching", "solvers", "dist
          "figures", "smoothing")
 
 
-def fmt(v) -> str:
-    """A cell: ints with thousands separators, floats to 3 significant digits (scientific
-    below 0.01), None as a dash, anything else as written."""
+def fmt(v, spec: str = "") -> str:
+    """A cell: `spec` (a format spec) if given and the value is a number; else ints with
+    thousands separators, floats to 3 significant digits (scientific below 0.01), None as a
+    dash, anything else as written."""
+    if spec and isinstance(v, (int, float)) and not isinstance(v, bool):
+        return format(v, spec)
     if v is None:
         return "–"
     if isinstance(v, bool):
@@ -58,8 +61,9 @@ def md_table(t: dict) -> list:
         L += [t["note"], ""]
     L.append("| " + " | ".join(t["columns"]) + " |")
     L.append("|" + "|".join("---" for _ in t["columns"]) + "|")
+    specs = t.get("formats") or [""] * len(t["columns"])
     for r in t["rows"]:
-        L.append("| " + " | ".join(fmt(c) for c in r) + " |")
+        L.append("| " + " | ".join(fmt(c, f) for c, f in zip(r, specs)) + " |")
     return L + [""]
 
 
