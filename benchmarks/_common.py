@@ -226,7 +226,7 @@ class Result:
         self.d["notes"].append(text)
 
     def save(self) -> str:
-        self.d["load"]["end"] = load()
+        self.d["load"].setdefault("end", load())
         path = os.path.join(RESULTS, self.d["name"] + ".json")
         with open(path, "w") as fh:
             json.dump(self.d, fh, indent=1, default=float)

@@ -1,5 +1,10 @@
-"""Issue 19's targets, measured: `python benchmarks/bench_dyno.py [--only a,b,…]` writes
-benchmarks/results/dyno.json and renders benchmarks/results/dyno.md from it.
+"""Does the dyno, target-curve fit and click search meet issue 19's targets (accuracy against
+the event-located reference, recovery of hidden parameters, time)?
+
+    python benchmarks/bench_dyno.py [--only a,b,…] [--from-json]
+
+Writes benchmarks/results/dyno.json (raw: each part's dict; → dyno.md by render.py);
+`--from-json` rebuilds the tables from the raw parts already there (no solve).
 
 Parts: `reference` the dyno curve of the paper's full model (reference set) against the
 event-located SciPy M7 of tests/scipy_reference.py at five speeds; `speed` a 4-speed dyno of one
@@ -15,15 +20,12 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import statistics
 import sys
-import time
 
 import numpy as np
+from _common import RESULTS, ROOT, Clock, Result
 
-HERE = os.path.dirname(os.path.abspath(__file__))
-ROOT = os.path.dirname(HERE)
 sys.path.insert(0, ROOT)
 
 import jax  # noqa: E402
@@ -45,16 +47,6 @@ from jaxdamper.dyno import DEFAULT_SPEEDS, dyno  # noqa: E402
 STROKE, CYCLES = 0.02, 2
 SPEEDS = (0.05, 0.13, 0.26, 0.52, 1.05)
 HIDDEN = dict(d=3.0e-3, k=1.5e5, x_pre=1.2e-3)
-
-
-class Clock:
-    def __enter__(self):
-        self.w, self.c = time.perf_counter(), time.process_time()
-        return self
-
-    def __exit__(self, *a):
-        self.wall = time.perf_counter() - self.w
-        self.cpu = time.process_time() - self.c
 
 
 def part_reference():
@@ -213,101 +205,75 @@ PARTS = dict(reference=part_reference, speed=part_speed, recovery=part_recovery,
              unreachable=part_unreachable, clicks=part_clicks, brute=part_brute)
 
 
-def render(res: dict) -> str:
-    L = ["# Dyno, target curve and click search (issue 19)", "",
-         f"Made by `benchmarks/bench_dyno.py` on {res.get('host', '?')} (2 cores shared with "
-         "other jobs: wall times are noisy; CPU seconds of this process beside them).", ""]
-    L += _summary(res)
-    r = res.get("reference")
+def to_result(parts: dict, res: Result) -> Result:
+    """The tables of the raw parts (each part's dict as measured)."""
+    res.table("Against the issue's targets", ["target", "wanted", "measured", "met"],
+              _summary(parts))
+    r = parts.get("reference")
     if r:
-        L += ["## Dyno curve of the paper's full model against the event-located reference",
-              "", f"Reference set, stroke {STROKE * 1e3:g} mm, {CYCLES} cycles, the last "
-              "evaluated; jaxdamper at its defaults (rtol 1e-6, atol 1e-8, one vmapped batch); "
-              "reference SciPy DOP853 with the seat by event location, rtol 1e-10 "
-              "(tests/scipy_reference.py). Target: within 0.5 % at every speed.", "",
-              "| speed [m/s] | F_c jaxdamper [N] | F_c ref [N] | rel | F_r rel | energy rel | "
-              "openings |", "|---:|---:|---:|---:|---:|---:|---:|"]
-        for row in r["rows"]:
-            fc, fr, e = row["force_compression"], row["force_rebound"], row["energy"]
-            L.append(f"| {row['speed']:g} | {fc['jaxdamper']:.1f} | {fc['reference']:.1f} | "
-                     f"{fc['rel']:+.2e} | {fr['rel']:+.2e} | {e['rel']:+.2e} | "
-                     f"{row['openings']} |")
-        worst = max(abs(row[k]["rel"]) for row in r["rows"]
-                    for k in ("force_compression", "force_rebound", "energy"))
-        L += ["", f"Largest deviation {worst:.2e} "
-              f"({'met' if worst <= 5e-3 else 'NOT met'}). jaxdamper: {r['wall']:.1f} s wall "
-              f"with compile; the reference {r['ref_wall']:.0f} s.", ""]
-    s = res.get("speed")
+        res.table("Dyno curve of the paper's full model against the event-located reference",
+                  ["speed [m/s]", "F_c jaxdamper [N]", "F_c ref [N]", "rel", "F_r rel",
+                   "energy rel", "openings"],
+                  [[w["speed"], w["force_compression"]["jaxdamper"],
+                    w["force_compression"]["reference"], w["force_compression"]["rel"],
+                    w["force_rebound"]["rel"], w["energy"]["rel"], w["openings"]]
+                   for w in r["rows"]], formats=["g", ".1f", ".1f", "+.2e", "+.2e", "+.2e", ""],
+                  note=f"Reference set, stroke {STROKE * 1e3:g} mm, {CYCLES} cycles, the last "
+                  "evaluated; jaxdamper at its defaults (rtol 1e-6, atol 1e-8, one vmapped "
+                  "batch); reference SciPy DOP853 with the seat by event location, rtol 1e-10 "
+                  f"(tests/scipy_reference.py). jaxdamper {r['wall']:.1f} s wall with compile; "
+                  f"the reference {r['ref_wall']:.0f} s.")
+    s = parts.get("speed")
     if s:
-        L += ["## A 4-speed dyno of one design", "",
-              f"Speeds {s['speeds']} m/s, stroke {s['stroke'] * 1e3:g} mm, {s['cycles']} cycles, "
-              f"full model: first call {s['first_wall']:.1f} s wall ({s['first_cpu']:.1f} CPU-s, "
-              f"compile included); then, new parameters each call (no recompile), median of 5: "
-              f"**{s['median_wall']:.3f} s wall, {s['median_cpu']:.3f} CPU-s** (target ≤ 2 s: "
-              f"{'met' if s['median_wall'] <= 2 else 'NOT met'}). Solver steps per speed "
-              f"{s['steps']}.", ""]
-    r = res.get("recovery")
+        res.note(f"A 4-speed dyno of one design (speeds {s['speeds']} m/s, stroke "
+                 f"{s['stroke'] * 1e3:g} mm, {s['cycles']} cycles, full model): first call "
+                 f"{s['first_wall']:.1f} s wall ({s['first_cpu']:.1f} CPU-s, compile included); "
+                 f"then, new parameters each call (no recompile), median of 5: "
+                 f"{s['median_wall']:.3f} s wall, {s['median_cpu']:.3f} CPU-s. Steps per speed "
+                 f"{s['steps']}.")
+    r = parts.get("recovery")
     if r:
-        ok = (r["rms"] <= 1e-2 and max(abs(v) for v in r["param_err"].values()) <= 3e-2
-              and r["wall"] <= 120)
-        L += ["## A target made by the model at hidden parameters", "",
-              f"Hidden d = 3 mm, k = 1.5·10⁵ N/m, X_c = 1.2 mm; target = their curve at "
-              f"{SPEEDS} m/s (rtol 1e-9); free d ∈ [1, 5] mm, k ∈ [5·10⁴, 8·10⁵], X_c ∈ "
-              f"[0.2, 3] mm from 4 starts (start 0 the reference set, 3 seeded draws), "
-              f"projected Levenberg–Marquardt, {r['iterations']} iterations: best start "
-              f"{r['best']}, curve RMS **{r['rms']:.2e}**, parameter errors "
-              + ", ".join(f"{n} {v:+.2e}" for n, v in r["param_err"].items())
-              + f"; **{r['wall']:.0f} s wall, {r['cpu']:.0f} CPU-s** with compile (target "
-              f"≤ 1 %, ≤ 3 %, ≤ 2 min: "
-              f"{'met' if ok else 'NOT met'}).",
-              "", "| start | d [m] | k [N/m] | X_c [m] | curve RMS |", "|---:|---:|---:|---:|---:|"]
-        for i, st in enumerate(r["starts"]):
-            L.append(f"| {i} | {st['x'][0]:.4g} | {st['x'][1]:.4g} | {st['x'][2]:.4g} | "
-                     f"{st['rms']:.2e} |")
-        L += ["", "The other starts end in local minima of the relative least squares (a "
-              "larger orifice with a stiffer preload mimics the knee): the multi-start is "
-              "needed.", ""]
-    u = res.get("unreachable")
+        res.table("A target made by the model at hidden parameters: the starts",
+                  ["start", "d [m]", "k [N/m]", "X_c [m]", "curve RMS"],
+                  [[i] + st["x"] + [st["rms"]] for i, st in enumerate(r["starts"])],
+                  formats=["", ".4g", ".4g", ".4g", ".2e"],
+                  note=f"Hidden d = 3 mm, k = 1.5·10⁵ N/m, X_c = 1.2 mm; target = their curve "
+                  f"at {SPEEDS} m/s (rtol 1e-9); free d ∈ [1, 5] mm, k ∈ [5·10⁴, 8·10⁵], X_c ∈ "
+                  f"[0.2, 3] mm from 4 starts, projected Levenberg–Marquardt, "
+                  f"{r['iterations']} iterations: best start {r['best']}, parameter errors "
+                  + ", ".join(f"{n} {v:+.2e}" for n, v in r["param_err"].items())
+                  + f"; {r['wall']:.0f} s wall, {r['cpu']:.0f} CPU-s with compile. The other "
+                  "starts end in local minima (a larger orifice with a stiffer preload mimics "
+                  "the knee): the multi-start is needed.")
+    u = parts.get("unreachable")
     if u:
-        L += ["## An unreachable target", "",
-              f"The same target with d held to [3.6, 5] mm (true 3 mm), X_c free, k at its true "
-              f"value: the answer d = {u['x'][0]:.4g} m, X_c = {u['x'][1]:.4g} m, curve RMS "
-              f"{u['rms']:.3f} (largest point {u['max_err']:.3f}); binding bounds: "
-              + ", ".join(f"{b['name']} at its {b['bound']} bound {b['value']:g} "
-                          f"(∂J/∂u = {b['sensitivity']:.3g})" for b in u["binding"])
-              + f". {u['wall']:.0f} s wall, {u['cpu']:.0f} CPU-s.", ""]
-    c = res.get("clicks")
+        res.note(f"Unreachable target (d held to [3.6, 5] mm, true 3 mm): d = {u['x'][0]:.4g} m,"
+                 f" X_c = {u['x'][1]:.4g} m, curve RMS {u['rms']:.3f} (largest point "
+                 f"{u['max_err']:.3f}); binding: "
+                 + ", ".join(f"{b['name']} at its {b['bound']} bound {b['value']:g} (∂J/∂u = "
+                             f"{b['sensitivity']:.3g})" for b in u["binding"])
+                 + f". {u['wall']:.0f} s wall, {u['cpu']:.0f} CPU-s.")
+    c = parts.get("clicks")
     if c:
-        L += ["## A 10 000-setting click sweep", "",
-              f"Four-way adjustable quasi-static-valve damper (separate valves), synthetic "
-              f"adjuster map (exp law of the bleed orifices for lsc/lsr, linear preloads for "
-              f"hsc/hsr), positions 0–9 each: {c['settings']} settings × 4 speeds (stroke 50 mm, "
-              f"2 cycles) exhaustively, chunks of 256 settings (1024 lanes) in one compiled "
-              f"kernel: **{c['wall']:.1f} s wall, {c['cpu']:.1f} CPU-s** after a "
-              f"{c['compile_wall']:.1f} s compile + first chunk (target ≤ 2 min: "
-              f"{'met' if c['wall'] <= 120 else 'NOT met'}). Steps per speed at the target "
-              f"setting {c['steps']}.", "",
-              "Top settings (hsc, hsr, lsc, lsr; target made at (3, 6, 2, 7) and perturbed by "
-              "1–2 %): " + "; ".join(f"{t['x']} J = {t['cost']:.2e}" for t in c["top"]) + ".",
-              "", f"Relaxation + rounding + local search on the same problem: "
-              f"{c['local']['evaluated']} settings solved, best "
-              f"{c['local']['top'][0]['x']} (J = {c['local']['top'][0]['cost']:.2e}), "
-              f"{c['local']['wall']:.0f} s wall with its Jacobian compile"
-              + (" — it missed the exhaustive optimum: the four adjusters trade off "
-                 "(a softer bleed against a stiffer preload), the click landscape has several "
-                 "basins and four starts did not find the best one; where the grid can be swept "
-                 "(here 10⁴ settings in about two minutes) the exhaustive sweep is the reliable "
-                 "answer." if c["local"]["top"][0]["x"] != c["top"][0]["x"] else "."), ""]
-    b = res.get("brute")
+        res.table("A 10 000-setting click sweep: top settings (hsc, hsr, lsc, lsr)",
+                  ["method", "setting", "J"],
+                  [["exhaustive", t["x"], t["cost"]] for t in c["top"]]
+                  + [["relaxation + rounding + local search", t["x"], t["cost"]]
+                     for t in c["local"]["top"][:1]], formats=["", "", ".2e"],
+                  note="Four-way adjustable quasi-static-valve damper, synthetic adjuster map, "
+                  f"positions 0–9 each: {c['settings']} settings × 4 speeds exhaustively in "
+                  f"chunks of 256 settings: {c['wall']:.1f} s wall, {c['cpu']:.1f} CPU-s after a "
+                  f"{c['compile_wall']:.1f} s compile + first chunk; the local search solved "
+                  f"{c['local']['evaluated']} settings in {c['local']['wall']:.0f} s. Target "
+                  "made at (3, 6, 2, 7) and perturbed by 1–2 %.")
+    b = parts.get("brute")
     if b:
-        L += ["## Click search against brute force", "",
-              f"Synthetic map (lsc → d, hsc → X_c, linear), 6 × 5 = {b['grid']} settings, full "
-              f"model: brute force by {b['grid']} plain `dyno()` re-solves, best "
-              f"{b['brute_best']}; exhaustive search best {b['exhaustive_best']}, the whole "
-              f"ranking equal: {b['ranking_equal']}, costs within {b['max_cost_rel']:.1e}; "
-              f"relaxation + rounding + local search best {b['local_best']} after "
-              f"{b['local_evaluated']} settings.", ""]
-    return "\n".join(L) + "\n"
+        res.note(f"Click search against brute force ({b['grid']} settings, full model): brute "
+                 f"force best {b['brute_best']}, exhaustive {b['exhaustive_best']} (ranking "
+                 f"equal: {b['ranking_equal']}, costs within {b['max_cost_rel']:.1e}), local "
+                 f"search {b['local_best']} after {b['local_evaluated']} settings.")
+    res.raw.update(parts)
+    return res
 
 
 def _summary(res) -> list:
@@ -346,35 +312,30 @@ def _summary(res) -> list:
         rows.append(("10 000-setting click sweep", "≤ 2 min",
                      f"{c['wall']:.0f} s wall, {c['cpu']:.0f} CPU-s (+{c['compile_wall']:.0f} s "
                      "compile)", c["wall"] <= 120))
-    if not rows:
-        return []
-    out = ["## Against the issue's targets", "", "| target | wanted | measured | met |",
-           "|---|---|---|---|"]
-    out += [f"| {a} | {w} | {m} | {'yes' if ok else '**no**'} |" for a, w, m, ok in rows]
-    out += ["", "Wall times were taken with the load average at 15–19 on the 2 cores (five "
-            "other engineers' jobs); the CPU seconds are this process's own (all threads). "
-            "Where a wall time misses its target its CPU time is below it; the time on two idle "
-            "cores was not measured (no idle machine was available).", ""]
-    return out
+    return [list(r) for r in rows]
 
 
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--only", default=",".join(PARTS))
-    ap.add_argument("--render-only", action="store_true")
+    ap.add_argument("--from-json", action="store_true",
+                    help="rebuild the tables from the raw parts in results/dyno.json")
     a = ap.parse_args()
-    path = os.path.join(HERE, "results", "dyno.json")
-    res = json.load(open(path)) if os.path.exists(path) else {}
-    if not a.render_only:
+    path = os.path.join(RESULTS, "dyno.json")
+    old = json.load(open(path)) if os.path.exists(path) else {}
+    parts = old.get("raw", old) if "question" in old else old
+    res = Result("dyno", "Do the dyno, target-curve fit and click search meet issue 19's "
+                 "targets?", __file__)
+    if a.from_json:
+        for k in ("date", "machine", "load", "source", "command"):
+            if k in old:
+                res.d[k] = old[k]
+    else:
         for name in a.only.split(","):
             print(f"--- {name}", flush=True)
-            res[name] = PARTS[name]()
-            print(json.dumps(res[name], default=str)[:2000], flush=True)
-            res["host"] = f"{platform.node()} ({platform.processor() or platform.machine()})"
-            with open(path, "w") as fh:
-                json.dump(res, fh, indent=1, default=float)
-    with open(os.path.join(HERE, "results", "dyno.md"), "w") as fh:
-        fh.write(render(res))
+            parts[name] = PARTS[name]()
+            print(json.dumps(parts[name], default=str)[:2000], flush=True)
+    to_result({k: v for k, v in parts.items() if k in PARTS}, res).save()
 
 
 if __name__ == "__main__":

@@ -29,8 +29,8 @@ ORDER = ("sweep", "compile", "step_cost", "memory", "batching", "solvers", "dist
 
 def fmt(v, spec: str = "") -> str:
     """A cell: `spec` (a format spec) if given and the value is a number; else ints with
-    thousands separators, floats to 3 significant digits (scientific below 0.01), None as a
-    dash, anything else as written."""
+    thousands separators, floats to 3 significant digits (no digits below 1000 dropped above
+    it), None as a dash, anything else as written."""
     if spec and isinstance(v, (int, float)) and not isinstance(v, bool):
         return format(v, spec)
     if v is None:
@@ -47,9 +47,7 @@ def fmt(v, spec: str = "") -> str:
             return "0"
         if a >= 1000:
             return f"{v:,.0f}"
-        if a >= 0.01:
-            return f"{v:.3g}"
-        return f"{v:.2e}"
+        return f"{v:.3g}"
     if isinstance(v, (list, tuple)):
         return ", ".join(fmt(x) for x in v)
     return str(v)
