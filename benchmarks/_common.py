@@ -30,7 +30,10 @@ import time
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(HERE)
-RESULTS = os.path.join(HERE, "results")
+# JAXDAMPER_BENCH_RESULTS redirects a run's JSON and page (a smoke test must not overwrite
+# the measured results); the index is only rewritten for the real results folder
+DEFAULT_RESULTS = os.path.join(HERE, "results")
+RESULTS = os.environ.get("JAXDAMPER_BENCH_RESULTS") or DEFAULT_RESULTS
 BETA_D = os.path.join(ROOT, "sweeps", "beta_d.toml")
 
 
@@ -227,6 +230,7 @@ class Result:
 
     def save(self) -> str:
         self.d["load"].setdefault("end", load())
+        os.makedirs(RESULTS, exist_ok=True)
         path = os.path.join(RESULTS, self.d["name"] + ".json")
         with open(path, "w") as fh:
             json.dump(self.d, fh, indent=1, default=float)
@@ -235,5 +239,7 @@ class Result:
         import render
 
         render.render_file(path)
-        render.write_index()
+        if os.path.abspath(RESULTS) == os.path.abspath(DEFAULT_RESULTS):
+            render.write_index()
+        print(f"wrote {path}", flush=True)
         return path

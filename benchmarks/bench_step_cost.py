@@ -2,19 +2,18 @@
 against the lane count, and µs per point-step on BD-10k's cheap, median and chatter chunks?
 (issue 21 item 2)
 
-    python benchmarks/bench_step_cost.py [--lanes 64,128,256,512,1024,2048] [--repeats 3]
+    python benchmarks/bench_step_cost.py [--lanes 1,8,64,128,256,512,1024,2048] [--repeats 3]
 
-1. Lanes: one BD-10k point (the median chunk's median point) copied into every lane of a chunk
-   of 64 … 2048 lanes (`run_chunk` pads a one-point grid to the chunk size), so every lane takes
-   the same steps and the loop runs the same number of iterations at every width. CPU seconds
-   per step against lanes, fitted as fixed + per-lane · lanes: `fixed` is what one iteration
-   costs however few lanes it carries (the loop's machinery: controller, seat, monitor, XLA's
-   per-op dispatch), `per-lane` the marginal cost of one more point-step.
+1. Lanes: one BD-10k point (the median chunk's median point) in every lane of a chunk of 1 …
+   2048 lanes (a grid of that point repeated), so every lane takes the same steps and the loop
+   runs the same iterations at every width. CPU seconds per iteration against lanes: at one
+   lane it is the loop's fixed machinery (controller, seat, monitor, XLA's per-op dispatch)
+   plus one lane's arithmetic, an upper bound of the fixed cost; µs per point-step at each
+   width.
 2. Chunks: BD-10k's own 128-point chunks in cost order, the first (costliest: low-β chatter),
    the middle one and the last full one (cheapest): CPU seconds per paid point-step (lanes ×
    the slowest lane's accepted steps: under vmap a chunk runs until its slowest point is
-   done), per useful
-   point-step (the sum of accepted steps) and the chunk efficiency (useful / paid).
+   done), per useful point-step (the sum of accepted steps) and the chunk efficiency.
 One process, compile excluded (first call, reported apart); best of `--repeats` calls (CPU
 time of this process, all threads).
 """
@@ -39,7 +38,7 @@ def best_cpu(fn, repeats):
 
 def main():
     ap = argparse.ArgumentParser()
-    ap.add_argument("--lanes", default="64,128,256,512,1024,2048")
+    ap.add_argument("--lanes", default="1,8,64,128,256,512,1024,2048")
     ap.add_argument("--repeats", type=int, default=3)
     args = ap.parse_args()
     res = Result("step_cost", "What does one solver step cost: the fixed cost of a loop "
@@ -62,19 +61,22 @@ def main():
         rows.append([lanes, steps, c0 - cpu, cpu, cpu / steps * 1e6,
                      cpu / (steps * lanes) * 1e6])
         print(rows[-1], flush=True)
-    L = np.array([r[0] for r in rows], float)
-    per_iter = np.array([r[4] for r in rows])
-    b, a = np.polyfit(L, per_iter, 1)
     res.table(f"One point (β = {beta:.3g} Pa⁻¹, d = {d * 1e3:.3g} mm) in every lane",
               ["lanes", "accepted steps", "compile CPU [s] (first − best call)",
                "solve CPU [s]", "µs per iteration", "µs per point-step"], rows,
               note="Every lane the same point: the while loop runs the same iterations at "
               "every width. CPU of this process, best of the repeats, compile excluded.")
-    res.value("fixed_us_per_iteration", a)
-    res.value("per_lane_us_per_point_step", b,
-              f"One loop iteration costs {a:.1f} µs fixed plus {b:.3f} µs per lane "
-              f"(least-squares line over {len(rows)} widths, {int(L[0])}–{int(L[-1])} lanes): "
-              f"at 128 lanes the fixed part is {a / (a + 128 * b):.0%} of a step.")
+    one = rows[0]
+    by = {r[0]: r for r in rows}
+    if 128 in by:
+        res.value("fixed_us_per_iteration", one[4])
+        res.value("fixed_share_at_128", one[4] / by[128][4],
+                  f"One loop iteration costs {one[4]:.1f} µs at {one[0]} lane(s) (the loop's "
+                  f"fixed machinery plus {one[0]} lane's arithmetic), {by[128][4]:.0f} µs at 128 "
+                  f"lanes: the fixed part is at most {one[4] / by[128][4]:.0%} of a 128-lane "
+                  f"step; per point-step {min(r[5] for r in rows[1:]):.2f}–"
+                  f"{max(r[5] for r in rows[1:]):.2f} µs from {rows[1][0]} to {rows[-1][0]} "
+                  "lanes: the cost grows with the lanes, it is not per-iteration overhead.")
     rows = []
     for label, ci in (("chatter (first in cost order)", 0), ("median", bd.n_chunks // 2),
                       ("cheap (last full)", bd.n_points // bd.chunk_size - 1)):

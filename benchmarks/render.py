@@ -97,10 +97,14 @@ def render(d: dict) -> str:
 def render_file(path: str) -> str:
     with open(path) as fh:
         d = json.load(fh)
-    out = os.path.join(RESULTS, d["name"] + ".md")
+    out = os.path.join(os.path.dirname(os.path.abspath(path)), d["name"] + ".md")
     with open(out, "w") as fh:
         fh.write(render(d))
     return out
+
+
+def _or(v, dash="not recorded"):
+    return dash if v is None else v
 
 
 def _key(name):
@@ -124,7 +128,7 @@ def write_index() -> str:
         d = data[name]
         src = "script" if d.get("source", "").startswith("measured by") else d["source"]
         L.append(f"| {d['question']} | [{name}](results/{name}.md) | `{d['script']}` | "
-                 f"{d['date'][:10]}, load {d.get('load', {}).get('start', '?')} | {src} |")
+                 f"{d['date'][:10]}, load {_or(d.get('load', {}).get('start'))} | {src} |")
     L += [""]
     for name in sorted(data, key=_key):
         if data[name].get("headline"):
