@@ -228,7 +228,26 @@ class Result:
     def note(self, text: str):
         self.d["notes"].append(text)
 
+    def previous(self) -> dict:
+        """This result's file as it is now ({} if none): its `raw` holds the parts measured
+        before, which a script that reruns only some parts keeps."""
+        path = os.path.join(RESULTS, self.d["name"] + ".json")
+        if not os.path.exists(path):
+            return {}
+        with open(path) as fh:
+            old = json.load(fh)
+        return old if "question" in old else {}
+
+    def rebuilt_from(self, old: dict):
+        """Tables rebuilt from `old`'s raw parts (no new measurement): keep its provenance
+        (date, machine, load, source, command) and its notes."""
+        for k in ("date", "machine", "load", "source", "command"):
+            if k in old:
+                self.d[k] = old[k]
+        self._old_notes = old.get("notes", [])
+
     def save(self) -> str:
+        self.d["notes"] += [n for n in getattr(self, "_old_notes", []) if n not in self.d["notes"]]
         self.d["load"].setdefault("end", load())
         os.makedirs(RESULTS, exist_ok=True)
         path = os.path.join(RESULTS, self.d["name"] + ".json")

@@ -19,12 +19,11 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import statistics
 import sys
 
 import numpy as np
-from _common import RESULTS, ROOT, Clock, Result
+from _common import ROOT, Clock, Result
 
 sys.path.insert(0, ROOT)
 
@@ -321,15 +320,12 @@ def main():
     ap.add_argument("--from-json", action="store_true",
                     help="rebuild the tables from the raw parts in results/dyno.json")
     a = ap.parse_args()
-    path = os.path.join(RESULTS, "dyno.json")
-    old = json.load(open(path)) if os.path.exists(path) else {}
-    parts = old.get("raw", old) if "question" in old else old
     res = Result("dyno", "Do the dyno, target-curve fit and click search meet issue 19's "
                  "targets?", __file__)
+    old = res.previous()
+    parts = dict(old.get("raw", {}))
     if a.from_json:
-        for k in ("date", "machine", "load", "source", "command"):
-            if k in old:
-                res.d[k] = old[k]
+        res.rebuilt_from(old)
     else:
         for name in a.only.split(","):
             print(f"--- {name}", flush=True)

@@ -1,7 +1,9 @@
 """How long does BD-10k (`jaxdamper sweep sweeps/beta_d.toml`, 10⁴ points) take end to end, cold
 and warm, and how does its cost per point compare with a SciPy LSODA loop at matched accuracy?
 
-    python benchmarks/bench_sweep.py [--repeats 3] [--n-sample 30]
+    python benchmarks/bench_sweep.py [--repeats 3] [--n-sample 30] [--n 100]
+
+(`--n`: an n × n grid of the same ranges instead of 100 × 100, for a quick check.)
 
 1. End to end: fresh `jaxdamper sweep` processes (2 spawned workers, compile included), cold =
    an empty persistent compilation cache, warm = the cache a previous run wrote; rounds
@@ -24,7 +26,7 @@ import tempfile
 import time
 
 import numpy as np
-from _common import BETA_D, ROOT, Result, med, run_sweep_cli
+from _common import ROOT, Result, beta_d_config, beta_d_text, med, run_sweep_cli
 
 sys.path.insert(0, os.path.join(ROOT, "tests"))
 
@@ -43,10 +45,12 @@ def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--n-sample", type=int, default=30)
+    ap.add_argument("--n", type=int, default=100)
     args = ap.parse_args()
     res = Result("sweep", "How long does BD-10k take end to end, cold and warm, and how much "
                  "faster per point is it than a SciPy LSODA loop at matched accuracy?", __file__)
-    text = open(BETA_D).read()
+    text = beta_d_text(args.n, args.n)
+    n_points = args.n * args.n
     cache = tempfile.mkdtemp(prefix="bench_sweep_cache_")
     runs = dict(cold=[], warm=[])
     order = ["cold"] + ["warm", "cold"] * (args.repeats - 1) + ["warm"]
@@ -65,12 +69,13 @@ def main():
         rs = runs[kind]
         w = med([r["wall_s"] for r in rs])
         rows.append([kind, len(rs), w, [round(r["wall_s"], 1) for r in rs],
-                     med([r["cpu_s"] for r in rs]), 10_000 / w,
+                     med([r["cpu_s"] for r in rs]), n_points / w,
                      max(r["peak_rss_mb"] for r in rs), rs[0]["steps_total"],
                      sum(r["failures"] for r in rs), [r["load_start"] for r in rs]])
         res.value(f"{kind}_wall_s", w)
         res.value(f"{kind}_cpu_s", rows[-1][4])
-    res.table("End to end: `jaxdamper sweep sweeps/beta_d.toml` (10⁴ points, 2 workers)",
+    res.table(f"End to end: `jaxdamper sweep sweeps/beta_d.toml` ({n_points:,} points, 2 "
+              "workers)",
               ["cache", "runs", "median wall [s]", "walls [s]", "median CPU, all processes [s]",
                "points/s", "peak RSS [MB]", "accepted steps (sum)", "failures",
                "load at each start"], rows,
@@ -83,9 +88,7 @@ def main():
         f"{'met' if cold <= 20 else 'not met'} / "
         f"{'met' if res.d['values']['warm_wall_s'] <= 14 else 'not met'}).")
 
-    from jaxdamper.sweep.config import load_config
-
-    c = load_config(BETA_D)
+    c = beta_d_config(args.n, args.n)
     rng = np.random.default_rng(1)
     flat = np.sort(rng.choice(c.n_points, args.n_sample, replace=False))
     cols = c.flat_columns(flat)
@@ -95,7 +98,7 @@ def main():
     print(f"DOP853 reference: {time.perf_counter() - t0:.0f} s", flush=True)
     err_sweep = np.abs(energy[flat] / ref - 1)
     sweep_s = cold / c.n_points
-    rows = [["sweep (vmapped chunks, 2 workers; cold wall / 10⁴)", sweep_s * 1e3, 1.0,
+    rows = [["sweep (vmapped chunks, 2 workers; cold wall / points)", sweep_s * 1e3, 1.0,
              float(np.median(err_sweep)), float(err_sweep.max())]]
     lsoda = {}
     for rtol in (1e-5, 1e-6, 1e-7):

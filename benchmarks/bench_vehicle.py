@@ -19,14 +19,13 @@ are kept from the file; `--from-json` only rebuilds the tables.
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import statistics
 import sys
 import time
 
 import numpy as np
-from _common import RESULTS, ROOT, Result
+from _common import ROOT, Result
 
 FIG = os.path.join(ROOT, "docs", "figures")
 MAP_TOML = os.path.join(ROOT, "sweeps", "quarter_car_map.toml")
@@ -366,16 +365,14 @@ def main(argv=None):
     a = ap.parse_args(argv)
     import jaxdamper  # noqa: F401
 
-    path = os.path.join(RESULTS, "vehicle.json")
-    old = json.load(open(path)) if os.path.exists(path) else {}
-    report = {k: v for k, v in old.get("raw", {}).items() if k in ("map", "profile")}
     res = Result("vehicle", "How long does the 1000-point quarter-car comfort map take, and "
                  "where does its kernel's time go?", __file__)
+    old = res.previous()
+    report = {k: v for k, v in old.get("raw", {}).items() if k in ("map", "profile")}
     if a.from_json:
-        for k in ("date", "machine", "load", "source", "command"):
-            if k in old:
-                res.d[k] = old[k]
-        return to_result(report, res).save()
+        res.rebuilt_from(old)
+        to_result(report, res).save()
+        return 0
     if a.profile:
         report["profile"] = profile()
     if a.chunk_cpu:
@@ -412,6 +409,7 @@ def main(argv=None):
                                  cpu_s_chunk_median=float(np.median(cpu)),
                                  idle_estimate_s=float(np.sum(cpu)) / a.workers)
     to_result(report, res).save()
+    return 0
 
 
 if __name__ == "__main__":

@@ -15,13 +15,12 @@ Writes results/vehicle_design.json (→ vehicle_design.md by render.py).
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import sys
 import time
 
 import numpy as np
-from _common import RESULTS, ROOT, Result
+from _common import ROOT, Result
 
 FIG = os.path.join(ROOT, "docs", "figures")
 
@@ -154,15 +153,16 @@ def main(argv=None):
                  "trade-off look like, where is the gradient optimum, and what does the valve do "
                  "to the body acceleration?", __file__)
     if a.from_json:
-        old = json.load(open(os.path.join(RESULTS, "vehicle_design.json")))
-        for k in ("date", "machine", "load", "source", "command"):
-            res.d[k] = old.get(k, res.d[k])
-        return to_result(old["raw"], res).save()
+        old = res.previous()
+        res.rebuilt_from(old)
+        to_result(old["raw"], res).save()
+        return 0
     os.makedirs(FIG, exist_ok=True)
     report = {}
     opt = tradeoff(report)
     psd(report, opt["params"]["k"])
     to_result(report, res).save()
+    return 0
 
 
 if __name__ == "__main__":
