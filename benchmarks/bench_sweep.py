@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import shutil
 import sys
 import tempfile
 import time
@@ -64,6 +65,7 @@ def main():
         runs[kind].append(r)
         print(kind, {k: r[k] for k in ("wall_s", "cpu_s", "peak_rss_mb", "load_start")},
               flush=True)
+    shutil.rmtree(cache, ignore_errors=True)
     rows = []
     for kind in ("cold", "warm"):
         rs = runs[kind]
