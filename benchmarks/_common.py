@@ -205,7 +205,7 @@ class Result:
     def __init__(self, name: str, question: str, script: str, command: str = ""):
         script = os.path.relpath(os.path.abspath(script), ROOT)
         self.d = dict(name=name, question=question, script=script,
-                      command=command or f"python {script} " + " ".join(sys.argv[1:]).strip(),
+                      command=command or " ".join(["python", script, *sys.argv[1:]]),
                       source="measured by the script",
                       date=datetime.datetime.now(datetime.timezone.utc).isoformat("T", "seconds"),
                       machine=machine(), load=dict(start=load()), values={}, tables=[],
