@@ -10,7 +10,7 @@ and warm, and how does its cost per point compare with a SciPy LSODA loop at mat
    alternate warm and cold. Wall, CPU of all processes, peak RSS of the process tree, failures.
 2. A SciPy loop: `--n-sample` points drawn at random from the grid, each solved by
    `solve_ivp(LSODA)` with the seat by event location (tests/scipy_reference.py, written from
-   the equations, not from jaxdamper's right-hand side) at rtol 1e-5, 1e-6, 1e-7. Accuracy of
+   the equations, not from jaxdamper's right-hand side) at rtol 1e-5 … 1e-8. Accuracy of
    the sweep and of every LSODA setting: the energy of the measured period against the same
    event-located reference with DOP853 at rtol 1e-10. Matched accuracy = the loosest LSODA rtol
    whose median error is at most the sweep's; the speed-up is its seconds per point over the
@@ -83,12 +83,12 @@ def main():
                "load at each start"], rows,
               note="Fresh processes, compile included; cold = empty persistent compilation "
               "cache, warm = the cache of the first cold run. Rounds alternate.")
-    cold = res.d["values"]["cold_wall_s"]
+    cold, warm = res.d["values"]["cold_wall_s"], res.d["values"]["warm_wall_s"]
+    name = "BD-10k" if args.n == 100 else f"{args.n} × {args.n} grid"
     res.d.setdefault("headline", []).append(
-        f"BD-10k: {cold:.1f} s cold, {res.d['values']['warm_wall_s']:.1f} s warm (medians of "
-        f"{args.repeats}; issue 21 targets ≤ 20 s cold, ≤ 14 s warm: "
-        f"{'met' if cold <= 20 else 'not met'} / "
-        f"{'met' if res.d['values']['warm_wall_s'] <= 14 else 'not met'}).")
+        f"{name}: {cold:.1f} s cold, {warm:.1f} s warm (medians of {args.repeats}; issue 21 "
+        f"targets ≤ 20 s cold, ≤ 14 s warm: {'met' if cold <= 20 else 'not met'} / "
+        f"{'met' if warm <= 14 else 'not met'}).")
 
     c = beta_d_config(args.n, args.n)
     rng = np.random.default_rng(1)
@@ -103,7 +103,7 @@ def main():
     rows = [["sweep (vmapped chunks, 2 workers; cold wall / points)", sweep_s * 1e3, 1.0,
              float(np.median(err_sweep)), float(err_sweep.max())]]
     lsoda = {}
-    for rtol in (1e-5, 1e-6, 1e-7):
+    for rtol in (1e-5, 1e-6, 1e-7, 1e-8):
         t0 = time.perf_counter()
         e = np.array([scipy_energy(b, d, rtol, "LSODA") for b, d in zip(cols["beta"],
                                                                         cols["d"])])
