@@ -14,7 +14,8 @@ and warm, and how does its cost per point compare with a SciPy LSODA loop at mat
    the sweep and of every LSODA setting: the energy of the measured period against the same
    event-located reference with DOP853 at rtol 1e-10. Matched accuracy = the loosest LSODA rtol
    whose median error is at most the sweep's; the speed-up is its seconds per point over the
-   sweep's (wall of the median cold run / 10⁴, compile included).
+   sweep's (wall of the median cold run / 10⁴, compile included). Beside them, a Python loop
+   of single `jd.period_metrics` solves of the same points (jitted once, compile excluded).
 """
 
 from __future__ import annotations
@@ -102,6 +103,21 @@ def main():
     sweep_s = cold / c.n_points
     rows = [["sweep (vmapped chunks, 2 workers; cold wall / points)", sweep_s * 1e3, 1.0,
              float(np.median(err_sweep)), float(err_sweep.max())]]
+    # a Python loop of single solves, as a user would write it (jitted once; compile apart)
+    import jax
+
+    import jaxdamper as jd
+
+    one = jax.jit(lambda b, d: jd.period_metrics(jd.FullModel(), jd.Params(beta=b, d=d),
+                                                 jd.eq41(), rtol=c.rtol, atol=c.atol,
+                                                 max_steps=c.max_steps)["energy"])
+    jax.block_until_ready(one(cols["beta"][0], cols["d"][0]))
+    t0 = time.perf_counter()
+    for b, d in zip(cols["beta"], cols["d"]):
+        jax.block_until_ready(one(b, d))
+    loop_s = (time.perf_counter() - t0) / len(flat)
+    rows.append(["Python loop of single jaxdamper solves (`jd.period_metrics`, jitted once)",
+                 loop_s * 1e3, loop_s / sweep_s, None, None])
     lsoda = {}
     for rtol in (1e-5, 1e-6, 1e-7, 1e-8):
         t0 = time.perf_counter()
