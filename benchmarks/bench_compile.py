@@ -124,11 +124,16 @@ def part_stages(res):
              f"{r['points']} points, {r['point_steps']:,} point-steps, {r['steps_max']:,} steps "
              "for the slowest point.")
     res.value("compile_cpu_s_cold", r["compile_cpu_s"])
-    res.value("trace_cpu_s_cold", r["trace_cpu_s"],
+    w = raw["warm (second process, same cache)"]
+    start = {k: x["trace_cpu_s"] + x["lower_cpu_s"] + x["compile_cpu_s"] for k, x in
+             (("cold", r), ("warm", w))}
+    res.value("start_cpu_s_cold", start["cold"])
+    res.value("start_cpu_s_warm", start["warm"],
               f"A worker's start on the BD-10k kernel: trace {r['trace_cpu_s']:.1f} CPU-s, "
               f"lower {r['lower_cpu_s']:.1f}, XLA compile {r['compile_cpu_s']:.1f} cold and "
-              f"{raw['warm (second process, same cache)']['compile_cpu_s']:.1f} from the "
-              "persistent cache (issue 21 target ≤ 3 s per kernel).")
+              f"{w['compile_cpu_s']:.1f} from the persistent cache: {start['cold']:.1f} / "
+              f"{start['warm']:.1f} CPU-s in all (issue 21 target ≤ 3 s per kernel: "
+              f"{'met' if start['warm'] <= 3 else 'not met'}).")
     res.raw["stages"] = raw
 
 
