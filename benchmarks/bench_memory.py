@@ -24,6 +24,7 @@ def main():
     rows = []
     for n in (int(x) for x in args.sizes.split(",")):
         r = run_sweep_cli(beta_d_text(n, n, beta=(3e-9, 1e-8), periods=1))
+        res.raw.setdefault("runs", []).append(r)
         rows.append([n * n, r["wall_s"], r["cpu_s"], r["peak_rss_mb"], r["failures"],
                      r["load_start"]])
         print(rows[-1], flush=True)
