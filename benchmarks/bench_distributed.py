@@ -257,7 +257,12 @@ def write_results(res, args, full, config, comp, disp, t_write, rows, summaries,
     compile_warm = max(0.0, comp[1]["first_s"] - comp[1]["steady_s"])
     n_first = sum(r["first_chunk_s"] is not None for r in w)
     busy = sum(r["busy_s"] for r in w) - n_first * compile_warm
-    t_chunk = max(busy, 1e-9) / dask_s["chunks_computed"]
+    t_chunk = busy / dask_s["chunks_computed"]
+    if dask_s["chunks_computed"] <= n_first or t_chunk <= 0:
+        # every worker ran only its first (compiling) chunk: no steady chunk was seen
+        t_chunk = comp[0]["steady_s"]
+        res.note("The Dask run had no steady chunk (each worker ran only its first); the "
+                 "projection uses the compiled cheapest chunk's time instead.")
     # the client's serial work per chunk, measured in the Dask run: fetch result + write store
     t_client = (dask_s["client_fetch_s"] + dask_s["client_write_s"]) / dask_s["chunks_computed"]
     scale = full.n_points / config.n_points
