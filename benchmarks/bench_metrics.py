@@ -60,6 +60,7 @@ def main():
     res.table(f"{len(names)} points at the sweep's defaults (rtol 1e-5, atol 1e-7, Tsit5)",
               ["point", "ref openings", "ref bounces", "openings", "force_max ref [N]", "err",
                "force_min ref [N]", "err", "energy ref [J]", "err", "steps"], rows,
+              formats=["", "", "", "", ".0f", "+.1e", ".0f", "+.1e", ".2f", "+.1e", ""],
               note="One vmapped batch of `period_metrics`. Reference: tests/scipy_reference.py "
               "(DOP853, exact seat events, rtol 1e-10, 200 001 samples of the last period). "
               "Bounces: the reference's lift-offs right after a landing (not openings).")
