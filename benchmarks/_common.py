@@ -238,6 +238,12 @@ class Result:
             old = json.load(fh)
         return old if "question" in old else {}
 
+    def kept(self, parts, old: dict):
+        """Say which raw parts were kept from `old` (measured earlier, not in this run)."""
+        if parts:
+            self.note(f"Kept from the run of {old.get('date', '?')[:10]} (source: "
+                      f"{old.get('source', '?')}), not rerun: {', '.join(sorted(parts))}.")
+
     def rebuilt_from(self, old: dict):
         """Tables rebuilt from `old`'s raw parts (no new measurement): keep its provenance
         (date, machine, load, source, command) and its notes."""

@@ -331,6 +331,8 @@ def main():
             print(f"--- {name}", flush=True)
             parts[name] = PARTS[name]()
             print(json.dumps(parts[name], default=str)[:2000], flush=True)
+    if not a.from_json:
+        res.kept(set(parts) & set(PARTS) - set(a.only.split(",")), old)
     to_result({k: v for k, v in parts.items() if k in PARTS}, res).save()
 
 

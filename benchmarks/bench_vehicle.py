@@ -373,8 +373,10 @@ def main(argv=None):
         res.rebuilt_from(old)
         to_result(report, res).save()
         return 0
+    fresh = set()
     if a.profile:
         report["profile"] = profile()
+        fresh.add("profile")
     if a.chunk_cpu:
         report.setdefault("profile", {})["chunk_cpu"] = chunk_cpu(
             [int(x) for x in a.chunk_cpu.split(",")])
@@ -408,6 +410,7 @@ def main(argv=None):
             report["map"].update(cpu_s_total=float(np.sum(cpu)),
                                  cpu_s_chunk_median=float(np.median(cpu)),
                                  idle_estimate_s=float(np.sum(cpu)) / a.workers)
+    res.kept(set(report) - fresh - ({"map"} if not a.skip_map else set()), old)
     to_result(report, res).save()
     return 0
 
