@@ -199,6 +199,17 @@ def beta_d_config(nb=100, nd=100, **kw):
     return SweepConfig.from_dict(d)
 
 
+def dump_json(d: dict, path: str):
+    """Indented JSON with lists of plain numbers on one line (raw samples stay readable)."""
+    import re
+
+    text = json.dumps(d, indent=1, default=float)
+    text = re.sub(r"\[\s*([-+.\deE]+(?:,\s*[-+.\deE]+)*)\s*\]",
+                  lambda m: "[" + ", ".join(x.strip() for x in m.group(1).split(",")) + "]", text)
+    with open(path, "w") as fh:
+        fh.write(text + "\n")
+
+
 class Result:
     """The data one script writes: question, machine, load, tables, headline values, raw."""
 
@@ -257,9 +268,7 @@ class Result:
         self.d["load"].setdefault("end", load())
         os.makedirs(RESULTS, exist_ok=True)
         path = os.path.join(RESULTS, self.d["name"] + ".json")
-        with open(path, "w") as fh:
-            json.dump(self.d, fh, indent=1, default=float)
-            fh.write("\n")
+        dump_json(self.d, path)
         sys.path.insert(0, HERE)
         import render
 
