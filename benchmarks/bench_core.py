@@ -71,8 +71,10 @@ def main():
             out, _ = m7_reference(REF, eq41_np, ts[-1], ts, rtol=rtol, method=method, stats=st)
             err = trace_error(REF["A"] * out[:, 0], f_true)
             if err <= target:
+                label = f"SciPy {method}, event-located (rtol {rtol:g})"
                 break
-        label = f"SciPy {method}, event-located (rtol {rtol:g})"
+        else:
+            label = f"SciPy {method}, event-located (rtol {rtol:g}: Tsit5's error not reached)"
         fns[label] = lambda rtol=rtol, method=method: m7_reference(
             REF, eq41_np, ts[-1], ts, rtol=rtol, method=method)
         rows[label] = dict(first=None, steps=f"{st['steps']} ({st['nfev']} RHS calls)", err=err)
