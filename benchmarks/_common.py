@@ -191,12 +191,12 @@ def beta_d_text(nb=100, nd=100, beta=(1e-10, 1e-8), periods=2, chunk=None, base=
 
 def beta_d_config(nb=100, nd=100, **kw):
     """BD-10k as a `SweepConfig` (in-process runs), other fields replaced by `kw`."""
-    from jaxdamper.sweep.config import SweepConfig, load_config
+    import jaxdamper as jd
 
-    d = load_config(BETA_D).to_dict()
+    d = jd.load_config(BETA_D).to_dict()
     d["grid"] = {"beta": {"logspace": [1e-10, 1e-8, nb]}, "d": {"linspace": [1e-4, 2.5e-3, nd]}}
     d.update(kw)
-    return SweepConfig.from_dict(d)
+    return jd.SweepConfig.from_dict(d)
 
 
 def dump_json(d: dict, path: str):
