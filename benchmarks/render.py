@@ -24,7 +24,7 @@ RESULTS = os.path.join(HERE, "results")
 # the order of the index; names not listed follow alphabetically
 ORDER = ("sweep", "compile", "step_cost", "memory", "batching", "solvers", "distributed",
          "core", "metrics_accuracy", "derivatives", "vehicle", "vehicle_design", "dyno", "fit",
-         "figures", "smoothing", "sweep_profile_before", "sweep_profile_after")
+         "figures", "smoothing", "sweep_issue9", "sweep_profile_before", "sweep_profile_after")
 
 
 def fmt(v, spec: str = "") -> str:
