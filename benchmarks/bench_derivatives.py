@@ -135,7 +135,7 @@ def bench_accuracy():
 
 
 def bench_optimiser():
-    from jaxdamper.design import DesignProblem, Optimizer, OptimizerSettings, optimise_design
+    from jaxdamper.design import DesignProblem, Optimizer, OptimizerSettings, optimize_design
     from jaxdamper.design import optimum_linear as ol
 
     rows = []
@@ -163,7 +163,7 @@ def bench_optimiser():
                  f"{ref['stroke']:.6f})", opt.n_traces))
     prob = DesignProblem(("x_pre",), (4e-4,), (2.5e-3,), force_max_limit=17000.0)
     t0 = time.perf_counter()
-    r = optimise_design(prob, settings=OptimizerSettings(max_steps=150), starts=2)
+    r = optimize_design(prob, settings=OptimizerSettings(max_steps=150), starts=2)
     total = time.perf_counter() - t0
     rows.append(("damper M7, eq 41, x_pre, force_max <= 17 kN, 2 starts", r["wall_time_s"],
                  total, r["iterations"], r["converged"],
@@ -173,11 +173,11 @@ def bench_optimiser():
 
 
 def bench_full_example():
-    from jaxdamper.design import check_design, load_config, optimise_design
+    from jaxdamper.design import check_design, load_config, optimize_design
 
     cfg = load_config(os.path.join(ROOT, "sweeps", "design.toml"))
     t0 = time.perf_counter()
-    r = optimise_design(cfg["problem"], cfg["params"], cfg["drive"], options=cfg["options"],
+    r = optimize_design(cfg["problem"], cfg["params"], cfg["drive"], options=cfg["options"],
                         settings=cfg["settings"], starts=cfg["starts"], seed=cfg["seed"])
     total = time.perf_counter() - t0
     t1 = time.perf_counter()

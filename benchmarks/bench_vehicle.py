@@ -72,8 +72,8 @@ def cpu_seconds(workers: int):
     import concurrent.futures as cf
     import multiprocessing
 
-    from jaxdamper.config import read_toml
     from jaxdamper.sweep import load_config
+    from jaxdamper.toml_io import read_toml
 
     d = read_toml(MAP_TOML)
     cfg = load_config(MAP_TOML)

@@ -26,11 +26,11 @@ FIG = os.path.join(ROOT, "docs", "figures")
 
 
 def tradeoff(report):
-    from jaxdamper.design.optimizer import OptimizerSettings
+    from jaxdamper.design.auglag import OptimizerSettings
     from jaxdamper.vehicle.design import (
         VehicleDesignProblem,
         check_vehicle_design,
-        optimise_vehicle_design,
+        optimize_vehicle_design,
     )
     from jaxdamper.vehicle.figures import tradeoff_figure
     from jaxdamper.vehicle.sweep import vehicle_batch
@@ -51,13 +51,13 @@ def tradeoff(report):
                                 base=(("d", 2e-3),), **setting)
     st = OptimizerSettings(max_steps=80, inner_steps=10, learning_rate=0.05, mu=100.0)
     t = time.perf_counter()
-    res = optimise_vehicle_design(prob, settings=st, starts=1)
+    res = optimize_vehicle_design(prob, settings=st, starts=1)
     t_opt = time.perf_counter() - t
     chk = check_vehicle_design(prob, res)
     prob2 = VehicleDesignProblem(names=("d", "k"), lower=(1e-3, 1e4), upper=(3e-3, 1e6),
                                  limits=limits, **setting)
     t = time.perf_counter()
-    res2 = optimise_vehicle_design(prob2, settings=st, starts=2)
+    res2 = optimize_vehicle_design(prob2, settings=st, starts=2)
     t_opt2 = time.perf_counter() - t
     chk2 = check_vehicle_design(prob2, res2)
     m = res["metrics"]
