@@ -22,6 +22,18 @@ METHODS = ("augmented-lagrangian", "penalty")
 
 # ---- the generic optimizer ----------------------------------------------------------------
 
+
+def check_box(names, lower, upper) -> None:
+    """The optimizer's box in ln p needs one finite 0 < low < high per variable (SI); raises
+    ValueError naming the variable otherwise (the damper and the quarter-car designs)."""
+    if not (len(lower) == len(upper) == len(names)):
+        raise ValueError("one lower and one upper bound per design variable")
+    for n, a, b in zip(names, lower, upper):
+        if not (math.isfinite(a) and math.isfinite(b) and 0 < a < b):
+            raise ValueError(f"bounds of {n!r}: need 0 < low < high (finite, SI), got "
+                             f"[{a!r}, {b!r}]")
+
+
 @dataclasses.dataclass(frozen=True)
 class OptimizerSettings:
     """`method` (see module doc), `max_steps`, `learning_rate` (Adam, in the unit box; `b2` its

@@ -59,7 +59,12 @@ from jaxdamper.derivatives.sensitivity import (
     static_options,
     with_values,
 )
-from jaxdamper.design.auglag import METHODS, Optimizer, OptimizerSettings  # noqa: F401
+from jaxdamper.design.auglag import (  # noqa: F401
+    METHODS,
+    Optimizer,
+    OptimizerSettings,
+    check_box,
+)
 from jaxdamper.inputs import eq41
 from jaxdamper.metrics import period_metrics
 from jaxdamper.params import Params
@@ -85,12 +90,7 @@ class DesignProblem:
         if self.objective not in SMOOTH_METRICS:
             raise ValueError(f"objective {self.objective!r}: allowed are "
                              f"{', '.join(SMOOTH_METRICS)}")
-        if not (len(self.lower) == len(self.upper) == len(self.names)):
-            raise ValueError("one lower and one upper bound per design variable")
-        for n, a, b in zip(self.names, self.lower, self.upper):
-            if not (math.isfinite(a) and math.isfinite(b) and 0 < a < b):
-                raise ValueError(f"bounds of {n!r}: need 0 < low < high (finite, SI), got "
-                                 f"[{a!r}, {b!r}]")
+        check_box(self.names, self.lower, self.upper)
         for n in ("force_max_limit", "force_min_limit"):
             v = getattr(self, n)
             if v is not None and not (math.isfinite(v) and v > 0):

@@ -21,6 +21,7 @@ from typing import Mapping, Optional, Sequence
 
 import numpy as np
 
+from jaxdamper.design.auglag import check_box
 from jaxdamper.results import MappingResult
 from jaxdamper.vehicle.metrics import DEFAULT_T_END, DEFAULT_T_START, VEHICLE_METRICS
 
@@ -64,12 +65,7 @@ class VehicleDesignProblem:
                                  f"{', '.join(ALL_VEHICLE_NAMES)}")
         if len(set(self.names)) != len(self.names):
             raise ValueError("a design variable is named twice")
-        if not (len(self.lower) == len(self.upper) == len(self.names)):
-            raise ValueError("one lower and one upper bound per design variable")
-        for n, a, b in zip(self.names, self.lower, self.upper):
-            if not (math.isfinite(a) and math.isfinite(b) and 0 < a < b):
-                raise ValueError(f"bounds of {n!r}: need 0 < low < high (finite, SI), got "
-                                 f"[{a!r}, {b!r}]")
+        check_box(self.names, self.lower, self.upper)
         if self.objective not in SMOOTH_VEHICLE_METRICS:
             raise ValueError(f"objective {self.objective!r}: allowed are "
                              f"{', '.join(SMOOTH_VEHICLE_METRICS)}")
