@@ -14,7 +14,10 @@
   every other module is a group of its own (`_group`), handed out costliest first.
 * `JAXDAMPER_TEST_CPU=FILE` writes the CPU seconds of every test (this process and its reaped
   children, setup and teardown included) to `FILE.<worker>.json`: the shared machine's load
-  moves wall times more than CPU times (benchmarks/results/tests.md).
+  moves wall times more than CPU times (benchmarks/results/tests.md). Beside them, from
+  `jax.monitoring`, this process's compiles of the test: how many backend compiles, their
+  seconds (XLA), the seconds of tracing and lowering, and the persistent-cache hits:
+  `{nodeid: [cpu_s, wall_s, n_compiles, compile_s, trace_lower_s, cache_hits]}`.
 """
 
 import json
@@ -87,6 +90,29 @@ def pytest_collection_modifyitems(config, items):
 
 
 _CPU = {}
+_JAX_EVENTS = {"compile": [0, 0.0], "trace": [0, 0.0], "hits": [0, 0.0]}
+_EVENT_KIND = {"/jax/core/compile/backend_compile_duration": "compile",
+               "/jax/core/compile/jaxpr_trace_duration": "trace",
+               "/jax/core/compile/jaxpr_to_mlir_module_duration": "trace",
+               "/jax/compilation_cache/cache_retrieval_time_sec": "hits"}
+
+
+def _on_jax_duration(event, secs, **_):
+    kind = _EVENT_KIND.get(event)
+    if kind is not None:
+        _JAX_EVENTS[kind][0] += 1
+        _JAX_EVENTS[kind][1] += secs
+
+
+if os.environ.get("JAXDAMPER_TEST_CPU"):
+    import jax.monitoring  # noqa: E402
+
+    jax.monitoring.register_event_duration_secs_listener(_on_jax_duration)
+
+
+def _jax_events() -> tuple:
+    return (_JAX_EVENTS["compile"][0], _JAX_EVENTS["compile"][1], _JAX_EVENTS["trace"][1],
+            _JAX_EVENTS["hits"][0])
 
 
 def _cpu_now() -> float:
@@ -99,9 +125,11 @@ def pytest_runtest_protocol(item, nextitem):
     if not os.environ.get("JAXDAMPER_TEST_CPU"):
         yield
         return
-    c0, w0 = _cpu_now(), time.perf_counter()
+    c0, w0, e0 = _cpu_now(), time.perf_counter(), _jax_events()
     yield
-    _CPU[item.nodeid] = (_cpu_now() - c0, time.perf_counter() - w0)
+    e1 = _jax_events()
+    _CPU[item.nodeid] = (_cpu_now() - c0, time.perf_counter() - w0,
+                         *(b - a for a, b in zip(e0, e1)))
 
 
 def pytest_sessionfinish(session, exitstatus):

@@ -21,8 +21,10 @@ from jaxdamper.sweep.config import SweepConfig  # noqa: E402
 from jaxdamper.sweep.distributed import run_sweep_distributed, start_local_cluster  # noqa: E402
 from jaxdamper.sweep.pool import run_sweep  # noqa: E402
 
-# 16 points in 8 chunks, costs spread over two decades of beta (cheap points and slow ones).
-TINY = dict(model="full", periods=2, input="eq41", n_per_period=50, chunk_size=2,
+# 16 points in 4 chunks, costs spread over two decades of beta (cheap points and slow ones). The
+# settings of test_sweep.py's BASE (chunk size, metrics, base, periods; tolerances are traced):
+# one compiled kernel for both modules' sweep workers, shared through the persistent cache.
+TINY = dict(model="full", periods=2, input="eq41", n_per_period=50, chunk_size=4,
             metrics=["energy", "force_max", "force_min", "valve_open_fraction",
                      "valve_openings"],
             base=dict(delta=60.0),
@@ -33,7 +35,7 @@ TINY_TOML = textwrap.dedent("""\
     periods = 2
     input = "eq41"
     n_per_period = 50
-    chunk_size = 2
+    chunk_size = 4
     metrics = ["energy", "force_max", "force_min", "valve_open_fraction", "valve_openings"]
     [base]
     delta = 60.0
@@ -59,7 +61,9 @@ def reference(config, tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def cache_dir(tmp_path_factory):
-    return str(tmp_path_factory.mktemp("jax-cache"))
+    """The suite's persistent compilation cache (tests/conftest.py), so the workers load the
+    kernels another process of this or an earlier run compiled; a fresh folder without it."""
+    return os.environ.get("JAXDAMPER_JAX_CACHE") or str(tmp_path_factory.mktemp("jax-cache"))
 
 
 @pytest.fixture(scope="module")
@@ -104,11 +108,12 @@ def test_two_workers_give_the_single_process_dataset(config, reference, client, 
     assert s["failures"] == int(np.count_nonzero(reference["status"].values))
 
 
-# For the kill: more and costlier chunks (32 points in 16 chunks, four periods), so that work is
-# still in flight when the first chunks are in the store (TINY's chunks take ~0.1 s each: all
-# could be done before the first write returns).
-KILL = dict(TINY, periods=4, grid=dict(beta={"logspace": [1e-10, 1e-8, 16]},
-                                       d={"linspace": [5e-4, 1e-3, 2]}))
+# For the kill: more chunks (32 points in 8 chunks), so that work is still in flight when the
+# first chunks are in the store (Dask has all 8 assigned to the workers from the start). The
+# same compiled kernel as TINY's (same settings and chunk size): no compile of its own here,
+# nor in the workers.
+KILL = dict(TINY, grid=dict(beta={"logspace": [1e-10, 1e-8, 16]},
+                            d={"linspace": [5e-4, 1e-3, 2]}))
 
 
 def test_killing_a_worker_midway_loses_nothing(client, cache_dir, tmp_path, monkeypatch):
@@ -171,8 +176,8 @@ def die_after_two(index, info, n=[0]):
         os.kill(os.getpid(), signal.SIGKILL)
 
 if __name__ == "__main__":
-    run_sweep_distributed(load_config(sys.argv[1]), sys.argv[2], workers=2, progress=False,
-                          cache_dir=sys.argv[3], on_chunk_written=die_after_two)
+    run_sweep_distributed(load_config(sys.argv[1]), sys.argv[2], scheduler=sys.argv[4],
+                          progress=False, cache_dir=sys.argv[3], on_chunk_written=die_after_two)
 """
 
 
@@ -184,8 +189,10 @@ def test_resume_after_the_client_is_killed(config, reference, cluster, cache_dir
     script = tmp_path / "client.py"
     script.write_text(_KILLED_CLIENT)
     out = str(tmp_path / "dist.zarr")
-    # its own session, so that the client's orphaned worker processes can be ended afterwards
-    proc = subprocess.Popen([sys.executable, str(script), str(cfg_path), out, cache_dir],
+    # the client runs on the module's cluster (no worker processes of its own to spawn), in
+    # its own session, so that anything it started can be ended afterwards
+    proc = subprocess.Popen([sys.executable, str(script), str(cfg_path), out, cache_dir,
+                             cluster.scheduler_address],
                             start_new_session=True, stdout=subprocess.DEVNULL,
                             stderr=subprocess.PIPE)
     try:

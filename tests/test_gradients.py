@@ -1,6 +1,7 @@
 """Derivatives through the solve against central finite differences (an independent reference:
 plain re-solves, no differentiation), forward against reverse, vmap against per-point."""
 
+import functools
 import json
 
 import diffrax
@@ -36,28 +37,38 @@ POINTS = [
 
 @eqx.filter_jit
 def _metrics_logp(logp, drive, base):
-    p = base.replace(**{n: jnp.exp(logp[i]) for i, n in enumerate(NAMES)})
-    return period_metrics(FullModel(), p, drive, rtol=1e-10, atol=1e-12)
+    """All period metrics at a batch of points `logp` [B, 4] (ln of NAMES): one vmapped solve."""
+    def one(x):
+        p = base.replace(**{n: jnp.exp(x[i]) for i, n in enumerate(NAMES)})
+        return period_metrics(FullModel(), p, drive, rtol=1e-10, atol=1e-12)
+    return jax.vmap(one)(logp)
 
 
-def _central_differences(metric, drive, overrides):
+@functools.lru_cache(maxsize=None)
+def _solves_around(label):
+    """Every metric at the point `label` of POINTS and at its 2·len(NAMES) central-difference
+    neighbours ln p ± H, from plain re-solves (no differentiation); computed once per point and
+    shared by the energy and the peak-metric tests."""
+    _, drive, overrides = next(pt for pt in POINTS if pt[0] == label)
     base = as_arrays(Params().replace(**overrides))
     x0 = np.log([float(getattr(base, n)) for n in NAMES])
-    out = []
-    for i in range(len(NAMES)):
-        e = np.zeros(len(NAMES))
-        e[i] = H
-        fp = float(_metrics_logp(jnp.asarray(x0 + e), drive, base)[metric])
-        fm = float(_metrics_logp(jnp.asarray(x0 - e), drive, base)[metric])
-        out.append((fp - fm) / (2 * H))
-    return np.array(out), float(_metrics_logp(jnp.asarray(x0), drive, base)[metric])
+    steps = np.concatenate([H * np.eye(len(NAMES)), -H * np.eye(len(NAMES)),
+                            np.zeros((1, len(NAMES)))])
+    res = _metrics_logp(jnp.asarray(x0 + steps), drive, base)
+    return {k: np.asarray(v) for k, v in res.items()}
+
+
+def _central_differences(metric, label):
+    f = _solves_around(label)[metric]
+    n = len(NAMES)
+    return (f[:n] - f[n:2 * n]) / (2 * H), float(f[-1])
 
 
 @pytest.mark.parametrize("label,drive,overrides", POINTS, ids=[p[0] for p in POINTS])
 def test_energy_gradient_matches_central_differences(label, drive, overrides):
     res = sensitivity("energy", NAMES, Params().replace(**overrides), drive, options=TIGHT,
                       fd_check=False)
-    fd_log, value = _central_differences("energy", drive, overrides)
+    fd_log, value = _central_differences("energy", label)
     ad_log = np.array([res.gradient[n] * res.values[n] for n in NAMES])  # ∂M/∂ln p
     # two solves at rtol 1e-10 with different step sequences (forward-mode tangents change the
     # error norm's history): their energies agree to the solve's accuracy, ~1e-8
@@ -78,7 +89,7 @@ def test_energy_gradient_matches_central_differences(label, drive, overrides):
 @pytest.mark.parametrize("metric", ["force_max", "valve_travel_max"])
 def test_peak_metric_gradients_match_central_differences(metric):
     res = sensitivity(metric, NAMES, options=TIGHT, fd_check=False)
-    fd_log, _ = _central_differences(metric, eq41(), {})
+    fd_log, _ = _central_differences(metric, "reference")
     ad_log = np.array([res.gradient[n] * res.values[n] for n in NAMES])
     assert np.all(np.abs(ad_log - fd_log) / np.max(np.abs(fd_log)) <= 1e-3)
 
@@ -94,7 +105,7 @@ def test_forward_and_reverse_mode_agree():
 
 def test_brief_example_value():
     # The lead's reference number: d(energy)/d(ln β) = β·∂W/∂β ≈ -25.3 J at the reference set.
-    res = sensitivity("energy", ["beta"], fd_check=False)
+    res = sensitivity("energy", NAMES, fd_check=False)  # the kernel of the tests above
     assert res.gradient["beta"] * 1.9e-9 == pytest.approx(-25.3, abs=0.05)
 
 
@@ -134,22 +145,27 @@ def test_vmap_of_gradient_equals_per_point():
     far below the grid's own variation and the gradient's accuracy against central
     differences (1e-3, `test_forward_gradient_matches_central_differences`)."""
     grid = np.array([[1.0e-9, 5e-4], [1.9e-9, 4e-4], [4.0e-9, 7e-4]])
-    metrics, grads = sensitivity_batch("energy", ("beta", "d"), grid, options=TIGHT)
+    # with respect to all of NAMES (δ, k at the reference set): the per-point calls are the
+    # kernel of the central-difference tests above (one compile shared by the module)
+    ref = Params()
+    full = np.column_stack([grid, np.full(3, ref.delta), np.full(3, ref.k)])
+    metrics, grads = sensitivity_batch("energy", NAMES, full, options=TIGHT)
     assert np.ptp(grads[:, 0]) > 0.1 * np.max(np.abs(grads[:, 0]))
     for i, (b, d) in enumerate(grid):
-        one = sensitivity("energy", ("beta", "d"), Params(beta=b, d=d), fd_check=False,
+        one = sensitivity("energy", NAMES, Params(beta=b, d=d), fd_check=False,
                           options=TIGHT)
         assert metrics["energy"][i] == pytest.approx(one.value, rel=1e-9)
-        np.testing.assert_allclose(grads[i], [one.gradient["beta"], one.gradient["d"]],
+        np.testing.assert_allclose(grads[i, :2], [one.gradient["beta"], one.gradient["d"]],
                                    rtol=5e-5)
 
 
 def test_fd_check_flags_a_metric_that_jumps():
     """Across blow-off onset the energy has a kink; a check step wide enough to straddle it
-    changes the opening count and the tool flags it."""
-    res = sensitivity("energy", ["k"], drive=eq41(0.03), fd_step=0.3)
+    changes the opening count and the tool flags it. All of NAMES: the module's kernels (the
+    check's 8 re-solves are those of the CLI test below)."""
+    res = sensitivity("energy", NAMES, drive=eq41(0.03), fd_step=0.3)
     assert "openings_change" in res.flags and not res.consistent
-    ok = sensitivity("energy", ["k"], drive=eq41(0.03))
+    ok = sensitivity("energy", NAMES, drive=eq41(0.03))
     assert ok.consistent, ok.flags
 
 
@@ -158,7 +174,7 @@ def test_gradient_wrt_rebound_valve_and_unused_parameter():
     # l_b (bypass of the section 3 models) is not in M7: exactly zero
     assert res.gradient["l_b"] == 0.0
     # the compression and rebound valves share the load of the symmetric valve
-    sym = sensitivity("energy", ("k",), fd_check=False)
+    sym = sensitivity("energy", NAMES, fd_check=False)  # the module's kernel
     assert res.gradient["reb_k"] + res.gradient["k"] == pytest.approx(sym.gradient["k"],
                                                                       rel=2e-3)
     assert res.consistent, res.flags
@@ -179,16 +195,19 @@ def test_bad_input_messages(kwargs, word):
 
 
 def test_cli_sensitivity_json_and_table(capsys, tmp_path):
-    assert main(["sensitivity", "--metric", "energy", "--wrt", "beta,d", "--set", "delta=40",
-                 "--json"]) == 0
+    # --wrt NAMES: the kernels the tests above compiled
+    assert main(["sensitivity", "--metric", "energy", "--wrt", ",".join(NAMES), "--set",
+                 "delta=40", "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
     assert set(out) >= {"metric", "value", "gradient", "normalised"}
-    assert list(out["gradient"]) == ["beta", "d"] and out["values"]["d"] == 5e-4
+    assert list(out["gradient"]) == list(NAMES) and out["values"]["d"] == 5e-4
+    assert out["values"]["delta"] == 40.0
     assert out["consistent"] is True
-    ref = sensitivity("energy", ("beta", "d"), Params(delta=40.0), fd_check=False)
-    assert out["gradient"]["beta"] == pytest.approx(ref.gradient["beta"], rel=1e-10)
+    ref = sensitivity("energy", NAMES, Params(delta=40.0), fd_check=False)
+    for n in NAMES:
+        assert out["gradient"][n] == pytest.approx(ref.gradient[n], rel=1e-10), n
     png = tmp_path / "s.png"
-    assert main(["sensitivity", "--wrt", "k", "--plot", str(png)]) == 0
+    assert main(["sensitivity", "--wrt", ",".join(NAMES), "--plot", str(png)]) == 0
     table = capsys.readouterr().out
     assert "dlnM/dlnp" in table and png.stat().st_size > 1000
 

@@ -99,7 +99,8 @@ def test_row1_csv_input_in_a_sweep_matches_the_sine_it_samples(tmp_path):
     csv = sine_csv(tmp_path / "in.csv")
     res = {}
     for name, spec in (("csv", f"csv:{csv}"), ("sine", "sine:0.005:30")):
-        cfg = load_config(sweep_toml(tmp_path, input=spec, chunk=2, name=f"{name}.toml"))
+        # chunk 1 as every sweep of this module: the sine's kernel is compiled once
+        cfg = load_config(sweep_toml(tmp_path, input=spec, chunk=1, name=f"{name}.toml"))
         out = str(tmp_path / f"{name}.zarr")
         summary = run_sweep(cfg, out, progress=False, jobs=1)
         assert summary["complete"] and summary["failures"] == 0

@@ -167,10 +167,15 @@ def test_monitor_equals_dense_sampling_of_the_same_solve():
     model, drive = jd.FullModel(), jd.eq41()
     P = drive.period
     args = model.make_args(p, drive)
-    _, values, _ = solve_period(model, args, P, 2 * P, default_solver(), RTOL, ATOL)
+    # tolerances as arrays (traced, as period_metrics passes them): solve_period's kernel is
+    # the one period_metrics(samples=1) below uses, and the two solve_ode calls share one (the
+    # same save-grid shape, an explicit start state): three compiles instead of five
+    rtol, atol = jnp.asarray(RTOL), jnp.asarray(ATOL)
+    _, values, _ = solve_period(model, args, P, 2 * P, default_solver(), rtol, atol)
     ts = jnp.linspace(P, 2 * P, 200_001)
-    _, out, st = solve_ode(model, args, ts, default_solver(), RTOL, ATOL, y0=values["y_start"])
-    _, _, st1 = solve_ode(model, args, jnp.array([0.0, P]), default_solver(), RTOL, ATOL)
+    _, out, st = solve_ode(model, args, ts, default_solver(), rtol, atol, y0=values["y_start"])
+    _, _, st1 = solve_ode(model, args, ts - P, default_solver(), rtol, atol,
+                          y0=model.initial_state(args))
     f, x, w = (np.asarray(out[k]) for k in ("force", "x", "work"))
     for samples, tol in ((1, 5e-4), (3, 5e-5)):
         r = {k: float(v) for k, v in period_metrics(model, p, drive, rtol=RTOL, atol=ATOL,

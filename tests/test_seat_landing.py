@@ -26,9 +26,12 @@ def _rhs(t, y, args):
 
 
 def _solve(controller, dt0, ts, rtol=1e-6, atol=1e-8):
+    # t1 and a given dt0 as arrays (a Python float is a static argument of diffeqsolve's
+    # filter_jit): one compile per controller (and dt0 given or not), whatever the values
     sol = diffrax.diffeqsolve(
         diffrax.ODETerm(_rhs), SeatedSolver(Tsit5Unrolled(), seats=((0, 1),)), t0=0.0,
-        t1=float(ts[-1]), dt0=dt0, y0=jnp.array([X0, 0.0]), saveat=diffrax.SaveAt(ts=ts),
+        t1=ts[-1], dt0=None if dt0 is None else jnp.asarray(dt0), y0=jnp.array([X0, 0.0]),
+        saveat=diffrax.SaveAt(ts=ts),
         stepsize_controller=controller, max_steps=20_000, throw=False,
         adjoint=diffrax.ForwardMode())
     return sol
@@ -40,14 +43,20 @@ def _controllers(rtol=1e-6, atol=1e-8):
             "landing, no prediction": LandingController(pid, ((0, 1),), predict=False)}
 
 
+def _save_times(t_end):
+    """301 samples of [0, t_end] and two at the closed-form landing ± 1 µs (one shape for
+    every solve of this module: one compile per controller)."""
+    return np.sort(np.concatenate([np.linspace(0.0, t_end, 301),
+                                   T_LAND + np.array([-1e-6, 1e-6])]))
+
+
 @pytest.mark.parametrize("name", ["pid", "landing", "landing, no prediction"])
 @pytest.mark.parametrize("dt0", [None, 1e-6, 10.0])
 def test_landing_time_is_the_closed_form_one(name, dt0):
     """The valve rests on its seat from the closed-form landing time on, to within the
     travel's tolerance over the landing speed, whatever the first step (10 s = 500 periods of
     the valve: the wild guess that once stalled the secant at zero-length steps)."""
-    ts = np.sort(np.concatenate([np.linspace(0.0, 3 * T_LAND, 301),
-                                 T_LAND + np.array([-1e-6, 1e-6])]))
+    ts = _save_times(3 * T_LAND)
     sol = _solve(_controllers()[name], dt0, jnp.asarray(ts))
     assert int(sol.result._value) == 0
     x = np.asarray(sol.ys[:, 0])
@@ -64,7 +73,7 @@ def test_the_secant_needs_fewer_tries_than_step_halving():
     """One fall onto the seat: the PID alone shrinks a rejected landing by at most ×0.2 per
     try and needs dozens of tries (39 measured, three of them for the first step); the secant
     retry, with or without the prediction, needs a third of that at most."""
-    ts = jnp.asarray([0.0, 2 * T_LAND])
+    ts = jnp.asarray(_save_times(2 * T_LAND))  # saves do not change diffrax's steps
     rejected = {n: int(_solve(c, None, ts).stats["num_rejected_steps"])
                 for n, c in _controllers().items()}
     assert rejected["pid"] >= 15, rejected

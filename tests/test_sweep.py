@@ -133,9 +133,11 @@ def test_resume_gives_identical_values(tmp_path, full_store):
 
 
 def test_worker_processes_give_identical_values(tmp_path):
-    """Two spawn-started worker processes compute the same values as the in-process run."""
-    c = cfg(grid={"beta": {"values": [2e-9, 8e-9]}}, chunk_size=1, rtol=1e-5, atol=1e-7,
-            n_per_period=50, metrics=["energy", "force_max"])
+    """Two spawn-started worker processes compute the same values as the in-process run. The
+    module's 3 x 3 config (3 chunks for the 2 workers) at a loose tolerance: the kernel that
+    `full_store` compiled in this process (tolerances are traced), and the kernel of
+    test_distributed.py's Dask workers (the persistent cache shares it)."""
+    c = cfg(rtol=1e-5, atol=1e-7)
     one, two = str(tmp_path / "one.zarr"), str(tmp_path / "two.zarr")
     assert run_sweep(c, one, progress=False, jobs=1)["complete"]
     assert run_sweep(c, two, progress=False, jobs=2)["complete"]
@@ -237,9 +239,11 @@ def test_config_errors_exit_2_with_one_line(tmp_path, capsys, text, needle):
 
 
 def test_cli_sweep_plot_netcdf_and_existing_out(tmp_path, capsys):
-    text = GOOD.replace('metrics = ["energy"]', 'metrics = ["energy", "valve_openings"]\n'
-                        'chunk_size = 2\nn_per_period = 50')
-    text += 'd = { values = [5e-4, 1e-3] }\n'
+    # the module's settings (BASE: metrics, base, chunk size): the kernel compiled once
+    metrics = BASE["metrics"]
+    text = GOOD.replace('metrics = ["energy"]', f'metrics = {json.dumps(metrics)}\n'
+                        'chunk_size = 4\nn_per_period = 50')
+    text += 'd = { values = [5e-4, 1e-3] }\n[base]\ndelta = 60.0\n'
     path = _write(tmp_path, text)
     out, nc, plots = tmp_path / "o.zarr", tmp_path / "o.nc", tmp_path / "plots"
     rc = main(["sweep", path, "--out", str(out), "--plot", str(plots), "--netcdf", str(nc),
@@ -247,7 +251,7 @@ def test_cli_sweep_plot_netcdf_and_existing_out(tmp_path, capsys):
     res = json.loads(capsys.readouterr().out)
     assert rc == 0 and res["points"] == 4 and res["failures"] == 0 and res["complete"]
     assert sorted(p.name for p in plots.iterdir()) == sorted(
-        f"{v}.png" for v in ("energy", "valve_openings", "n_steps", "status"))
+        f"{v}.png" for v in (*metrics, "n_steps", "status"))
     a, b = xr.open_zarr(str(out)).load(), xr.open_dataset(str(nc)).load()
     np.testing.assert_array_equal(a.energy.values, b.energy.values)
     assert b.energy.attrs["units"] == "J"
