@@ -37,25 +37,23 @@ POINTS = [
 
 @eqx.filter_jit
 def _metrics_logp(logp, drive, base):
-    """All period metrics at a batch of points `logp` [B, 4] (ln of NAMES): one vmapped solve."""
-    def one(x):
-        p = base.replace(**{n: jnp.exp(x[i]) for i, n in enumerate(NAMES)})
-        return period_metrics(FullModel(), p, drive, rtol=1e-10, atol=1e-12)
-    return jax.vmap(one)(logp)
+    p = base.replace(**{n: jnp.exp(logp[i]) for i, n in enumerate(NAMES)})
+    return period_metrics(FullModel(), p, drive, rtol=1e-10, atol=1e-12)
 
 
 @functools.lru_cache(maxsize=None)
 def _solves_around(label):
     """Every metric at the point `label` of POINTS and at its 2·len(NAMES) central-difference
-    neighbours ln p ± H, from plain re-solves (no differentiation); computed once per point and
-    shared by the energy and the peak-metric tests."""
+    neighbours ln p ± H, from plain re-solves (no differentiation), one solve per point (a
+    vmapped batch of the nine compiles and runs slower); computed once per point and shared by
+    the energy and the peak-metric tests."""
     _, drive, overrides = next(pt for pt in POINTS if pt[0] == label)
     base = as_arrays(Params().replace(**overrides))
     x0 = np.log([float(getattr(base, n)) for n in NAMES])
     steps = np.concatenate([H * np.eye(len(NAMES)), -H * np.eye(len(NAMES)),
                             np.zeros((1, len(NAMES)))])
-    res = _metrics_logp(jnp.asarray(x0 + steps), drive, base)
-    return {k: np.asarray(v) for k, v in res.items()}
+    res = [_metrics_logp(jnp.asarray(x0 + s), drive, base) for s in steps]
+    return {k: np.array([float(r[k]) for r in res]) for k in res[0]}
 
 
 def _central_differences(metric, label):
@@ -117,8 +115,9 @@ def test_no_nan_at_zero_crossings():
     model, drive = FullModel(), eq41()
     args = model.make_args(p, drive)
     s0 = model.initial_state(args)
-    jac_s = jax.jacfwd(model.rhs, argnums=1)(0.0, s0, args)
-    jac_p = jax.jacfwd(lambda q: model.rhs(0.0, s0, model.make_args(q, drive)))(p)
+    # jitted: one compile each (eagerly every primitive of the Jacobian compiles on its own)
+    jac_s = jax.jit(jax.jacfwd(model.rhs, argnums=1))(0.0, s0, args)
+    jac_p = jax.jit(jax.jacfwd(lambda q: model.rhs(0.0, s0, model.make_args(q, drive))))(p)
     assert np.all(np.isfinite(np.asarray(jac_s)))
     leaves = jax.tree_util.tree_leaves(jac_p)
     assert len(leaves) >= 20 and all(np.all(np.isfinite(np.asarray(x))) for x in leaves)

@@ -102,6 +102,10 @@ def jax_metrics(names: tuple, rtol=RTOL, atol=ATOL):
 
 
 def check(name, names, rtol=RTOL, atol=ATOL, force_tol=5e-3, energy_tol=1e-3, widen=True):
+    """`name`'s metrics from the batch `names` against its reference. The default selection's
+    points (DEFAULT and ISSUE_TABLE) are one batch, `DEFAULT_BATCH`: one compile, one solve."""
+    if name in DEFAULT_BATCH and set(names) <= set(DEFAULT_BATCH):
+        names = DEFAULT_BATCH
     got = jax_metrics(names, rtol, atol)
     i = names.index(name)
     g = {k: float(v[i]) for k, v in got.items()}
@@ -127,6 +131,7 @@ def test_metrics_against_event_located_reference(name):
 
 SLOW = tuple(n for n in POINTS if n not in DEFAULT)
 ISSUE_TABLE = tuple(n for n in POINTS if n.endswith("(issue)"))
+DEFAULT_BATCH = tuple(dict.fromkeys(DEFAULT + ISSUE_TABLE))  # 8 points (one in both)
 
 
 def test_issue_table_at_the_default_tolerances():

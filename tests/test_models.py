@@ -210,9 +210,10 @@ def test_vmapped_period_metrics_equal_per_point():
     def one(beta):
         return period_metrics(model, P.replace(beta=beta), drive, rtol=1e-8, atol=1e-10)
 
-    batch = jax.vmap(one)(betas)
+    batch = jax.jit(jax.vmap(one))(betas)
+    single_fn = jax.jit(one)  # one compile (eagerly each small op around the solve compiles)
     for i, b in enumerate(betas):
-        single = one(b)
+        single = single_fn(b)
         for key in ("energy", "force_max", "force_min", "valve_travel_max", "valve_openings"):
             # batched kernels reassociate floating-point sums, which can move a step
             # acceptance at the margin: agreement is to well below rtol, not bitwise

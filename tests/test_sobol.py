@@ -84,7 +84,8 @@ def test_bad_names_and_sizes():
 
 def test_cli_sobol(tmp_path, capsys):
     cfg = tmp_path / "s.toml"
-    cfg.write_text('[sobol]\nn_base = 4\nmetrics = ["energy"]\nchunk = 12\n'
+    # chunk 16: the compiled batch of test_damper_sobol_unused_parameter_has_zero_index
+    cfg.write_text('[sobol]\nn_base = 4\nmetrics = ["energy"]\nchunk = 16\n'
                    '[sobol.ranges]\nk = {low = 1.5e5, high = 2.5e5, log = true}\n'
                    'l_b = [0.01, 0.02]\n[params]\ndelta = 40.0\n')
     png = tmp_path / "s.png"

@@ -198,11 +198,12 @@ def test_bump_response_full_damper_against_scipy_event_located_reference():
     veh = VehicleParams(r_m=0.9)
     p = Params(d=1.2e-3)   # an orifice that lets the suspension move before blow-off
     H, L, v, t0, t_end = 0.04, 1.5, 8.0, 0.1, 1.0
-    t_eval = np.linspace(0.0, t_end, 1001)
+    # 2001 samples, as the energy-balance runs above: their compiled solve (same shapes)
+    t_eval = np.linspace(0.0, t_end, 2001)
     t_ref, y_ref, openings = scipy_bump_reference(veh, p, H, L, v, t0, t_end, t_eval)
     assert openings >= 2  # the valve blows off on the bump (and again on the rebound)
     m, st, out = _run("full", p, BumpRoad(height=H, length=L, speed=v, t0=t0), t_end, veh,
-                      n=1001, rtol=1e-8, atol=1e-10)
+                      n=2001, rtol=1e-8, atol=1e-10)
     # t_eval points may be reported twice at an event; interpolate the reference onto the grid
     _, keep = np.unique(t_ref, return_index=True)
     ref = {k: np.interp(t_eval, t_ref[keep], y_ref[keep, i])
