@@ -128,8 +128,12 @@ def pytest_runtest_protocol(item, nextitem):
     c0, w0, e0 = _cpu_now(), time.perf_counter(), _jax_events()
     yield
     e1 = _jax_events()
-    _CPU[item.nodeid] = (_cpu_now() - c0, time.perf_counter() - w0,
-                         *(b - a for a, b in zip(e0, e1)))
+    _CPU[item.nodeid] = row = (_cpu_now() - c0, time.perf_counter() - w0,
+                               *(b - a for a, b in zip(e0, e1)))
+    # and one line per test as it ends, so a run stopped by a timeout still tells
+    worker = os.environ.get("PYTEST_XDIST_WORKER", "main")
+    with open(f"{os.environ['JAXDAMPER_TEST_CPU']}.{worker}.jsonl", "a") as fh:
+        fh.write(json.dumps([item.nodeid, *row]) + "\n")
 
 
 def pytest_sessionfinish(session, exitstatus):
