@@ -60,16 +60,38 @@ PROCESS_TESTS = (("test_sweep.py", "test_worker_processes_give_identical_values"
 # tests were spread over both workers, and each compiled them and built the fixtures). Modules
 # go to the workers costliest first (CPU seconds of the default selection measured in
 # benchmarks/results/tests.md), so the last group to start is a short one; a module not
-# listed goes after these.
-COST_ORDER = (  # the before run's --durations=80, summed per module (benchmarks/results/tests.md)
-    "test_gradients.py", "test_sweep.py", "procs", "test_vehicle_metrics.py",
-    "test_hardening.py", "test_metrics_exact.py", "test_models.py", "test_vehicle.py",
-    "test_vehicle_backlash.py", "test_tsit5_unrolled.py", "test_references.py",
-    "test_vehicle_sweep.py", "test_figures.py", "test_vehicle_cli.py", "test_sobol.py",
-    "test_calibration.py", "test_vehicle_sobol.py", "test_vehicle_roads.py",
-    "test_hardening_property.py", "test_design.py", "test_optimum_linear.py",
-    "test_seat_landing.py",
+# listed (under ~1 CPU-s) goes after these.
+COST_ORDER = (  # CPU-s per module of the default selection, issue 21 round 2's full run
+    "test_gradients.py", "test_calibration.py", "procs", "test_sweep.py", "test_physics.py",
+    "test_vehicle_metrics.py", "test_hardening.py", "test_models.py", "test_figures.py",
+    "test_cli_core.py", "test_design.py", "test_vehicle.py", "test_metrics_exact.py",
+    "test_vehicle_backlash.py", "test_dyno.py", "test_tsit5_unrolled.py", "test_references.py",
+    "test_vehicle_sweep.py", "test_vehicle_cli.py", "test_hosts.py", "test_seat_landing.py",
+    "test_sobol.py", "test_fit_log.py", "test_hardening_property.py", "test_vehicle_roads.py",
+    "test_vehicle_sobol.py", "test_calibration_friction.py", "test_recording_smoothing.py",
+    "test_hardening_stores.py", "test_optimum_linear.py", "test_architecture.py",
 )
+
+
+@pytest.hookimpl(tryfirst=True)  # before xdist's own pytest_configure starts its session
+def pytest_configure(config):
+    """`-n N` without `--dist`: `--dist loadgroup`, so the groups below hold (xdist's default,
+    `load`, ignores them: until issue 21's second round this docstring's promise was not kept,
+    and a module's tests, fixtures and kernels were spread over both workers)."""
+    worker = getattr(config, "workerinput", None)
+    if worker is not None:  # an xdist worker: send the groups (xdist decided before this hook)
+        if worker.get("jaxdamper_loadgroup"):
+            config.option.loadgroup = True
+        return
+    args = [str(a) for a in config.invocation_params.args]
+    given = any(a == "--dist" or a.startswith("--dist=") for a in args)
+    if not given and getattr(config.option, "dist", None) == "load":
+        config.option.dist = "loadgroup"
+
+
+@pytest.hookimpl(optionalhook=True)  # an xdist hook: absent under -p no:xdist
+def pytest_configure_node(node):
+    node.workerinput["jaxdamper_loadgroup"] = node.config.getvalue("dist") == "loadgroup"
 
 
 def _group(item) -> str:
