@@ -14,7 +14,10 @@
   every other module is a group of its own (`_group`), handed out costliest first.
 * `JAXDAMPER_TEST_CPU=FILE` writes the CPU seconds of every test (this process and its reaped
   children, setup and teardown included) to `FILE.<worker>.json`: the shared machine's load
-  moves wall times more than CPU times (benchmarks/results/tests.md).
+  moves wall times more than CPU times (benchmarks/results/tests.md). Beside them, from
+  `jax.monitoring`, this process's compiles of the test: how many backend compiles, their
+  seconds (XLA), the seconds of tracing and lowering, and the persistent-cache hits:
+  `{nodeid: [cpu_s, wall_s, n_compiles, compile_s, trace_lower_s, cache_hits]}`.
 """
 
 import json
@@ -57,16 +60,38 @@ PROCESS_TESTS = (("test_sweep.py", "test_worker_processes_give_identical_values"
 # tests were spread over both workers, and each compiled them and built the fixtures). Modules
 # go to the workers costliest first (CPU seconds of the default selection measured in
 # benchmarks/results/tests.md), so the last group to start is a short one; a module not
-# listed goes after these.
-COST_ORDER = (  # the before run's --durations=80, summed per module (benchmarks/results/tests.md)
-    "test_gradients.py", "test_sweep.py", "procs", "test_vehicle_metrics.py",
-    "test_hardening.py", "test_metrics_exact.py", "test_models.py", "test_vehicle.py",
-    "test_vehicle_backlash.py", "test_tsit5_unrolled.py", "test_references.py",
-    "test_vehicle_sweep.py", "test_figures.py", "test_vehicle_cli.py", "test_sobol.py",
-    "test_calibration.py", "test_vehicle_sobol.py", "test_vehicle_roads.py",
-    "test_hardening_property.py", "test_design.py", "test_optimum_linear.py",
-    "test_seat_landing.py",
+# listed (under ~1 CPU-s) goes after these.
+COST_ORDER = (  # CPU-s per module of the default selection, issue 21 round 2's full run
+    "test_gradients.py", "test_calibration.py", "procs", "test_sweep.py", "test_physics.py",
+    "test_vehicle_metrics.py", "test_hardening.py", "test_models.py", "test_figures.py",
+    "test_cli_core.py", "test_design.py", "test_vehicle.py", "test_metrics_exact.py",
+    "test_vehicle_backlash.py", "test_dyno.py", "test_tsit5_unrolled.py", "test_references.py",
+    "test_vehicle_sweep.py", "test_vehicle_cli.py", "test_hosts.py", "test_seat_landing.py",
+    "test_sobol.py", "test_fit_log.py", "test_hardening_property.py", "test_vehicle_roads.py",
+    "test_vehicle_sobol.py", "test_calibration_friction.py", "test_recording_smoothing.py",
+    "test_hardening_stores.py", "test_optimum_linear.py", "test_architecture.py",
 )
+
+
+@pytest.hookimpl(tryfirst=True)  # before xdist's own pytest_configure starts its session
+def pytest_configure(config):
+    """`-n N` without `--dist`: `--dist loadgroup`, so the groups below hold (xdist's default,
+    `load`, ignores them: until issue 21's second round this docstring's promise was not kept,
+    and a module's tests, fixtures and kernels were spread over both workers)."""
+    worker = getattr(config, "workerinput", None)
+    if worker is not None:  # an xdist worker: send the groups (xdist decided before this hook)
+        if worker.get("jaxdamper_loadgroup"):
+            config.option.loadgroup = True
+        return
+    args = [str(a) for a in config.invocation_params.args]
+    given = any(a == "--dist" or a.startswith("--dist=") for a in args)
+    if not given and getattr(config.option, "dist", None) == "load":
+        config.option.dist = "loadgroup"
+
+
+@pytest.hookimpl(optionalhook=True)  # an xdist hook: absent under -p no:xdist
+def pytest_configure_node(node):
+    node.workerinput["jaxdamper_loadgroup"] = node.config.getvalue("dist") == "loadgroup"
 
 
 def _group(item) -> str:
@@ -87,6 +112,29 @@ def pytest_collection_modifyitems(config, items):
 
 
 _CPU = {}
+_JAX_EVENTS = {"compile": [0, 0.0], "trace": [0, 0.0], "hits": [0, 0.0]}
+_EVENT_KIND = {"/jax/core/compile/backend_compile_duration": "compile",
+               "/jax/core/compile/jaxpr_trace_duration": "trace",
+               "/jax/core/compile/jaxpr_to_mlir_module_duration": "trace",
+               "/jax/compilation_cache/cache_retrieval_time_sec": "hits"}
+
+
+def _on_jax_duration(event, secs, **_):
+    kind = _EVENT_KIND.get(event)
+    if kind is not None:
+        _JAX_EVENTS[kind][0] += 1
+        _JAX_EVENTS[kind][1] += secs
+
+
+if os.environ.get("JAXDAMPER_TEST_CPU"):
+    import jax.monitoring  # noqa: E402
+
+    jax.monitoring.register_event_duration_secs_listener(_on_jax_duration)
+
+
+def _jax_events() -> tuple:
+    return (_JAX_EVENTS["compile"][0], _JAX_EVENTS["compile"][1], _JAX_EVENTS["trace"][1],
+            _JAX_EVENTS["hits"][0])
 
 
 def _cpu_now() -> float:
@@ -99,9 +147,15 @@ def pytest_runtest_protocol(item, nextitem):
     if not os.environ.get("JAXDAMPER_TEST_CPU"):
         yield
         return
-    c0, w0 = _cpu_now(), time.perf_counter()
+    c0, w0, e0 = _cpu_now(), time.perf_counter(), _jax_events()
     yield
-    _CPU[item.nodeid] = (_cpu_now() - c0, time.perf_counter() - w0)
+    e1 = _jax_events()
+    _CPU[item.nodeid] = row = (_cpu_now() - c0, time.perf_counter() - w0,
+                               *(b - a for a, b in zip(e0, e1)))
+    # and one line per test as it ends, so a run stopped by a timeout still tells
+    worker = os.environ.get("PYTEST_XDIST_WORKER", "main")
+    with open(f"{os.environ['JAXDAMPER_TEST_CPU']}.{worker}.jsonl", "a") as fh:
+        fh.write(json.dumps([item.nodeid, *row]) + "\n")
 
 
 def pytest_sessionfinish(session, exitstatus):
