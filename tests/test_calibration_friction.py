@@ -113,7 +113,7 @@ def test_fit_bounds_keep_orifices_and_valves_inside_the_piston():
 
 def test_compliance_config_key(tmp_path):
     from jaxdamper.calibration.config import load_fit_config
-    from jaxdamper.config import ConfigError
+    from jaxdamper.toml_io import ConfigError
 
     good = tmp_path / "good.toml"
     good.write_text('compliance = "air"\n')
