@@ -316,11 +316,14 @@ def test_a_signal_swallowed_by_a_gc_callback_is_delivered_again(monkeypatch):
     lost: the run went on. The CLI's unraisable hook delivers it again."""
     import signal
     import sys
+    import threading
 
     import jaxdamper.cli as cli
 
     if signal.getsignal(signal.SIGINT) is not signal.default_int_handler:
         pytest.skip("SIGINT is not Python's default handler here")
+    if threading.current_thread() is not threading.main_thread():
+        pytest.skip("the redelivery interrupts the main thread, where the CLI runs")
     monkeypatch.setattr(sys, "unraisablehook", sys.unraisablehook)
     cli._redeliver_swallowed_signals()
 
@@ -333,7 +336,8 @@ def test_a_signal_swallowed_by_a_gc_callback_is_delivered_again(monkeypatch):
     with pytest.raises(KeyboardInterrupt):
         obj = Finaliser()
         del obj  # the exception is unraisable here, as in a gc callback
-        time.sleep(2.0)  # delivered again within 20 ms
+        for _ in range(400):  # delivered again within 20 ms; Python code between short calls
+            time.sleep(0.005)  # (one long sleep would hold the simulated signal to its end)
 
 
 def test_vehicle_optimize_bounds_and_output_are_checked_first(tmp_path, read_only_dir,
