@@ -94,6 +94,9 @@ def test_startup_handler_leaves_with_one_line(sig, code, word):
     child = textwrap.dedent(f"""\
         import os, signal, sys, time
         sys.argv[0] = "/usr/bin/jaxdamper"
+        # a start from a terminal (a background shell job would inherit SIGINT ignored)
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+        signal.signal(signal.SIGTERM, signal.SIG_DFL)
         from jaxdamper import _startup_signals
         _startup_signals.install()
         os.kill(os.getpid(), {int(sig)})
@@ -108,12 +111,17 @@ def test_startup_handler_leaves_with_one_line(sig, code, word):
 
 
 def test_library_import_keeps_python_handlers():
-    child = ("import signal, jaxdamper; "
-             "assert signal.getsignal(signal.SIGINT) is signal.default_int_handler; "
-             "assert signal.getsignal(signal.SIGTERM) == signal.SIG_DFL")
+    child = ("import signal; before = (signal.getsignal(signal.SIGINT), "
+             "signal.getsignal(signal.SIGTERM)); import jaxdamper; "
+             "assert (signal.getsignal(signal.SIGINT), signal.getsignal(signal.SIGTERM)) "
+             "== before")
     r = subprocess.run([sys.executable, "-c", child], capture_output=True, text=True,
                        timeout=120)
     assert r.returncode == 0, r.stderr
+
+
+def _sigint_default():  # as from a terminal, even when this test runs in a background job
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
 
 
 @pytest.mark.parametrize("delay", [0.3, 1.0])
@@ -122,7 +130,8 @@ def test_ctrl_c_early_in_the_program_is_one_line(delay):
     line either way, never a KeyboardInterrupt traceback (the default before this fix)."""
     proc = subprocess.Popen([sys.executable, "-m", "jaxdamper", "groups"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            start_new_session=True, env={**os.environ, "PYTHONUNBUFFERED": "1"})
+                            start_new_session=True, env={**os.environ, "PYTHONUNBUFFERED": "1"},
+                            preexec_fn=_sigint_default)
     time.sleep(delay)
     if proc.poll() is not None:
         pytest.skip("the command ended before the signal")

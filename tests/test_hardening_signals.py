@@ -85,8 +85,14 @@ def start_sweep(tmp_path, jobs=2):
     proc = subprocess.Popen([sys.executable, "-m", "jaxdamper", "sweep", str(cfg), "--out",
                              str(out), "--jobs", str(jobs), "--no-progress"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            start_new_session=True)
+                            start_new_session=True, preexec_fn=_as_from_a_terminal)
     return proc, out
+
+
+def _as_from_a_terminal():
+    """Ctrl-C at its default in the child, as from a terminal: a test run started as a
+    background shell job would otherwise hand the sweep SIGINT ignored."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
 
 
 def wait_for_workers(proc, n, timeout=90.0) -> set:
