@@ -29,6 +29,7 @@ import re
 from typing import Optional
 
 from jaxdamper.calibration.recording import check_recording_config
+from jaxdamper.models.registry import COMPLIANCE_LAWS, FRICTION_LAWS
 from jaxdamper.params import Params
 from jaxdamper.toml_io import ConfigError, read_toml, reject_unknown
 
@@ -129,12 +130,12 @@ def load_fit_config(path: Optional[str]) -> FitConfig:
             raise ConfigError(f"{path}: max_cycles={v!r}: must be a number > 0")
         cfg.max_cycles = float(v)
     if "friction" in raw:
-        if raw["friction"] not in ("tanh", "dahl"):
+        if raw["friction"] not in FRICTION_LAWS:
             raise ConfigError(f"{path}: friction={raw['friction']!r}: allowed are \"tanh\" "
                               "(smoothed sign), \"dahl\" (presliding)")
         cfg.friction = raw["friction"]
     if "compliance" in raw:
-        if raw["compliance"] not in ("constant", "air"):
+        if raw["compliance"] not in COMPLIANCE_LAWS:
             raise ConfigError(f"{path}: compliance={raw['compliance']!r}: allowed are "
                               "\"constant\", \"air\" (entrained air, beta ~ 1/p^2)")
         cfg.compliance = raw["compliance"]

@@ -121,12 +121,16 @@ def check_output_file(path: str, option: str, suffix: str = "", may_exist: bool 
         raise UsageError(f"{option} {path!r} exists and is not writable")
 
 
-def check_output_dir(path: str, option: str) -> None:
+def check_output_dir(path: str, option: str, parent_must_exist: bool = False) -> None:
     """Refuse, before any work, an output folder that could not be made or written: a file, a
-    folder under a file, or a missing/read-only nearest existing folder."""
+    folder under a file, or a missing/read-only nearest existing folder; with
+    `parent_must_exist`, also a folder whose parent is missing (it is made alone, not with
+    its parents)."""
     if not path:
         raise UsageError(f"{option}: the path is empty")
     ap = os.path.abspath(path)
+    if parent_must_exist and not os.path.isdir(os.path.dirname(ap)):
+        raise UsageError(f"output directory {os.path.dirname(ap)!r} does not exist")
     if os.path.exists(ap) and not os.path.isdir(ap):
         raise UsageError(f"{option} {path!r} exists and is not a folder")
     top = _existing_ancestor(ap)

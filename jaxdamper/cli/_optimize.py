@@ -112,10 +112,8 @@ def run(args) -> int:
     starts = cfg["starts"] if args.starts is None else args.starts
     if starts < 1:
         raise UsageError(f"--starts {starts}: must be an integer >= 1")
-    parent = os.path.dirname(os.path.abspath(args.out))
-    if not os.path.isdir(parent):
-        raise UsageError(f"output directory {parent!r} does not exist")
-    check_output_dir(args.out, "--out")  # checked now, created only once there is a result
+    # writable, checked now; created only once there is a result
+    check_output_dir(args.out, "--out", parent_must_exist=True)
     check_memory(f"--starts {starts}", starts * BYTES_PER_START, "use fewer starts")
     problem = cfg["problem"]
     for n, lo, hi in zip(problem.names, problem.lower, problem.upper):  # before any solve
@@ -271,10 +269,7 @@ def run_target(args) -> int:
     max_iter = cfg["max_iter"] if args.max_steps is None else args.max_steps
     if max_iter < 1:
         raise UsageError(f"--max-steps {max_iter}: must be an integer >= 1")
-    parent = os.path.dirname(os.path.abspath(args.out))
-    if not os.path.isdir(parent):
-        raise UsageError(f"output directory {parent!r} does not exist")
-    check_output_dir(args.out, "--out")
+    check_output_dir(args.out, "--out", parent_must_exist=True)
     check_memory(f"--starts {starts}", starts * BYTES_PER_START * len(problem.target.speeds),
                  "use fewer starts")
     model, base, pmap, fit = _target_damper(cfg, args.config)

@@ -81,16 +81,6 @@ def _read_config(path):
     return cfg
 
 
-def _check_out(path, ext, flag):
-    if path is None:
-        return
-    if not path.endswith(ext):
-        raise UsageError(f"{flag} {path!r}: must be a {ext} path")
-    parent = os.path.dirname(os.path.abspath(path))
-    if not os.path.isdir(parent):
-        raise UsageError(f"{flag} {path!r}: output directory {parent!r} does not exist")
-
-
 def run(args) -> int:
     from jaxdamper._atomic import write_csv_with_sidecar
     from jaxdamper.params import params_as_dict
@@ -228,10 +218,8 @@ def run_optimize(args, cfg) -> int:
         settings = OptimizerSettings(**opt)
     except TypeError as e:
         raise UsageError(f"{args.config}: [optimizer]: {e}") from None
-    parent = os.path.dirname(os.path.abspath(args.out))
-    if not os.path.isdir(parent):
-        raise UsageError(f"output directory {parent!r} does not exist")
-    check_output_dir(args.out, "--out")  # writable, checked before the optimization
+    # writable, checked now; created only once there is a result
+    check_output_dir(args.out, "--out", parent_must_exist=True)
     res = optimize_vehicle_design(problem, settings=settings, starts=starts, seed=seed)
     check = None
     chk = dict(cfg.get("check", {}))
