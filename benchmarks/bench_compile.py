@@ -65,7 +65,7 @@ def child(args) -> dict:
     base = config.base_params()
     key = (config.model, False, config.input, config.metrics, config.sensitivities,
            config.chunk_solver(0), config.periods, config.max_steps, _chunk._frozen(base))
-    fn = _chunk._kernel(*key)
+    fn = _chunk._kernel(*key).fn  # the traced kernel (not the stored one)
     out = dict(import_s=t_import, points=len(flat))
 
     def stage(name, f):

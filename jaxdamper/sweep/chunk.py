@@ -22,6 +22,7 @@ from typing import Optional
 
 import numpy as np
 
+from jaxdamper._kernel_store import spec_digest, stored_kernel
 from jaxdamper.batch import pad_rows, point_outputs, stored, vmap_points
 from jaxdamper.solve import solver_by_name
 from jaxdamper.sweep.config import HOST_MODELS, SweepConfig
@@ -110,7 +111,10 @@ def _kernel(model_name: str, separate: bool, input_spec: str, metrics: tuple, se
                                 else jnp.asarray(getattr(base, s), float) for s in sens])
         return point_outputs(metrics_of, metrics, sens, theta0)
 
-    return vmap_points(point)
+    # the traced kernel kept on disk for the next worker and sweep (jaxdamper._kernel_store)
+    return stored_kernel(vmap_points(point), ("sweep.chunk", model_name, separate,
+                                              spec_digest(input_spec), metrics, sens, solver,
+                                              periods, max_steps, frozen_base))
 
 
 def run_chunk(config: SweepConfig, chunk_index: int) -> dict:
