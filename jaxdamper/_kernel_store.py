@@ -85,8 +85,12 @@ def store_dir() -> Optional[pathlib.Path]:
     """The folder of stored kernels (None: no persistent compilation cache, store off)."""
     import jax
 
+    import importlib.util
+
     cache = jax.config.jax_compilation_cache_dir
     if not cache or os.environ.get("JAXDAMPER_KERNEL_STORE", "1") == "0":
+        return None
+    if importlib.util.find_spec("flatbuffers") is None:  # jax.export cannot serialise
         return None
     return pathlib.Path(cache) / _SUBDIR
 
