@@ -215,6 +215,7 @@ def vehicle_kernel(damper_model: str, separate: bool, road_spec: str, metrics: t
     import diffrax
     import jax.numpy as jnp
 
+    from jaxdamper._kernel_store import spec_digest, stored_kernel
     from jaxdamper.batch import point_outputs, vmap_points
     from jaxdamper.solve import solver_by_name
     from jaxdamper.vehicle.metrics import vehicle_metrics
@@ -242,7 +243,10 @@ def vehicle_kernel(damper_model: str, separate: bool, road_spec: str, metrics: t
                             else jnp.asarray(base_vals[s], float) for s in sens]) if sens else None
         return point_outputs(metrics_of, metrics, sens, theta0)
 
-    return vmap_points(point)
+    # the traced kernel kept on disk for the next worker and sweep (jaxdamper._kernel_store)
+    return stored_kernel(vmap_points(point), ("vehicle.sweep", damper_model, separate,
+                                              spec_digest(road_spec), metrics, sens, solver,
+                                              t_end, t_start, max_steps, n_save))
 
 
 def _base_values(base: Mapping[str, float], names: Sequence[str]) -> dict:
