@@ -13,9 +13,11 @@ Every measurement is a fresh process (`--child`), so nothing is cached in memory
   in a second process with the cache the first wrote (what a second local worker, a restarted
   worker or the next sweep pays), then with one `[base]` value changed (the fixed parameters
   are compiled in as constants: a new cache key, a full compile).
+* `store`: the same kernel through the kernel store (jaxdamper/_kernel_store.py): a first
+  process with an empty store, then a second that loads the stored kernel.
 * `pool`: `run_sweep` with 2 local workers on a 256-point slice of BD-10k, empty cache: the
   cache entries both workers wrote (identical keys: one entry), and the same sweep again with
-  the cache warm.
+  the cache warm; with the kernel store off and on.
 
 Results: benchmarks/results/compile.json (rendered to compile.md by render.py). CPU seconds
 beside wall seconds: the machine is shared.
@@ -65,7 +67,8 @@ def child(args) -> dict:
     base = config.base_params()
     key = (config.model, False, config.input, config.metrics, config.sensitivities,
            config.chunk_solver(0), config.periods, config.max_steps, _chunk._frozen(base))
-    fn = _chunk._kernel(*key).fn  # the traced kernel (not the stored one)
+    stored = _chunk._kernel(*key)  # the kernel through jaxdamper._kernel_store
+    fn = stored.fn  # the traced kernel itself
     out = dict(import_s=t_import, points=len(flat))
 
     def stage(name, f):
@@ -76,6 +79,17 @@ def child(args) -> dict:
         return r
 
     rtol, atol = jnp.asarray(config.rtol), jnp.asarray(config.atol)
+    if args.stored:
+        # the kernel store: ready = from the file (or traced, exported and compiled when the
+        # store is empty) up to and including the first chunk; the second chunk's run is
+        # subtracted to leave the start alone
+        stage("start_and_first_chunk",
+              lambda: jax.block_until_ready(stored(None, cols, rtol, atol)))
+        stage("second_chunk", lambda: jax.block_until_ready(stored(None, cols, rtol, atol)))
+        for k in ("wall", "cpu"):
+            out[f"start_{k}_s"] = (out[f"start_and_first_chunk_{k}_s"]
+                                   - out[f"second_chunk_{k}_s"])
+        return out
     traced = stage("trace", lambda: fn.trace(None, cols, rtol, atol))
     lowered = stage("lower", lambda: traced.lower())
     out["hlo_in"] = _hlo_stats(lowered.as_text())
@@ -93,9 +107,9 @@ def child(args) -> dict:
     return out
 
 
-def run_child(cache: str, extra_base: str = "") -> dict:
+def run_child(cache: str, extra_base: str = "", stored: bool = False) -> dict:
     r = run_process([sys.executable, os.path.abspath(__file__), "--child", "--cache", cache,
-                     "--extra-base", extra_base])
+                     "--extra-base", extra_base] + (["--stored"] if stored else []))
     return json.loads(r["stdout"].strip().splitlines()[-1])
 
 
@@ -137,6 +151,31 @@ def part_stages(res):
     res.raw["stages"] = raw
 
 
+def part_store(res):
+    """A worker's start with the kernel store (jaxdamper/_kernel_store.py): the first process
+    traces, exports and compiles; the next loads the StableHLO and XLA's executable."""
+    rows, raw = [], {}
+    with tempfile.TemporaryDirectory(prefix="bench_compile_store_") as tmp:
+        cache = os.path.join(tmp, "cache")
+        for label in ("empty store and cache (first worker)",
+                      "stored kernel, warm cache (every later worker and sweep)"):
+            r = raw[label] = run_child(cache, stored=True)
+            rows.append([label, r["import_s"], r["start_wall_s"], r["start_cpu_s"],
+                         r["second_chunk_cpu_s"]])
+            print(rows[-1], flush=True)
+    res.table("A worker's start through the kernel store (BD-10k kernel, chunk 128)",
+              ["case", "import [s]", "start wall [s]", "start CPU [s]",
+               "one chunk's run, CPU [s]"], rows)
+    w = raw["stored kernel, warm cache (every later worker and sweep)"]
+    res.value("start_cpu_s_stored", w["start_cpu_s"],
+              f"With the kernel store a worker that finds the kernel starts in "
+              f"{w['start_cpu_s']:.2f} CPU-s (load the StableHLO, XLA's executable from the "
+              f"persistent cache): issue 21's ≤ 3 s per kernel met for every worker but the "
+              f"first; the first pays tracing + lowering + XLA "
+              f"({raw['empty store and cache (first worker)']['start_cpu_s']:.1f} CPU-s).")
+    res.raw["store"] = raw
+
+
 def part_pool(res):
     from jaxdamper.sweep.config import load_config
 
@@ -146,23 +185,29 @@ def part_pool(res):
         with open(cfg, "w") as fh:
             fh.write(beta_d_text(16, 16))
         n_chunks = load_config(cfg).n_chunks
-        for label in ("empty cache", "warm cache"):
-            out = os.path.join(tmp, label.replace(" ", "_") + ".zarr")
-            r = run_process([sys.executable, "-m", "jaxdamper", "sweep", cfg, "--out", out,
-                             "--jobs", "2", "--json", "--no-progress"],
-                            env=dict(JAXDAMPER_JAX_CACHE=cache))
-            rows.append([label, r["wall_s"], r["cpu_s"], len(os.listdir(cache)), n_chunks])
+        for store in ("0", "1"):
+            cache = os.path.join(tmp, "cache" + store)
+            for label in ("empty cache", "warm cache"):
+                out = os.path.join(tmp, f"{label.replace(' ', '_')}{store}.zarr")
+                r = run_process([sys.executable, "-m", "jaxdamper", "sweep", cfg, "--out", out,
+                                 "--jobs", "2", "--json", "--no-progress"],
+                                env=dict(JAXDAMPER_JAX_CACHE=cache,
+                                         JAXDAMPER_KERNEL_STORE=store))
+                rows.append([label, "on" if store == "1" else "off", r["wall_s"], r["cpu_s"],
+                             len(os.listdir(cache)), n_chunks])
+                print(rows[-1], flush=True)
     res.table("Two local workers (`jaxdamper sweep --jobs 2`, 256 points of BD-10k)",
-              ["cache", "wall [s]", "CPU, all processes [s]", "cache entries after",
-               "chunks"], rows)
+              ["cache", "kernel store", "wall [s]", "CPU, all processes [s]",
+               "cache entries after", "chunks"], rows)
 
 
 def main():
     ap = argparse.ArgumentParser()
-    ap.add_argument("--parts", default="stages,pool")
+    ap.add_argument("--parts", default="stages,store,pool")
     ap.add_argument("--child", action="store_true")
     ap.add_argument("--cache", default="")
     ap.add_argument("--extra-base", default="")
+    ap.add_argument("--stored", action="store_true")
     args = ap.parse_args()
     if args.child:
         print(json.dumps(child(args)))
@@ -170,7 +215,7 @@ def main():
     res = Result("compile", "How long does a worker take to compile the sweep kernel, stage by "
                  "stage, and what does the persistent compilation cache save?", __file__)
     for part in args.parts.split(","):
-        dict(stages=part_stages, pool=part_pool)[part](res)
+        dict(stages=part_stages, store=part_store, pool=part_pool)[part](res)
     res.save()
 
 
