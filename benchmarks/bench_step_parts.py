@@ -1,0 +1,114 @@
+"""Where does a step of a vmapped sweep chunk go: the right-hand side, diffrax's Tsit5 loop and
+step-size controller, the valve seat, the period monitor? (issue 21 item 2)
+
+    python benchmarks/bench_step_parts.py [--chunk 39] [--repeats 3]
+
+BD-10k's median chunk (128 points, cost order) solved over the same two periods of eq 41 in
+four ways, each one jitted, vmapped call, compile excluded, best CPU of `--repeats` calls:
+
+* `rhs`: the full model's right-hand side alone, 2,000 evaluations per lane in a `fori_loop`
+  (the arithmetic a step needs six of);
+* `tsit5`: diffrax's Tsit5 with the model's PID controller and no seat (the valve runs through
+  its seat: not the physics, and the lanes run to `max_steps` — only the cost per step is read);
+* `seated`: the same with `SeatedSolver` (the seat's projection and landing control);
+* `metrics`: what the sweep runs, `period_metrics` (the seat plus the `PeriodMonitor`).
+
+µs per lane-step = CPU seconds / (lanes × the loop's iterations), where the iterations are the
+slowest lane's accepted + rejected steps (under vmap the loop runs until its slowest lane is
+done; `metrics` counts accepted steps, its rejected ones are not returned).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+
+import numpy as np
+from _common import Result, beta_d_config, timed
+
+os.environ.setdefault("EQX_ON_ERROR", "nan")
+
+
+def kernels(config, chunk):
+    import diffrax
+    import jax
+    import jax.numpy as jnp
+
+    from jaxdamper.inputs import parse_input
+    from jaxdamper.metrics import period_metrics
+    from jaxdamper.params import replace_params
+    from jaxdamper.solve import as_traced, ode_model, step_controller
+    from jaxdamper.solver import SeatedSolver
+
+    flat = config.chunk_points(chunk)
+    cols = {k: jnp.asarray(v, dtype=jnp.float64)
+            for k, v in config.flat_columns(np.asarray(flat)).items()}
+    base, model, drive = config.base_params(), ode_model("full"), parse_input(config.input)
+    rtol, atol, t_end = jnp.asarray(config.rtol), jnp.asarray(config.atol), 2 * drive.period
+    n_rhs = 2000
+
+    def point(kind, vals):
+        p = as_traced(replace_params(base, vals))
+        if kind == "metrics":
+            r = period_metrics(model, p, drive, periods=config.periods, solver=diffrax.Tsit5(),
+                               rtol=rtol, atol=atol, max_steps=config.max_steps)
+            return r["energy"], r["n_steps"]
+        args = model.make_args(p, drive)
+        y0 = model.initial_state(args)
+        if kind == "rhs":
+            y = jax.lax.fori_loop(0, n_rhs, lambda i, y: y + 1e-9 * model.rhs(i * 1e-5, y, args),
+                                  y0)
+            return y[0], jnp.asarray(n_rhs)
+        solver = SeatedSolver(diffrax.Tsit5(), seats=model.seats) if kind == "seated" \
+            else diffrax.Tsit5()
+        sol = diffrax.diffeqsolve(diffrax.ODETerm(model.rhs), solver, t0=0.0, t1=t_end,
+                                  dt0=None, y0=y0, args=args, saveat=diffrax.SaveAt(t1=True),
+                                  stepsize_controller=step_controller(model, rtol, atol),
+                                  max_steps=config.max_steps, throw=False)
+        return sol.ys[-1][0], (sol.stats["num_accepted_steps"]
+                               + sol.stats["num_rejected_steps"])
+
+    return {k: (jax.jit(jax.vmap(lambda v, k=k: point(k, v))), cols)
+            for k in ("rhs", "tsit5", "seated", "metrics")}
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--chunk", type=int, default=39)
+    ap.add_argument("--repeats", type=int, default=3)
+    args = ap.parse_args()
+    import jax
+
+    res = Result("step_parts", "Where does a step of a vmapped sweep chunk go: the right-hand "
+                 "side, diffrax's Tsit5 loop and controller, the valve seat, the monitor?",
+                 __file__)
+    config = beta_d_config()
+    rows, per = [], {}
+    for kind, (fn, cols) in kernels(config, args.chunk).items():
+        jax.block_until_ready(fn(cols))  # compile
+        cpus = []
+        for _ in range(args.repeats):
+            _, c, out = timed(lambda: jax.block_until_ready(fn(cols)))
+            cpus.append(c)
+        iters = int(np.max(np.asarray(out[1])))
+        lanes = int(np.asarray(out[1]).shape[0])
+        per[kind] = 1e6 * min(cpus) / (lanes * iters)
+        unit = "evaluations" if kind == "rhs" else "steps"
+        rows.append([kind, lanes, f"{iters:,} {unit}", min(cpus), per[kind]])
+        print(rows[-1], flush=True)
+    res.table(f"BD-10k chunk {args.chunk} (128 points), one vmapped call each",
+              ["kernel", "lanes", "loop iterations (slowest lane)", "CPU [s], best",
+               "µs per lane-iteration"], rows)
+    step = per["seated"]
+    res.value("rhs_ns", 1e3 * per["rhs"])
+    res.value("step_us_metrics", per["metrics"],
+              f"One right-hand side costs {1e3 * per['rhs']:.0f} ns a lane, six a step "
+              f"{6e3 * per['rhs']:.0f} ns; a Tsit5 step in diffrax's loop {per['tsit5']:.2f} µs, "
+              f"with the seat {step:.2f} µs, with the monitor {per['metrics']:.2f} µs: the "
+              f"right-hand sides are {100 * 6 * per['rhs'] / per['metrics']:.0f} % of a step, "
+              "the rest is the loop's own work.")
+    res.save()
+
+
+if __name__ == "__main__":
+    main()
