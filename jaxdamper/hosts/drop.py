@@ -30,7 +30,15 @@ import equinox as eqx
 import jax.numpy as jnp
 
 from jaxdamper.hosts.core import GRAVITY
-from jaxdamper.models.coupling import AbstractHost, damper_initial, force_split, tyre_contact
+from jaxdamper.models.coupling import (
+    AbstractHost,
+    damper_initial,
+    damper_temperature,
+    force_split,
+    thermal_metrics,
+    thermal_outputs,
+    tyre_contact,
+)
 
 DROP_FIELDS = ("M", "m_w", "v_sink", "k_h", "F_h0", "k_t", "c_t", "L")
 DROP_UNITS = dict(M="kg", m_w="kg", v_sink="m/s", k_h="N/m", F_h0="N", k_t="N/m", c_t="N s/m",
@@ -114,14 +122,18 @@ class DropTest(AbstractHost):
     def peaks(self, t, s, args):
         q = self._parts(t, s, args)
         # deceleration of the mass, positive upward (what the airframe feels), in g
-        return dict(acceleration_g=-q["aM"] / GRAVITY, stroke=q["y"], strut_force=q["Fs"],
-                    tyre_force=q["Ft"], energy=s[-2])
+        out = dict(acceleration_g=-q["aM"] / GRAVITY, stroke=q["y"], strut_force=q["Fs"],
+                   tyre_force=q["Ft"], energy=s[-2])
+        if getattr(args.dargs, "th", None) is not None:   # self-heating (docs/models.md §10)
+            out["temperature"] = damper_temperature(q["sd"], args.dargs)
+        return out
 
     def outputs(self, t, s, args):
         q = self._parts(t, s, args)
-        return dict(t=t, stroke=q["y"], stroke_rate=q["ydot"], strut_force=q["Fs"],
-                    damper_force=q["Fd"], tyre_force=q["Ft"], acceleration_g=-q["aM"] / GRAVITY,
-                    u_mass=q["uM"], u_wheel=q["uw"], work_strut=s[-2], work_damper=s[-1])
+        out = dict(t=t, stroke=q["y"], stroke_rate=q["ydot"], strut_force=q["Fs"],
+                   damper_force=q["Fd"], tyre_force=q["Ft"], acceleration_g=-q["aM"] / GRAVITY,
+                   u_mass=q["uM"], u_wheel=q["uw"], work_strut=s[-2], work_damper=s[-1])
+        return thermal_outputs(out, q["sd"], args.dargs)
 
 
 def drop_metrics(peaks: dict, outputs: dict) -> dict:
@@ -132,4 +144,4 @@ def drop_metrics(peaks: dict, outputs: dict) -> dict:
     return dict(acceleration_max_g=peaks["acceleration_g"], stroke_max=stroke,
                 strut_force_max=f, tyre_force_max=peaks["tyre_force"], energy_absorbed=e,
                 efficiency=e / jnp.where(f * stroke > 0, f * stroke, 1.0),
-                damper_energy=outputs["work_damper"][-1])
+                damper_energy=outputs["work_damper"][-1], **thermal_metrics(peaks, outputs))

@@ -22,7 +22,14 @@ import equinox as eqx
 import jax.numpy as jnp
 
 from jaxdamper.hosts.core import GRAVITY
-from jaxdamper.models.coupling import AbstractHost, damper_initial, force_split
+from jaxdamper.models.coupling import (
+    AbstractHost,
+    damper_initial,
+    damper_temperature,
+    force_split,
+    thermal_metrics,
+    thermal_outputs,
+)
 
 STOREY_FIELDS = ("m_st", "k_st", "c_st")
 STOREY_UNITS = dict(m_st="kg", k_st="N/m", c_st="N s/m")
@@ -90,14 +97,18 @@ class Storey(AbstractHost):
 
     def peaks(self, t, s, args):
         q = self._parts(t, s, args)
-        return dict(drift=jnp.abs(q["x"]), abs_acceleration_g=jnp.abs(q["a"] + q["ag"]) / GRAVITY,
-                    damper_force=jnp.abs(q["Fd"]), stroke=jnp.abs(q["x"]), energy=s[-2])
+        out = dict(drift=jnp.abs(q["x"]), abs_acceleration_g=jnp.abs(q["a"] + q["ag"]) / GRAVITY,
+                   damper_force=jnp.abs(q["Fd"]), stroke=jnp.abs(q["x"]), energy=s[-2])
+        if getattr(args.dargs, "th", None) is not None:   # self-heating (docs/models.md §10)
+            out["temperature"] = damper_temperature(q["sd"], args.dargs)
+        return out
 
     def outputs(self, t, s, args):
         q = self._parts(t, s, args)
-        return dict(t=t, drift=q["x"], drift_rate=q["v"], damper_force=q["Fd"],
-                    abs_acceleration_g=(q["a"] + q["ag"]) / GRAVITY, ground_acc=q["ag"],
-                    work_input=s[-3], work_damper=s[-2], work_structure=s[-1])
+        out = dict(t=t, drift=q["x"], drift_rate=q["v"], damper_force=q["Fd"],
+                   abs_acceleration_g=(q["a"] + q["ag"]) / GRAVITY, ground_acc=q["ag"],
+                   work_input=s[-3], work_damper=s[-2], work_structure=s[-1])
+        return thermal_outputs(out, q["sd"], args.dargs)
 
 
 def storey_metrics(peaks: dict, outputs: dict) -> dict:
@@ -107,7 +118,8 @@ def storey_metrics(peaks: dict, outputs: dict) -> dict:
     e_d = outputs["work_damper"][-1]
     return dict(drift_max=peaks["drift"], abs_acceleration_max_g=peaks["abs_acceleration_g"],
                 damper_force_max=peaks["damper_force"], energy_input=e_in, damper_energy=e_d,
-                damper_share=e_d / jnp.where(e_in != 0, e_in, 1.0))
+                damper_share=e_d / jnp.where(e_in != 0, e_in, 1.0),
+                **thermal_metrics(peaks, outputs))
 
 
 class SineForce(eqx.Module):

@@ -3,12 +3,13 @@
 - `monitor`: `PeriodMonitor`, which rides inside the solver (`jaxdamper.solver.SeatedSolver`)
   and keeps running extremes, counts and durations of the measured period.
 - `period`: `period_metrics` (and `solve_period`, the split solve it measures with), the
-  metric names `METRICS` and their `UNITS`.
+  metric names `METRICS` (and `THERMAL_METRICS`, with self-heating) and their `UNITS`.
 """
 
 from jaxdamper.metrics.monitor import THETAS, PeriodMonitor, refined_max
 from jaxdamper.metrics.period import (
     METRICS,
+    THERMAL_METRICS,
     UNITS,
     PeriodMetrics,
     last_period_times,
@@ -16,6 +17,7 @@ from jaxdamper.metrics.period import (
     solve_period,
 )
 
-__all__ = ["THETAS", "PeriodMonitor", "refined_max", "METRICS", "UNITS", "PeriodMetrics",
+__all__ = ["THETAS", "PeriodMonitor", "refined_max", "METRICS", "THERMAL_METRICS", "UNITS",
+           "PeriodMetrics",
            "last_period_times",
            "period_metrics", "solve_period"]

@@ -16,6 +16,8 @@ import equinox as eqx
 import jax.numpy as jnp
 import numpy as np
 
+from jaxdamper.models.coupling import damper_temperature
+
 
 def refined_max(f):
     """Largest of equally spaced samples `f` (a sequence of K >= 3 arrays of one shape),
@@ -75,7 +77,9 @@ class PeriodMonitor(eqx.Module):
     * `x_max`: largest valve lift (samples + parabola);
     * `impacts`, `v_impact`: landings (every projection onto the seat of a valve that was off
       it in the step, bounces included) and the largest closing speed at one [m/s], from the
-      step's end velocity before the projection (docs/models.md §10).
+      step's end velocity before the projection (docs/models.md §10);
+    * `T_max`: with a self-heating damper only (`args.th`, docs/models.md §10), the largest oil
+      temperature [K] over the step's samples (parabola-refined, as the force), from t_s on.
 
     Every update is elementwise (no stacking, no reductions over arrays), so that under vmap it
     fuses into a few XLA kernels per step (benchmarks/results/sweep_profile_after.md).
@@ -93,12 +97,19 @@ class PeriodMonitor(eqx.Module):
     def _force(self, t, y, args):
         return self.model.damper_force(t, y[:-1], args, args.drive(t))
 
+    @staticmethod
+    def _temperature(y, args):
+        return damper_temperature(y[:-1], args)
+
     def init(self, t0, y0, args) -> dict:
         z = jnp.zeros((), y0.dtype)
         n = len(self.model.seats)
-        return dict(f_max=z - _BIG, f_min=z + _BIG, openings=z, open_time=z, x_max=z,
-                    f_now=self._force(t0, y0, args), landed=(z,) * n, armed=(z,) * n,
-                    impacts=z, v_impact=z)
+        m = dict(f_max=z - _BIG, f_min=z + _BIG, openings=z, open_time=z, x_max=z,
+                 f_now=self._force(t0, y0, args), landed=(z,) * n, armed=(z,) * n,
+                 impacts=z, v_impact=z)
+        if getattr(args, "th", None) is not None:
+            m["T_max"] = self._temperature(y0, args)
+        return m
 
     def update(self, m: dict, t0, t1, y0, y1, interior, landed, args, impact=None) -> dict:
         """New running values after the accepted-or-not step [t0, t1] (y1 after the seat
@@ -115,6 +126,9 @@ class PeriodMonitor(eqx.Module):
                              for i in range(1, len(ys) - 1)] + [f1]
         out = dict(m, f_max=jnp.maximum(m["f_max"], refined_max(fs)),
                    f_min=jnp.minimum(m["f_min"], -refined_max([-f for f in fs])), f_now=f1)
+        if "T_max" in m:
+            out["T_max"] = jnp.maximum(m["T_max"], refined_max(
+                [self._temperature(y, args) for y in ys]))
         if not self.model.seats:
             return out
         lifts = [self.model.valve_lifts(y[:-1], args) for y in ys]  # [sample][valve]

@@ -21,11 +21,17 @@ not read off an output grid, so they do not depend on any sampling density:
   included (docs/models.md §10; `valve_openings` counts only lift-offs after a rest).
 * `valve_impact_velocity_max` [m/s]: largest closing speed at a landing in the last period
   (the speed at the end of the step that located the landing, before the seat's projection).
+* `temperature_max` [K]: with self-heating only (`C_th`, docs/models.md §10; absent from the
+  metrics otherwise): the largest oil temperature in the last period, over every accepted
+  step's ends and interior samples, parabola-refined (as the force);
+  `temperature_end` [K]: the oil temperature at t_end; `temperature_rise` [K]: T(t_end) − T0,
+  the rise over the whole run from rest (`periods` periods).
 * `n_steps`, `status`: accepted solver steps; a `jaxdamper.solver.Status` code (0 = success).
 
-`force_max`/`force_min`/`valve_travel_max` are maxima over steps and differentiate like
-`jnp.max`; `energy` is smooth. `valve_open_fraction` and `valve_openings` are piecewise
-constant in the parameters (zero derivative almost everywhere; the sensitivities refuse them).
+`force_max`/`force_min`/`valve_travel_max`/`temperature_max` are maxima over steps and
+differentiate like `jnp.max`; `energy`, `temperature_end` and `temperature_rise` are smooth.
+`valve_open_fraction` and `valve_openings` are piecewise constant in the parameters
+(zero derivative almost everywhere; the sensitivities refuse them).
 """
 
 from __future__ import annotations
@@ -38,6 +44,7 @@ import equinox as eqx
 import jax.numpy as jnp
 
 from jaxdamper.metrics.monitor import PeriodMonitor
+from jaxdamper.models.coupling import damper_temperature
 from jaxdamper.results import MappingResult
 from jaxdamper.solve import (
     DEFAULT_ATOL,
@@ -54,7 +61,10 @@ METRICS = ("energy", "force_max", "force_min", "valve_open_fraction", "valve_ope
            "valve_travel_max", "valve_impacts", "valve_impact_velocity_max")
 UNITS = {"energy": "J", "force_max": "N", "force_min": "N", "valve_open_fraction": "1",
          "valve_openings": "1/period", "valve_travel_max": "m", "valve_impacts": "1/period",
-         "valve_impact_velocity_max": "m/s", "n_steps": "1", "status": "1"}
+         "valve_impact_velocity_max": "m/s", "n_steps": "1", "status": "1",
+         "temperature_max": "K", "temperature_end": "K", "temperature_rise": "K"}
+# the metrics of a self-heating damper (`C_th`): present only then (docs/models.md §10)
+THERMAL_METRICS = ("temperature_max", "temperature_end", "temperature_rise")
 
 
 def solve_period(model, args, t_s, t_end, solver, rtol, atol,
@@ -120,7 +130,10 @@ def _solve_period(model, args, t_s, t_end, solver, rtol, atol, max_steps, adjoin
 class PeriodMetrics(MappingResult, eqx.Module):
     """The metrics of the last period (module docstring): a pytree of scalars (of arrays under
     `jax.vmap`), read as attributes or as a mapping (`m["energy"]`, `m.keys()`,
-    `m.to_dict()`). `status` is a `jaxdamper.solver.Status` code."""
+    `m.to_dict()`). `status` is a `jaxdamper.solver.Status` code. The `THERMAL_METRICS` are
+    None (and absent from the mapping) without self-heating."""
+
+    _optional = THERMAL_METRICS
 
     energy: Any
     force_max: Any
@@ -132,6 +145,9 @@ class PeriodMetrics(MappingResult, eqx.Module):
     valve_impact_velocity_max: Any
     n_steps: Any
     status: Any
+    temperature_max: Any = None
+    temperature_end: Any = None
+    temperature_rise: Any = None
 
 
 def last_period_times(period, periods, n_per_period: int):
@@ -169,9 +185,14 @@ def period_metrics(model, params, drive, *, periods: float = 2.0,
     y_end, mon, stats = solve_period(model, args, t_end - period, t_end, solver,
                                      jnp.asarray(rtol), jnp.asarray(atol), max_steps, adjoint,
                                      samples)
+    thermal = {}
+    if "T_max" in mon:
+        T_end = damper_temperature(y_end[:-1], args)
+        thermal = dict(temperature_max=mon["T_max"], temperature_end=T_end,
+                       temperature_rise=T_end - args.th[3])
     return PeriodMetrics(energy=(y_end[-1] - mon["w_start"]) * args.work_scale,
                          force_max=mon["f_max"], force_min=mon["f_min"],
                          valve_open_fraction=mon["open_time"] / period,
                          valve_openings=mon["openings"], valve_travel_max=mon["x_max"],
                          valve_impacts=mon["impacts"], valve_impact_velocity_max=mon["v_impact"],
-                         n_steps=stats["n_steps"], status=stats["result"])
+                         n_steps=stats["n_steps"], status=stats["result"], **thermal)

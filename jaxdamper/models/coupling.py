@@ -29,6 +29,33 @@ def damper_initial(damper, dargs):
     return damper.initial_state(dargs)[:-1]
 
 
+def damper_temperature(sd, dargs):
+    """The oil temperature T [K] of a self-heating damper's states `sd` (its thermal states
+    θ = T/T0 and H are its last two, docs/models.md §10)."""
+    return sd[-2] * dargs.th[3]
+
+
+def thermal_outputs(out: dict, sd, dargs) -> dict:
+    """`out` plus a self-heating damper's `temperature` [K] and `heat_lost` [J] (the heat given
+    to the ambient; docs/models.md §10); `out` itself without self-heating."""
+    if getattr(dargs, "th", None) is None:
+        return out
+    return dict(out, temperature=damper_temperature(sd, dargs),
+                heat_lost=sd[-1] * dargs.work_scale)
+
+
+def thermal_metrics(peaks: dict, outputs: dict) -> dict:
+    """A host's temperature metrics (docs/models.md §10) from its monitor's peaks and its saved
+    outputs (the first saved time the start of the run): `temperature_max` [K] (the running
+    maximum the monitor took over every step), `temperature_end` [K] and `temperature_rise`
+    [K] (T(t_end) − T0); {} without self-heating."""
+    if "temperature" not in peaks:
+        return {}
+    T = outputs["temperature"]
+    return dict(temperature_max=peaks["temperature"], temperature_end=T[-1],
+                temperature_rise=T[-1] - T[0])
+
+
 def force_split(damper, t, sd, dargs, y, ydot):
     """(F_a, m_eff) with F = F_a + m_eff·ÿ for the damper's states `sd` at stroke `y` and
     stroke rate `ydot` (two force evaluations, at ÿ = 0 and ÿ = 1)."""
@@ -52,7 +79,10 @@ class AbstractHost(AbstractModel):
 
     @property
     def n_damper(self) -> int:
-        """The damper's own states (its work state is the host's business)."""
+        """The damper's own states without self-heating (its work state is the host's
+        business). A self-heating damper (`C_th`) carries two more, θ = T/T0 and H
+        (docs/models.md §10); a host therefore builds its initial state from
+        `damper_initial` and slices the damper's states off by its own states at both ends."""
         return self.damper.n_state - 1
 
     @property

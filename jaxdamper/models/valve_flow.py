@@ -18,7 +18,18 @@ from jaxdamper.groups import scales
 from jaxdamper.models.base import AbstractPrescribedDamper
 from jaxdamper.models.flow import orifice_pressure, valve_R
 from jaxdamper.models.seat import seat_acceleration
-from jaxdamper.models.terms import add_rig_force, at_oil_temperature
+from jaxdamper.models.terms import (
+    add_rig_force,
+    at_oil_temperature,
+    at_state_temperature,
+    check_thermal_layout,
+    extension_columns,
+    extension_outputs,
+    friction_power,
+    thermal_args,
+    thermal_initial,
+    thermal_rhs,
+)
 from jaxdamper.params import Params, head_loss_D2, laminar_D1
 
 
@@ -50,6 +61,8 @@ class ValveFlowArgs(eqx.Module):
     work_scale: object
     rig: bool = eqx.field(static=True, default=True)
     e_seat: object = None  # docs/models.md §10 seat restitution; None = the inelastic seat
+    th: object = None      # docs/models.md §10 self-heating; None = off (absent from the code)
+    cav: object = None     # cavitation: nothing to act on in incompressible oil (always None)
 
 
 class ValveFlowModel(AbstractPrescribedDamper):
@@ -68,10 +81,23 @@ class ValveFlowModel(AbstractPrescribedDamper):
                              B2=head_loss_D2(p.c_h, p.rho, p.d_b),
                              x_ref=x_ref, v_ref=x_ref * jnp.sqrt(p.k / p.m_v),
                              work_scale=s.f * s.nu, rig=p.has_rig_terms,
-                             e_seat=p.e_seat if p.has_bounce else None)
+                             e_seat=p.e_seat if p.has_bounce else None,
+                             th=thermal_args(p))
+
+    # the laminar coefficients (∝ η, eq 16) of the orifice and of the valve's exit bore
+    _ETA_FIELDS = ("D1", "B1")
 
     def initial_state(self, args):
-        return jnp.zeros(3)
+        if args.th is None:
+            return jnp.zeros(3)
+        return jnp.concatenate([thermal_initial(args, 2), jnp.zeros(1)])
+
+    def _at_temperature(self, t, sd, args):
+        """`args` at the oil temperature: the thermal state with self-heating (docs/models.md
+        §10), else a recording's temperature column (§8), else `args` itself."""
+        if args.th is None:
+            return at_oil_temperature(args, t, self._ETA_FIELDS)
+        return at_state_temperature(args, t, sd, 2, self._ETA_FIELDS)
 
     def _split_kin(self, s, args, ydot):
         p = args.p
@@ -88,17 +114,26 @@ class ValveFlowModel(AbstractPrescribedDamper):
         return self._split_kin(s, args, args.drive(t)[1])
 
     def damper_rhs(self, t, sd, args, kin):
-        """Derivative of `sd = [X̂, V̂]` (eq 21/22) for the piston kinematics `kin`."""
+        """Derivative of `sd = [X̂, V̂(, θ, H)]` (eq 21/22; the thermal states of
+        docs/models.md §10 with self-heating) for the piston kinematics `kin`.
+
+        With self-heating the dissipated power is the pressure drop times the flow through
+        orifice and valve, ΔP·(Q_o + Q_v) = ΔP·A·ẏ (both see the same ΔP, eq 13/15), plus the
+        seal friction's f_c·tanh(ẏ/v_f)·ẏ: incompressible oil stores nothing."""
         p = args.p
-        args = at_oil_temperature(args, t, ("D1", "B1"))
-        _, x, v, _, _, _, dpv = self._split_kin(sd, args, kin[1])
+        args = self._at_temperature(t, sd, args)
+        _, x, v, qo, qv, dp, dpv = self._split_kin(sd, args, kin[1])
         acc = (p.A_v * jnp.abs(dpv) - p.delta * v - p.k * (x + p.x_pre)) / p.m_v
         acc = seat_acceleration(x, v, acc)
-        return jnp.stack([v / args.x_ref, acc / args.v_ref])
+        out = [v / args.x_ref, acc / args.v_ref]
+        if args.th is not None:
+            check_thermal_layout(sd, 2, args)
+            out += thermal_rhs(sd, args, 2, dp * (qo + qv) + friction_power(args, kin))
+        return jnp.stack(out)
 
     def damper_force(self, t, sd, args, kin):
         """F = A·ΔP (eq 13; incompressible, so no inertia term is carried) + §8 rig terms."""
-        dp = self._split_kin(sd, at_oil_temperature(args, t, ("D1", "B1")), kin[1])[5]
+        dp = self._split_kin(sd, self._at_temperature(t, sd, args), kin[1])[5]
         return add_rig_force(args.p.A * dp, args, kin)
 
     def valve_lifts(self, sd, args):
@@ -110,7 +145,12 @@ class ValveFlowModel(AbstractPrescribedDamper):
 
     def outputs(self, t, s, args):
         y, ydot, _ = args.drive(t)
-        _, x, v, qo, qv, dp, _ = self._split(t, s, args)
+        fa = args if args.th is None else at_state_temperature(args, t, s, 2, self._ETA_FIELDS)
+        _, x, v, qo, qv, dp, _ = self._split(t, s, fa)
         force = add_rig_force(args.p.A * dp, args, (y, ydot))
-        return dict(t=t, y=y, ydot=ydot, force=force, z=dp, x=x, xdot=v, q_orifice=qo,
-                    q_valve=qv, work=s[-1] * args.work_scale)
+        out = dict(t=t, y=y, ydot=ydot, force=force, z=dp, x=x, xdot=v, q_orifice=qo,
+                   q_valve=qv, work=s[-1] * args.work_scale)
+        return extension_outputs(out, s, args, 2)
+
+    def columns_for(self, args):
+        return self.columns + extension_columns(args)

@@ -18,6 +18,11 @@ metric depends on a sample grid and two saved times (t_start, t_end) suffice.
 * `tyre_power` [W]: mean power into the tyre ⟨(F_c − F_st)(ż_r − ż_u)⟩.
 * `tyre_lift_off` [bool, 0/1]: the tyre lost contact (F_raw < 0) somewhere in the window;
   `lift_off_impulse` [s]: ∫max(−F_raw, 0)/F_st dt, how deep (a continuous measure).
+* `temperature_max`, `temperature_end` [K], `temperature_rise` [K]: with a self-heating
+  damper only (`C_th`, docs/models.md §10; absent otherwise): the peak oil temperature in the
+  window (the larger of the window's end values and the state of a running-maximum follower
+  started at t_start, `T_PEAK_RATE`, which lags a rising temperature by Ṫ/K), the oil
+  temperature at t_end, and T(t_end) − T0, the rise since the start of the run.
 * `n_steps`, `status`: accepted solver steps; 0 = success, else diffrax's result code.
 
 Pure and traceable (vmap over parameters, jvp/grad through road, vehicle and damper); solver
@@ -41,10 +46,13 @@ __all__ = ["VEHICLE_METRICS", "VEHICLE_UNITS_METRICS", "vehicle_metrics", "metri
 VEHICLE_METRICS = ("rms_body_acc", "rms_body_acc_wk", "rms_tyre_load_ratio", "rms_travel",
                    "max_travel", "damper_power", "tyre_power", "tyre_lift_off",
                    "lift_off_impulse")
+# metrics of a self-heating damper (`C_th`): present only then (docs/models.md §10)
+VEHICLE_THERMAL_METRICS = ("temperature_max", "temperature_end", "temperature_rise")
 VEHICLE_UNITS_METRICS = dict(rms_body_acc="m/s^2", rms_body_acc_wk="m/s^2",
                              rms_tyre_load_ratio="1", rms_travel="m", max_travel="m",
                              damper_power="W", tyre_power="W", tyre_lift_off="1",
-                             lift_off_impulse="s", n_steps="1", status="1")
+                             lift_off_impulse="s", temperature_max="K", temperature_end="K",
+                             temperature_rise="K", n_steps="1", status="1")
 DEFAULT_T_END = 12.0
 DEFAULT_T_START = 2.0
 
@@ -57,12 +65,13 @@ def _safe_sqrt(x):
 def metrics_from_run(model, states, out) -> dict:
     """Metrics from the states and outputs saved on the measurement window (first and last
     samples bound it)."""
-    i0 = model.i_int
+    heated = "temperature" in out
+    _, i0, _ = model.layout(states.shape[1], heated)
     d = {n: states[-1, i0 + k] - states[0, i0 + k] for k, n in enumerate(INTEGRALS)}
     T = out["t"][-1] - out["t"][0]
     lift = d["lift"]
     travel_max = states[-1, i0 + INTEGRALS.index("travel_max")]
-    return dict(
+    res = dict(
         rms_body_acc=_safe_sqrt(d["acc2"] / T),
         rms_body_acc_wk=_safe_sqrt(d["acc_wk2"] / T),
         rms_tyre_load_ratio=_safe_sqrt(d["tyre2"] / T),
@@ -73,6 +82,14 @@ def metrics_from_run(model, states, out) -> dict:
         tyre_lift_off=(lift > 0.0).astype(lift.dtype),
         lift_off_impulse=lift,
     )
+    if heated:
+        # the follower lags a rising temperature by Ṫ/K; the window's end points are exact
+        # samples of the maximum's candidates
+        res.update(temperature_max=jnp.maximum(out["temperature_peak"][-1], jnp.maximum(
+                       out["temperature"][0], out["temperature"][-1])),
+                   temperature_end=out["temperature"][-1],
+                   temperature_rise=out["temperature"][-1] - out["temperature_initial"][-1])
+    return res
 
 
 def vehicle_metrics(model, vehicle, params, road, *, t_end=DEFAULT_T_END,

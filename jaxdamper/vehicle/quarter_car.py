@@ -24,11 +24,16 @@ F = F_a + m_eff·ÿ, so ÿ = r_m(z̈_u − z̈_s) is solved in closed form, no a
 ÿ = (B − C·F_a)/(1 + C·m_eff), C = r_m²(1/m_s + 1/m_u), B = r_m·(z̈_u − z̈_s)|_{F=0} (+ C·F₀);
 m_eff is read off the damper as F(ÿ=1) − F(ÿ=0).
 
-State `[z_s, ż_s, z_u, ż_u, damper states…, 8 Wk states, integrals…]`: the damper's states are
-exactly those of its `damper_rhs` (valve seats keep their exact semantics through
-`SeatedSolver`, with the seat indices shifted by the 4 vehicle states); the Wk states are the
-ISO 2631-1 filter of `iso2631.py` driven by z̈_s; the integrals (`INTEGRALS`) are integrated by
-the solver to its tolerance, so the metrics come from the integration, not from a sample grid.
+State `[z_s, ż_s, z_u, ż_u, damper states…, 8 Wk states, integrals…(, T follower)]`: the
+damper's states are exactly those of its `damper_rhs` (valve seats keep their exact semantics
+through `SeatedSolver`, with the seat indices shifted by the 4 vehicle states), its two thermal
+states θ = T/T0 and H included when the damper heats itself (`C_th`, docs/models.md §10); the
+Wk states are the ISO 2631-1 filter of `iso2631.py` driven by z̈_s; the integrals
+(`INTEGRALS`) are integrated by the solver to its tolerance, so the metrics come from the
+integration, not from a sample grid. With self-heating one more state follows: a running-maximum
+follower of θ (`T_PEAK_RATE`, from t_meas on) for the peak oil temperature. The layout after
+the vehicle's 4 states is read from the end of the state vector (`layout`), so the damper's
+states may be as many as its `initial_state` says.
 """
 
 from __future__ import annotations
@@ -39,7 +44,13 @@ import equinox as eqx
 import jax.numpy as jnp
 
 from jaxdamper.models import registry as _registry
-from jaxdamper.models.coupling import AbstractHost, force_split, tyre_contact
+from jaxdamper.models.coupling import (
+    AbstractHost,
+    damper_initial,
+    damper_temperature,
+    force_split,
+    tyre_contact,
+)
 from jaxdamper.params import Params
 from jaxdamper.vehicle.iso2631 import N_WK, wk_rhs
 
@@ -126,6 +137,10 @@ INTEGRALS = (
 # sinusoidal peak by ≈ A·ω²/(2K²), 0.12 % of the amplitude at the 11 Hz wheel hop; its
 # eigenvalue −K stays below the valve's −δ/m_v = −5000 1/s, so it does not limit the step.
 PEAK_RATE = 2000.0
+# Rate of the oil-temperature peak follower θ_max' = K·max(θ − θ_max, 0) (t >= t_meas), θ = T/T0:
+# it starts at 0 and reaches θ(t_meas) within ~20 ms, then lags a rising temperature by Ṫ/K
+# (5e-4 K at 1 K/s); the oil's temperature changes far more slowly than that.
+T_PEAK_RATE = 2000.0
 N_VEH = 4
 
 
@@ -155,21 +170,37 @@ class QuarterCar(AbstractHost):
 
     @property
     def i_wk(self) -> int:
+        """Index of the first Wk state without self-heating (`layout` for any damper)."""
         return N_VEH + self.n_damper
 
     @property
     def i_int(self) -> int:
+        """Index of the first integral without self-heating (`layout` for any damper)."""
         return self.i_wk + N_WK
 
     @property
     def n_state(self) -> int:
+        """States without self-heating (with it: + 2 thermal states + the T follower)."""
         return self.i_int + len(INTEGRALS)
+
+    @staticmethod
+    def layout(n: int, heated: bool) -> tuple:
+        """(i_wk, i_int, i_tmax) for a state vector of length `n`: the first Wk state, the
+        first integral and the temperature follower (None without self-heating)."""
+        i_tmax = n - 1 if heated else None
+        i_int = n - len(INTEGRALS) - (1 if heated else 0)
+        return i_int - N_WK, i_int, i_tmax
+
+    @staticmethod
+    def heated(args) -> bool:
+        """Whether the damper heats itself (its args carry the thermal parameters)."""
+        return getattr(args.dargs, "th", None) is not None
 
     def make_args(self, vehicle: VehicleParams, params: Params, road,
                   t_meas=0.0) -> QuarterCarArgs:
         dargs = self.damper.make_args(params, None)
         zero = jnp.zeros(())
-        sd0 = jnp.zeros(self.n_damper)
+        sd0 = damper_initial(self.damper, dargs)
         F_rest = self.damper.damper_force(zero, sd0, dargs, (zero, zero, zero))
         return QuarterCarArgs(veh=vehicle, dargs=dargs, road=road, F_st=vehicle.static_load,
                               F_rest=F_rest, t_meas=jnp.asarray(t_meas, dtype=float))
@@ -177,14 +208,18 @@ class QuarterCar(AbstractHost):
     def initial_state(self, args):
         # at rest in static equilibrium on the road height at t = 0 (roads start flat)
         h0, _ = args.road(jnp.zeros(()))
-        s = jnp.zeros(self.n_state)
-        return s.at[0].set(h0).at[2].set(h0)
+        if not self.heated(args):
+            s = jnp.zeros(self.n_state)
+            return s.at[0].set(h0).at[2].set(h0)
+        sd0 = damper_initial(self.damper, args.dargs)
+        head = jnp.zeros(N_VEH).at[0].set(h0).at[2].set(h0)
+        return jnp.concatenate([head, sd0, jnp.zeros(N_WK + len(INTEGRALS) + 1)])
 
     def _parts(self, t, s, args):
         """Everything the right-hand side and the output columns need, as a dict."""
         v = args.veh
         zs, vs, zu, vu = s[0], s[1], s[2], s[3]
-        sd = s[N_VEH:self.i_wk]
+        sd = s[N_VEH:self.layout(s.shape[0], self.heated(args))[0]]
         zr, vr = args.road(t)
         travel, dtravel = zs - zu, vs - vu
         y, ydot = -v.r_m * travel, -v.r_m * dtravel       # compression positive
@@ -208,8 +243,10 @@ class QuarterCar(AbstractHost):
     def rhs(self, t, s, args):
         q = self._parts(t, s, args)
         v = args.veh
+        heated = self.heated(args)
+        i_wk, i_int, i_tmax = self.layout(s.shape[0], heated)
         dsd = self.damper.damper_rhs(t, q["sd"], args.dargs, (q["y"], q["ydot"], q["yddot"]))
-        dwk, a_wk = wk_rhs(s[self.i_wk:self.i_int], q["a_s"])
+        dwk, a_wk = wk_rhs(s[i_wk:i_int], q["a_s"])
         de = q["vr"] - q["vu"]
         ints = jnp.stack([
             q["a_s"] ** 2,
@@ -222,14 +259,21 @@ class QuarterCar(AbstractHost):
             jnp.where(q["contact"], v.c_t * de * de, 0.0),
             jnp.maximum(-q["F_raw"], 0.0) / args.F_st,
             jnp.where(t >= args.t_meas, PEAK_RATE * jnp.maximum(
-                jnp.abs(q["travel"]) - s[self.i_int + len(INTEGRALS) - 1], 0.0), 0.0),
+                jnp.abs(q["travel"]) - s[i_int + len(INTEGRALS) - 1], 0.0), 0.0),
         ])
         veh = jnp.stack([q["vs"], q["a_s"], q["vu"], q["a_u"]])
-        return jnp.concatenate([veh, dsd, dwk, ints])
+        if not heated:
+            return jnp.concatenate([veh, dsd, dwk, ints])
+        theta = damper_temperature(q["sd"], args.dargs) / args.dargs.th[3]
+        dtmax = jnp.where(t >= args.t_meas,
+                          T_PEAK_RATE * jnp.maximum(theta - s[i_tmax], 0.0), 0.0)
+        return jnp.concatenate([veh, dsd, dwk, ints, dtmax[None]])
 
     def outputs(self, t, s, args):
         q = self._parts(t, s, args)
-        _, a_wk = wk_rhs(s[self.i_wk:self.i_int], q["a_s"])
+        heated = self.heated(args)
+        i_wk, i_int, i_tmax = self.layout(s.shape[0], heated)
+        _, a_wk = wk_rhs(s[i_wk:i_int], q["a_s"])
         out = dict(t=t, z_s=q["zs"], z_u=q["zu"], road=q["zr"], travel=q["travel"],
                    damper_force=q["F"], tyre_force=q["Fc"], body_acc=q["a_s"],
                    body_acc_wk=a_wk, damper_velocity=q["ydot"], ydot_s=q["vs"], ydot_u=q["vu"],
@@ -238,7 +282,14 @@ class QuarterCar(AbstractHost):
         if lifts:
             out["valve_lift"] = lifts[0]
         for i, name in enumerate(INTEGRALS):
-            out["int_" + name] = s[self.i_int + i]
+            out["int_" + name] = s[i_int + i]
+        if heated:
+            # docs/models.md §10: the oil temperature [K], the heat given to the ambient [J]
+            # and the running peak of the temperature from t_meas on [K]
+            out["temperature"] = damper_temperature(q["sd"], args.dargs)
+            out["heat_lost"] = q["sd"][-1] * args.dargs.work_scale
+            out["temperature_peak"] = s[i_tmax] * args.dargs.th[3]
+            out["temperature_initial"] = args.dargs.th[3] + 0.0 * t   # T0
         return out
 
 

@@ -104,7 +104,8 @@ def simulate_vehicle(vehicle: Optional[VehicleParams] = None, params: Optional[P
     metrics = {k: float(v) for k, v in metrics_from_run(model, states, out).items()}
     metrics["tyre_lift_off"] = bool(metrics["tyre_lift_off"] > 0)
     data = {k: np.asarray(v) for k, v in out.items()}
-    cols = model.columns + (("valve_lift",) if "valve_lift" in data else ())
+    cols = model.columns + (("valve_lift",) if "valve_lift" in data else ()) + (
+        ("temperature", "heat_lost") if "temperature" in data else ())
     return VehicleRun(data=data, columns=cols, metrics=metrics, road_info=info,
                       damper_model=damper_model, n_steps=int(stats["n_steps"]),
                       status=int(stats["result"]))
