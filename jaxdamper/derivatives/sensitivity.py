@@ -59,11 +59,13 @@ from jaxdamper.batch import (  # noqa: F401  (re-exported)
     with_values,
 )
 from jaxdamper.inputs import eq41
-from jaxdamper.metrics import METRICS, UNITS
+from jaxdamper.metrics import METRICS, THERMAL_METRICS, UNITS
 from jaxdamper.params import PARAM_FIELDS, REBOUND_FIELDS, Params
 from jaxdamper.solver.choice import ADJOINTS, Adjoint
 
-SMOOTH_METRICS = ("energy", "force_max", "force_min", "valve_travel_max")
+# the temperature metrics exist with self-heating only (`C_th`, docs/models.md §10)
+SMOOTH_METRICS = ("energy", "force_max", "force_min", "valve_travel_max", "temperature_max",
+                  "temperature_end", "temperature_rise")
 PIECEWISE_CONSTANT_METRICS = ("valve_open_fraction", "valve_openings", "valve_impacts")
 MODES = ADJOINTS  # the `Adjoint` strategies by name: forward, reverse
 # Models that a host layer provides: name -> function with `sensitivity`'s signature; filled by
@@ -97,6 +99,13 @@ def check_metric(metric: str) -> str:
     if metric not in SMOOTH_METRICS:
         raise ValueError(f"unknown metric {metric!r}: allowed are {', '.join(SMOOTH_METRICS)}")
     return metric
+
+
+def check_metric_params(metric: str, p: Params) -> None:
+    """A temperature metric needs self-heating (`C_th`, docs/models.md §10): one-line error."""
+    if metric in THERMAL_METRICS and not p.has_heating:
+        raise ValueError(f"metric {metric!r} needs self-heating: give the heat capacity C_th "
+                         f"(J/K) of the damper (docs/models.md §10)")
 
 
 def effective_value(p: Params, name: str) -> float:
@@ -202,7 +211,8 @@ def sensitivity(metric: str = "energy", wrt: Sequence[str] = ("beta", "d", "delt
 
     **Arguments:**
     - `metric`: one of `SMOOTH_METRICS` (energy [J], force_max, force_min [N],
-      valve_travel_max [m]).
+      valve_travel_max [m]; with self-heating temperature_max, temperature_end,
+      temperature_rise [K]).
     - `wrt`: parameter names (`jaxdamper.ALL_NAMES`), SI.
     - `params`: the point (default the reference set); `drive`: input (default eq 41).
     - `model`: `full`, `compressible` or `valve-flow`.
@@ -223,6 +233,7 @@ def sensitivity(metric: str = "energy", wrt: Sequence[str] = ("beta", "d", "delt
         raise ValueError(f"fd_step={fd_step!r} is invalid: must be a number in (0, 0.5)")
     opts = options or SolveOptions()
     p = _rebound_base(params if params is not None else Params(), names)
+    check_metric_params(metric, p)
     m = model_for(model, p, names)
     drive = drive if drive is not None else eq41()
     vals = np.array([effective_value(p, n) for n in names])
@@ -295,6 +306,7 @@ def sensitivity_batch(metric: str, wrt: Sequence[str], values, params: Optional[
     mode = _mode(mode)
     opts = options or SolveOptions()
     p = _rebound_base(params if params is not None else Params(), names)
+    check_metric_params(metric, p)
     m = model_for(model, p, names)
     vals = np.asarray(values, dtype=float)
     if vals.ndim != 2 or vals.shape[1] != len(names):

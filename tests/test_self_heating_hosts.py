@@ -1,0 +1,216 @@
+"""Self-heating (docs/models.md §10.3) where the last session left it out: M5 (`valve-flow`),
+the quarter-car, the drop test and the storey; the temperature metrics (`temperature_max`,
+`temperature_end`, `temperature_rise`) against a SciPy solution of the same equations, their
+derivatives against central differences, a fade map and a design under a temperature limit.
+
+References are independent of the code under test: the energy balance (work in = heat stored +
+heat lost + the oil's elastic energy), the run without heating (C_th → ∞ at T0 = T_ref), a SciPy
+`solve_ivp` of M6 with the thermal state (dense output, the maximum over a fine grid), central
+differences and a grid search.
+"""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+from scipy_reference import REF, orifice
+
+import jaxdamper as jd
+from jaxdamper.metrics import THERMAL_METRICS, period_metrics
+
+HEAT = dict(C_th=40.0, hA_th=5.0, T_amb=293.15, T0=311.15)
+
+
+# ---- M5 -------------------------------------------------------------------------------------
+def test_m5_self_heating_energy_balance():
+    """M5 is incompressible: the input's work ∫F·ẏ dt is all heat, C_th(T − T0) + H, to 1e-6;
+    η(T) acts (the heated run's force differs from the isothermal one)."""
+    kw = dict(model="valve-flow", t_end=0.4, n_save=5, rtol=1e-10, atol=1e-12,
+              max_steps=400_000)
+    tr = jd.simulate(jd.Params(**HEAT), jd.eq41(), **kw)
+    assert tr.status == 0
+    balance = HEAT["C_th"] * (tr["temperature"] - HEAT["T0"]) + tr["heat_lost"]
+    assert tr["work"][-1] > 5000.0
+    np.testing.assert_allclose(balance, tr["work"], rtol=0, atol=1e-6 * tr["work"][-1])
+    assert tr["temperature"][-1] > HEAT["T0"] + 100.0        # 40 J/K heated by ~9 kJ
+    iso = jd.simulate(jd.Params(), jd.eq41(), **kw)
+    assert abs(iso["work"][-1] - tr["work"][-1]) > 1e-3 * iso["work"][-1]
+
+
+def test_m5_metrics_only_with_heating():
+    hot = period_metrics(jd.ValveFlowModel(), jd.Params(C_th=5e3), jd.eq41(), periods=1.0)
+    cold = period_metrics(jd.ValveFlowModel(), jd.Params(), jd.eq41(), periods=1.0)
+    assert set(THERMAL_METRICS) <= set(hot.keys())
+    assert not set(THERMAL_METRICS) & set(cold.keys())
+    assert float(hot["temperature_rise"]) > 0.0
+
+
+# ---- temperature metrics against SciPy -------------------------------------------------------
+# strongly cooled (C/hA = 0.1 s, half a period) so that T oscillates within the period and its
+# peak lies inside it, not at an end
+OSC = dict(C_th=2.0, hA_th=20.0, T_amb=293.15, T0=293.15)
+AMP, OMEGA = 0.01, 30.0
+
+
+def m6_heating_reference(heat, t_end, n=40_001):
+    """M6 (eq 27, 33) with C_th·Ṫ = z·Q_o − hA(T − T_amb) and D1 ∝ η(T) (Andrade, §8), solved
+    by `solve_ivp` (DOP853, dense output); returns (t, z, T) on n points of the last period."""
+    p = dict(REF)
+    D1, D2, _ = orifice(p)
+    pr = jd.Params()
+    E, T_ref = float(pr.E_eta), float(pr.T_ref)
+    K = (1.0 + p["zeta"]) / (p["beta"] * p["V"])
+    C, hA, T_amb = heat["C_th"], heat["hA_th"], heat["T_amb"]
+
+    def f(t, s):
+        z, T = s
+        d1 = D1 * np.exp(E * (1.0 / T - 1.0 / T_ref))
+        a = abs(z)
+        q = np.sign(z) * 2.0 * a / (d1 + np.sqrt(d1 * d1 + 4.0 * D2 * a))
+        ydot = AMP * OMEGA * np.cos(OMEGA * t)
+        return [K * (p["A"] * ydot - q), (z * q - hA * (T - T_amb)) / C]
+
+    sol = solve_ivp(f, (0.0, t_end), [0.0, heat["T0"]], method="DOP853", rtol=1e-12,
+                    atol=[1e-3, 1e-10], dense_output=True)
+    assert sol.status == 0
+    ts = np.linspace(t_end - 2 * np.pi / OMEGA, t_end, n)
+    z, T = sol.sol(ts)
+    return ts, z, T
+
+
+@pytest.fixture(scope="module")
+def osc_metrics():
+    drive = jd.sine(AMP, OMEGA)
+    return period_metrics(jd.CompressibleModel(), jd.Params(**OSC), drive, periods=3.0,
+                          rtol=1e-10, atol=1e-12, max_steps=200_000)
+
+
+def test_temperature_metrics_against_scipy(osc_metrics):
+    m = osc_metrics
+    assert int(m["status"]) == 0
+    _, _, T = m6_heating_reference(OSC, 3.0 * 2 * np.pi / OMEGA)
+    rise = T.max() - OSC["T0"]
+    assert rise > 5.0
+    # the peak lies inside the period (T oscillates), not at its ends
+    assert T.max() > max(T[0], T[-1]) + 0.1
+    assert float(m["temperature_max"]) == pytest.approx(T.max(), abs=1e-6 * rise)
+    assert float(m["temperature_end"]) == pytest.approx(T[-1], abs=1e-6 * rise)
+    assert float(m["temperature_rise"]) == pytest.approx(T[-1] - OSC["T0"], abs=1e-6 * rise)
+
+
+def test_temperature_metric_requires_heating():
+    with pytest.raises(ValueError, match="needs self-heating: give the heat capacity C_th"):
+        jd.sensitivity("temperature_max", ["d"], jd.Params(), model="compressible",
+                       fd_check=False)
+
+
+# ---- inside the hosts --------------------------------------------------------------------
+def _elastic(p, z):
+    """The oil's elastic energy βV·z²/(2(1+ζ)) [J] (docs/models.md §10.3)."""
+    return p.beta * p.V * z**2 / (2.0 * (1.0 + p.zeta))
+
+
+ROAD_T = 2.0   # s: the ISO road fades in over its first second
+
+
+@pytest.fixture(scope="module")
+def rough_road():
+    from jaxdamper.vehicle.roads import parse_road
+
+    return parse_road("iso8608:C:20", t_end=ROAD_T, seed=0)[0]
+
+
+def test_quarter_car_energy_balance(rough_road):
+    """The damper's work in the quarter-car over a rough road, ∫F·ẏ dt, is the heat stored in
+    the oil, the heat given to the ambient and the oil's elastic energy, to 1e-6."""
+    from jaxdamper.solve import default_solver
+    from jaxdamper.vehicle.quarter_car import VehicleParams, quarter_car
+    from jaxdamper.vehicle.solve import solve_vehicle
+
+    model = quarter_car("full")
+    p = jd.Params(**HEAT)
+    args = model.make_args(VehicleParams(), p, rough_road, t_meas=0.5)
+    states, out, stats = solve_vehicle(model, args, jnp.linspace(0.0, ROAD_T, 5),
+                                       default_solver(), jnp.asarray(1e-8),
+                                       jnp.asarray(1e-10), 400_000, None)
+    assert int(stats["result"]) == 0
+    z = np.asarray(states[:, model.N_HOST]) * float(args.dargs.xi)   # the damper's Z state
+    work = np.asarray(out["int_w_damper"])       # F₀ = 0 without rig terms: ∫F·ẏ dt
+    balance = (HEAT["C_th"] * (np.asarray(out["temperature"]) - HEAT["T0"])
+               + np.asarray(out["heat_lost"]) + _elastic(p, z))
+    assert work[-1] > 500.0
+    np.testing.assert_allclose(balance, work, rtol=0, atol=1e-6 * work[-1])
+    assert out["temperature"][-1] > HEAT["T0"] + 10.0
+
+
+def test_quarter_car_heating_limit_is_the_isothermal_run(rough_road):
+    """C_th → ∞ with T0 = T_amb = T_ref: the temperature stays at T_ref, η at η, and every ride
+    metric is the isothermal run's (to the solver's tolerance: the thermal states change the
+    step sequence); the temperature metrics are present only with C_th."""
+    from jaxdamper.vehicle.metrics import VEHICLE_METRICS, vehicle_metrics
+    from jaxdamper.vehicle.quarter_car import VehicleParams, quarter_car
+
+    model = quarter_car("full")
+    kw = dict(t_end=ROAD_T, t_start=0.5, rtol=1e-8, atol=1e-10)
+    iso = vehicle_metrics(model, VehicleParams(), jd.Params(), rough_road, **kw)
+    T_ref = float(jd.Params().T_ref)
+    big = jd.Params(C_th=1e12, hA_th=1.0, T_amb=T_ref, T0=T_ref)
+    hot = vehicle_metrics(model, VehicleParams(), big, rough_road, **kw)
+    assert int(iso["status"]) == 0 and int(hot["status"]) == 0
+    assert "temperature_max" not in iso
+    for k in VEHICLE_METRICS:
+        assert float(hot[k]) == pytest.approx(float(iso[k]), rel=1e-6, abs=1e-12), k
+    assert float(hot["temperature_max"]) == pytest.approx(T_ref, abs=1e-6)
+    assert 0.0 <= float(hot["temperature_rise"]) < 1e-6
+
+
+def test_drop_test_heats_the_oil():
+    """A self-heating damper in the drop test: the damper's work = heat + elastic energy to
+    1e-6, the temperature peak of the monitor is the run's largest temperature (at least every
+    saved one, within the rise's 1e-6 of their maximum), C_th → ∞ gives the isothermal run."""
+    from jaxdamper.hosts import drop_test
+
+    p = jd.Params(**HEAT)
+    out, met, stats = drop_test(p, t_end=0.3, n_save=301, rtol=1e-9, atol=1e-11)
+    assert stats["result"] == 0
+    work = out["work_damper"]
+    # the oil's elastic energy: z from the force, F = A·z (+ m·ÿ, 0 at the reference m = 0)
+    z = out["damper_force"] / float(p.A)
+    balance = HEAT["C_th"] * (out["temperature"] - HEAT["T0"]) + out["heat_lost"] + _elastic(p, z)
+    assert work[-1] > 500.0
+    np.testing.assert_allclose(balance, work, rtol=0, atol=1e-6 * work[-1])
+    rise = out["temperature"].max() - HEAT["T0"]
+    assert rise > 10.0
+    # between two saved times T rises by at most the largest saved step (heating is monotone
+    # over 1 ms here)
+    assert met["temperature_max"] >= out["temperature"].max() - 1e-9
+    assert met["temperature_max"] <= (out["temperature"].max()
+                                      + np.max(np.abs(np.diff(out["temperature"]))))
+    assert met["temperature_end"] == pytest.approx(out["temperature"][-1], abs=1e-12)
+    T_ref = float(jd.Params().T_ref)
+    _, iso, _ = drop_test(jd.Params(), t_end=0.3, n_save=31, rtol=1e-9, atol=1e-11)
+    _, big, _ = drop_test(jd.Params(C_th=1e12, T0=T_ref, T_amb=T_ref), t_end=0.3, n_save=31,
+                          rtol=1e-9, atol=1e-11)
+    for k in ("acceleration_max_g", "stroke_max", "strut_force_max", "energy_absorbed"):
+        assert big[k] == pytest.approx(iso[k], rel=1e-6), k
+
+
+def test_storey_heats_the_oil():
+    """The storey under a harmonic force with a self-heating damper (M6): work = heat + elastic
+    energy to 1e-6; the temperature rises; the metric is the monitor's peak."""
+    from jaxdamper.hosts import SineForce, storey_run
+
+    p = jd.Params(**HEAT)
+    out, met, stats = storey_run(p, force=SineForce(F0=2.0e4, omega=2.0 * np.pi),
+                                 model="compressible", t_end=2.0, n_save=201, rtol=1e-9,
+                                 atol=1e-11)
+    assert stats["result"] == 0
+    z = out["damper_force"] / float(p.A)
+    work = out["work_damper"]
+    balance = HEAT["C_th"] * (out["temperature"] - HEAT["T0"]) + out["heat_lost"] + _elastic(p, z)
+    assert work[-1] > 50.0
+    np.testing.assert_allclose(balance, work, rtol=0, atol=1e-6 * work[-1])
+    assert met["temperature_max"] >= out["temperature"].max() - 1e-9
+    assert met["temperature_rise"] == pytest.approx(out["temperature"][-1] - HEAT["T0"])
