@@ -214,3 +214,56 @@ def test_storey_heats_the_oil():
     np.testing.assert_allclose(balance, work, rtol=0, atol=1e-6 * work[-1])
     assert met["temperature_max"] >= out["temperature"].max() - 1e-9
     assert met["temperature_rise"] == pytest.approx(out["temperature"][-1] - HEAT["T0"])
+
+
+# ---- derivatives, fade map, design ----------------------------------------------------------
+def test_temperature_sensitivity_against_central_differences():
+    """∂T_max/∂(hA_th, C_th, d) and ∂T_rise/∂(…) by forward-mode AD through the solve against
+    central differences of the metric (a relative step 1e-3 in ln p, tight tolerances)."""
+    from jaxdamper.batch import SolveOptions
+
+    opts = SolveOptions(periods=3.0, rtol=1e-10, atol=1e-12, max_steps=200_000)
+    for metric in ("temperature_max", "temperature_rise"):
+        s = jd.sensitivity(metric, ["hA_th", "C_th", "d"], jd.Params(**OSC),
+                           jd.sine(AMP, OMEGA), model="compressible", options=opts,
+                           fd_check=True, fd_tol=1e-3)
+        assert s.flags == [], (metric, s.flags, s.fd_error)
+        # cooling lowers the peak temperature, a larger heat capacity too
+        # (T_end, in the trough of the period's oscillation, rises with C_th, which damps it)
+        if metric == "temperature_max":
+            assert s.gradient["hA_th"] < 0 and s.gradient["C_th"] < 0
+        assert max(s.fd_error.values()) < 1e-3, s.fd_error
+
+
+def test_fade_map_sweep(tmp_path):
+    """A sweep over hA_th × d with the temperature metrics (a fade map) runs and its points are
+    the single solves'; a temperature metric without C_th is refused before any work."""
+    from jaxdamper.sweep.config import SweepConfig
+    from jaxdamper.sweep.pool import run_sweep
+
+    cfg = dict(model="compressible", periods=3, input="sine:0.01:30",
+               metrics=["energy", "temperature_max", "temperature_rise"], chunk_size=4,
+               base=dict(C_th=20.0, T_amb=OSC["T_amb"], T0=OSC["T0"]),
+               grid=dict(hA_th=dict(linspace=[5.0, 20.0, 2]),
+                         d=dict(linspace=[4e-4, 5e-4, 2])), rtol=1e-8, atol=1e-10)
+    with pytest.raises(ValueError, match="needs self-heating"):
+        SweepConfig.from_dict({**cfg, "base": {}, "grid": dict(d=cfg["grid"]["d"])})
+    conf = SweepConfig.from_dict(cfg)
+    import xarray as xr
+
+    out = str(tmp_path / "fade.zarr")
+    assert run_sweep(conf, out, progress=False, jobs=1)["complete"]
+    ds = xr.open_zarr(out).load()
+    assert ds["temperature_max"].attrs.get("units") == "K"
+    T = np.asarray(ds["temperature_max"])
+    assert T.shape == (2, 2) and np.all(np.isfinite(T))
+    # more cooling, a cooler oil; the orifice moves the temperature as it moves the energy
+    E = np.asarray(ds["energy"])
+    assert np.all(np.diff(T, axis=0) < 0)
+    assert np.all(np.sign(np.diff(T, axis=1)) == np.sign(np.diff(E, axis=1)))
+    one = period_metrics(jd.CompressibleModel(),
+                         jd.Params(**{**OSC, "C_th": 20.0, "hA_th": 20.0, "d": 5e-4}),
+                         jd.sine(AMP, OMEGA), periods=3.0, rtol=1e-8, atol=1e-10)
+    # (a vmapped batch is not bitwise the single solve)
+    assert T[1, 1] == pytest.approx(float(one["temperature_max"]), rel=1e-7)
+    assert np.ptp(T) > 1.0
