@@ -267,3 +267,65 @@ def test_fade_map_sweep(tmp_path):
     # (a vmapped batch is not bitwise the single solve)
     assert T[1, 1] == pytest.approx(float(one["temperature_max"]), rel=1e-7)
     assert np.ptp(T) > 1.0
+
+
+DESIGN_HEAT = dict(C_th=40.0, hA_th=5.0, T_amb=293.15, T0=293.15)
+
+
+def test_temperature_limit_is_validated(tmp_path):
+    from jaxdamper.design.config import load_config
+    from jaxdamper.design.energy import DesignProblem, optimize_design
+
+    prob = DesignProblem(("d",), (3e-4,), (1e-3,), temperature_limit=350.0)
+    assert prob.constraint_names == ("temperature_max",)
+    with pytest.raises(ValueError, match="needs self-heating"):
+        optimize_design(prob, jd.Params(), model="compressible")
+    with pytest.raises(ValueError, match="must be above the oil's start temperature"):
+        optimize_design(prob, jd.Params(C_th=40.0, T0=360.0), model="compressible")
+    with pytest.raises(ValueError, match="temperature_limit"):
+        DesignProblem(("d",), (3e-4,), (1e-3,), temperature_limit=float("nan"))
+    cfg = tmp_path / "d.toml"
+    cfg.write_text('[design]\nmodel = "compressible"\n[design.variables]\n'
+                   'd = { low = 3e-4, high = 1e-3 }\n[design.constraints]\nT_limit = 350.0\n'
+                   '[params]\nC_th = 40.0\n')
+    assert load_config(str(cfg))["problem"].temperature_limit == 350.0
+    cfg.write_text(cfg.read_text().replace("T_limit", "T_lim"))
+    with pytest.raises(ValueError, match="T_limit"):
+        load_config(str(cfg))
+
+
+@pytest.mark.slow
+def test_design_under_a_temperature_limit():
+    """Max energy over the orifice d s.t. T_max ≤ T_limit (M6, eq 41, two periods): energy and
+    peak temperature both grow with d here, so the limit binds; the optimum satisfies it, it
+    is active (multiplier > 0, T_max at the limit), and no point of a grid search over d that
+    keeps the limit dissipates more (to the optimizer's tolerance), while the next grid
+    point above the optimum breaks the limit."""
+    from jaxdamper.batch import SolveOptions, batch_metrics
+    from jaxdamper.design.auglag import OptimizerSettings
+    from jaxdamper.design.energy import DesignProblem, check_design, optimize_design
+
+    base = jd.Params(**DESIGN_HEAT)
+    T_lim = 350.0
+    prob = DesignProblem(("d",), (3e-4,), (1e-3,), force_max_limit=1e6, temperature_limit=T_lim)
+    opts = SolveOptions(periods=2.0, rtol=1e-8, atol=1e-10)
+    r = optimize_design(prob, base, jd.eq41(), model="compressible", options=opts,
+                        settings=OptimizerSettings(max_steps=150), starts=2)
+    b = r["best"]
+    allowed = T_lim - DESIGN_HEAT["T0"]
+    assert r["feasible"][b]
+    assert r["temperature_max"] <= T_lim + 1e-3 * allowed
+    assert r["temperature_max"] >= T_lim - 5e-3 * allowed                  # active
+    assert r["history"][-1]["lam"][b][prob.constraint_names.index("temperature_max")] > 0.0
+    ds = np.geomspace(3e-4, 1e-3, 21)
+    grid = batch_metrics(["d"], ds[:, None], base, jd.eq41(), model="compressible",
+                         options=opts, chunk=21)
+    ok = (grid["status"] == 0) & (grid["temperature_max"] <= T_lim)
+    best = np.max(grid["energy"][ok])
+    assert r["energy"] >= best * (1 - 1e-3)
+    d_opt = r["params"]["d"]
+    above = ds[ds > d_opt * (1 + 1e-3)][0]
+    assert grid["temperature_max"][list(ds).index(above)] > T_lim
+    check = check_design(prob, r, jd.eq41(), model="compressible", options=opts)
+    assert check["passed"], dict(check)
+    assert check["resim_temperature_max"] <= T_lim + 2e-3 * allowed

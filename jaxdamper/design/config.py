@@ -1,6 +1,7 @@
 """The `jaxdamper optimize` configuration file (`sweeps/design.toml`): tables [design] (model,
-input, objective, variables with bounds, constraints), [optimizer], [check], [params]; read by the
-one config reader (`jaxdamper.toml_io`), unknown keys refused the same way as in sweeps."""
+input, objective, variables with bounds, constraints: force_max, force_min [N], T_limit [K]),
+[optimizer], [check], [params]; read by the one config reader (`jaxdamper.toml_io`), unknown
+keys refused the same way as in sweeps."""
 
 from __future__ import annotations
 
@@ -76,15 +77,17 @@ def load_config(path: str, base: Optional[Params] = None) -> dict:
         lower.append(float(a))
         upper.append(float(b))
     cons = d.get("constraints", {})
-    bad = set(cons) - {"force_max", "force_min"}
+    bad = set(cons) - {"force_max", "force_min", "T_limit"}
     if bad:
         raise ValueError(f"{path}: unknown constraint {sorted(bad)[0]!r}: allowed are "
-                         f"force_max (limit on the peak force, N) and force_min (limit on "
-                         f"|most negative force|, N)")
+                         f"force_max (limit on the peak force, N), force_min (limit on "
+                         f"|most negative force|, N) and T_limit (limit on the peak oil "
+                         f"temperature, K, with self-heating)")
     problem = DesignProblem(tuple(names), tuple(lower), tuple(upper),
                             force_max_limit=_opt_float(cons.get("force_max")),
                             force_min_limit=_opt_float(cons.get("force_min")),
-                            objective=d.get("objective", "energy"))
+                            objective=d.get("objective", "energy"),
+                            temperature_limit=_opt_float(cons.get("T_limit"), "K"))
     try:
         solver = solver_by_name(d.get("solver", DEFAULT_SOLVER))
     except ValueError as e:
@@ -107,11 +110,11 @@ def load_config(path: str, base: Optional[Params] = None) -> dict:
                 options=options, settings=settings, starts=starts, seed=seed, check=check)
 
 
-def _opt_float(v):
+def _opt_float(v, unit: str = "N"):
     if v is None:
         return None
     if isinstance(v, bool) or not isinstance(v, (int, float)):
-        raise ValueError(f"constraint limit {v!r} must be a number (N)")
+        raise ValueError(f"constraint limit {v!r} must be a number ({unit})")
     return float(v)
 
 

@@ -3,14 +3,17 @@
 **Problem.** Choose design parameters p (any of docs/models.md §1, e.g. d, k, x_pre, δ, d_v) within
 bounds [p_lo, p_hi] to maximise W(p) = ∮F dy over the last input period (docs/models.md §5, the
 `energy` of `period_metrics`) subject to force_max(p) ≤ F_lim and, optionally,
-|force_min(p)| ≤ F_lim,reb (rebound).
+|force_min(p)| ≤ F_lim,reb (rebound) and, for a self-heating damper (`C_th`, docs/models.md
+§10), T_max(p) ≤ T_lim (`temperature_max`, the peak oil temperature of the last period).
 
 **Method: augmented Lagrangian on log-parameters, Adam inner steps, projected bounds.**
 
 * Variables u ∈ [0, 1]ⁿ, ln p = ln p_lo + u·(ln p_hi − ln p_lo): one Adam step size suits
   parameters of any magnitude; bounds are kept by projection (clip) after every step.
-* Constraints in relative form gⱼ = Fⱼ/F_lim,j − 1 ≤ 0; objective scaled J = W/W₀ (W₀ = |W| at
-  the start of each run) so that the multipliers are O(1).
+* Constraints in relative form gⱼ = Fⱼ/F_lim,j − 1 ≤ 0, the temperature's relative to the
+  allowed rise, g_T = (T_max − T_lim)/(T_lim − T0) ≤ 0 (so `constraint_tol` is a share of the
+  rise, not of the absolute temperature); objective scaled J = W/W₀ (W₀ = |W| at the start of
+  each run) so that the multipliers are O(1).
 * PHR augmented Lagrangian (Hestenes–Powell–Rockafellar, for inequalities):
   L(u; λ, μ) = −J(u) + Σⱼ [max(0, λⱼ + μ gⱼ)² − λⱼ²] / (2μ).
   Every `inner_steps` Adam steps on L the multipliers are updated, λⱼ ← max(0, λⱼ + μ gⱼ), and μ
@@ -76,7 +79,8 @@ from jaxdamper.results import MappingResult
 class DesignProblem:
     """Maximise `objective` (a smooth period metric, default `energy` [J]) over `names` within
     `lower`/`upper` (SI) subject to force_max ≤ `force_max_limit` [N] and, if given,
-    |force_min| ≤ `force_min_limit` [N]."""
+    |force_min| ≤ `force_min_limit` [N] and temperature_max ≤ `temperature_limit` [K] (a
+    self-heating damper, `C_th`; the config's `T_limit`)."""
 
     names: tuple
     lower: tuple
@@ -84,6 +88,7 @@ class DesignProblem:
     force_max_limit: Optional[float] = None
     force_min_limit: Optional[float] = None
     objective: str = "energy"
+    temperature_limit: Optional[float] = None
 
     def __post_init__(self):
         check_names(self.names)
@@ -95,8 +100,14 @@ class DesignProblem:
             v = getattr(self, n)
             if v is not None and not (math.isfinite(v) and v > 0):
                 raise ValueError(f"{n}={v!r} is invalid: must be a finite force > 0 (N)")
-        if self.force_max_limit is None and self.force_min_limit is None:
-            raise ValueError("no constraint: give a force_max (and/or force_min) limit in N")
+        v = self.temperature_limit
+        if v is not None and not (math.isfinite(v) and v > 0):
+            raise ValueError(f"temperature_limit={v!r} is invalid: must be a finite absolute "
+                             f"temperature > 0 (K)")
+        if (self.force_max_limit is None and self.force_min_limit is None
+                and self.temperature_limit is None):
+            raise ValueError("no constraint: give a force_max (and/or force_min) limit in N, "
+                             "or a temperature limit T_limit in K")
 
     @property
     def constraint_names(self) -> tuple:
@@ -105,7 +116,22 @@ class DesignProblem:
             out += ("force_max",)
         if self.force_min_limit is not None:
             out += ("force_min",)
+        if self.temperature_limit is not None:
+            out += ("temperature_max",)
         return out
+
+    def check_params(self, p: Params) -> None:
+        """A temperature limit needs a self-heating damper above whose start temperature it
+        lies (one-line `ValueError` otherwise)."""
+        if self.temperature_limit is None:
+            return
+        if not p.has_heating:
+            raise ValueError("a temperature limit (T_limit) needs self-heating: give the heat "
+                             "capacity C_th (J/K) in [params] (docs/models.md §10)")
+        T0 = float(np.asarray(p.thermal()[3]))
+        if not self.temperature_limit > T0:
+            raise ValueError(f"T_limit={self.temperature_limit!r} is invalid: must be above "
+                             f"the oil's start temperature T0 = {T0:g} K")
 
 
 def _damper_fun(model, problem: DesignProblem, opts: SolveOptions):
@@ -121,8 +147,11 @@ def _damper_fun(model, problem: DesignProblem, opts: SolveOptions):
             g.append(m["force_max"] / problem.force_max_limit - 1.0)
         if problem.force_min_limit is not None:
             g.append(-m["force_min"] / problem.force_min_limit - 1.0)
+        if problem.temperature_limit is not None:
+            T_lim = problem.temperature_limit
+            g.append((m["temperature_max"] - T_lim) / (T_lim - p.thermal()[3]))
         aux = {k: m[k] for k in ("energy", "force_max", "force_min", "valve_openings",
-                                 "n_steps", "status")}
+                                 "n_steps", "status", "temperature_max") if k in m}
         return m[problem.objective], jnp.stack(g), aux
 
     return fun
@@ -138,6 +167,7 @@ def optimize_design(problem: DesignProblem, params: Optional[Params] = None, dri
     """
     opts = options or SolveOptions()
     p = params if params is not None else Params()
+    problem.check_params(p)
     m = model_for(model, p, problem.names)
     drive = drive if drive is not None else eq41()
     lo, hi = np.log(problem.lower), np.log(problem.upper)
@@ -157,7 +187,9 @@ def optimize_design(problem: DesignProblem, params: Optional[Params] = None, dri
                         energy=float(res["aux"]["energy"][b]),
                         force_max=float(res["aux"]["force_max"][b]),
                         force_min=float(res["aux"]["force_min"][b]), base=p.replace(**design),
-                        optimizer=opt)
+                        optimizer=opt,
+                        temperature_max=float(res["aux"]["temperature_max"][b])
+                        if "temperature_max" in res["aux"] else None)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -166,8 +198,11 @@ class DesignResult(MappingResult):
     final points in ln p, `objective` `[S]`, `constraints` `[S, m]`, `aux` per-start metrics,
     `history`, `iterations`, `converged`, `best` start, `feasible` `[S]`, `wall_time_s`),
     and the best start's `names`, `params` (dict, SI), `energy` [J], `force_max`,
-    `force_min` [N], `base` (the full `Params` at the optimum) and `optimizer` (its
-    `n_traces` counts compilations). Mapping access as the dict it replaces."""
+    `force_min` [N], `base` (the full `Params` at the optimum), `optimizer` (its
+    `n_traces` counts compilations) and, with a self-heating damper, `temperature_max` [K].
+    Mapping access as the dict it replaces."""
+
+    _optional = ("temperature_max",)
 
     x: Any
     objective: Any
@@ -186,6 +221,7 @@ class DesignResult(MappingResult):
     force_min: float
     base: Params
     optimizer: Any
+    temperature_max: Optional[float] = None
 
 
 @dataclasses.dataclass(frozen=True)
@@ -194,8 +230,11 @@ class DesignCheck(MappingResult):
     (`sweep_points`, `sweep_feasible`, `sweep_best_energy` [J] of the best feasible
     neighbour, `sweep_better`: feasible neighbours better than the optimum by more than
     `tolerance`), the independent re-simulation (`resim_energy` [J], `resim_force_max`,
-    `resim_force_min` [N], `resim_status`), `constraint_tol`, `optimum_energy`, and the
-    verdicts `constraint_holds`, `no_better_neighbour`, `passed`."""
+    `resim_force_min` [N], `resim_status`, with a temperature limit `resim_temperature_max`
+    [K]), `constraint_tol`, `optimum_energy`, and the verdicts `constraint_holds`,
+    `no_better_neighbour`, `passed`."""
+
+    _optional = ("resim_temperature_max",)
 
     sweep_points: int
     sweep_feasible: int
@@ -211,6 +250,7 @@ class DesignCheck(MappingResult):
     constraint_holds: bool
     no_better_neighbour: bool
     passed: bool
+    resim_temperature_max: Optional[float] = None
 
 
 def factorial_neighbours(x, lower, upper, steps: Sequence[float]) -> np.ndarray:
@@ -254,6 +294,8 @@ def check_design(problem: DesignProblem, result: dict, drive=None, *, model: str
         feas &= sw["force_max"] <= problem.force_max_limit
     if problem.force_min_limit is not None:
         feas &= -sw["force_min"] <= problem.force_min_limit
+    if problem.temperature_limit is not None:
+        feas &= sw["temperature_max"] <= problem.temperature_limit
     obj = sw[problem.objective]
     v_opt = float(result["objective"][result["best"]])
     better = feas & (obj > v_opt + tolerance * abs(v_opt))
@@ -273,6 +315,10 @@ def check_design(problem: DesignProblem, result: dict, drive=None, *, model: str
         holds &= resim["resim_force_max"] <= problem.force_max_limit * (1 + constraint_tol)
     if problem.force_min_limit is not None:
         holds &= -resim["resim_force_min"] <= problem.force_min_limit * (1 + constraint_tol)
+    if problem.temperature_limit is not None:
+        T_lim, T0 = problem.temperature_limit, float(np.asarray(base.thermal()[3]))
+        resim["resim_temperature_max"] = float(np.max(traj["temperature"][last]))
+        holds &= resim["resim_temperature_max"] <= T_lim + constraint_tol * (T_lim - T0)
     no_better = bool(better.sum() == 0)
     return DesignCheck(sweep_points=int(len(vals)), sweep_feasible=int(feas.sum()),
                        sweep_best_energy=float(np.max(obj[feas])) if feas.any() else None,

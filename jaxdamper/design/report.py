@@ -46,6 +46,9 @@ def final_json(result: dict, problem: DesignProblem, check: Optional[dict] = Non
                             feasible=bool(result["feasible"][s]))
                        for s in range(result["x"].shape[0])],
                all_params=params_as_dict(result["base"]))
+    if problem.temperature_limit is not None:   # self-heating (docs/models.md §10)
+        out["limits"]["temperature_max"] = problem.temperature_limit
+        out["temperature_max"] = result["temperature_max"]
     if check is not None:
         out["check"] = dict(check)
     return out
