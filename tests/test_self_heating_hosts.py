@@ -6,7 +6,8 @@ derivatives against central differences, a fade map and a design under a tempera
 References are independent of the code under test: the energy balance (work in = heat stored +
 heat lost + the oil's elastic energy), the run without heating (C_th → ∞ at T0 = T_ref), a SciPy
 `solve_ivp` of M6 with the thermal state (dense output, the maximum over a fine grid), central
-differences and a grid search.
+differences and a grid search. The quick ones run by default; the hosts', the derivatives', the
+sweep's and the design's are `slow` (10–60 s each on 2 shared cores: `-m slow`).
 """
 
 from __future__ import annotations
@@ -39,6 +40,7 @@ def test_m5_self_heating_energy_balance():
     assert abs(iso["work"][-1] - tr["work"][-1]) > 1e-3 * iso["work"][-1]
 
 
+@pytest.mark.slow
 def test_m5_metrics_only_with_heating():
     hot = period_metrics(jd.ValveFlowModel(), jd.Params(C_th=5e3), jd.eq41(), periods=1.0)
     cold = period_metrics(jd.ValveFlowModel(), jd.Params(), jd.eq41(), periods=1.0)
@@ -122,6 +124,7 @@ def rough_road():
     return parse_road("iso8608:C:20", t_end=ROAD_T, seed=0)[0]
 
 
+@pytest.mark.slow
 def test_quarter_car_energy_balance(rough_road):
     """The damper's work in the quarter-car over a rough road, ∫F·ẏ dt, is the heat stored in
     the oil, the heat given to the ambient and the oil's elastic energy, to 1e-6."""
@@ -145,6 +148,7 @@ def test_quarter_car_energy_balance(rough_road):
     assert out["temperature"][-1] > HEAT["T0"] + 10.0
 
 
+@pytest.mark.slow
 def test_quarter_car_heating_limit_is_the_isothermal_run(rough_road):
     """C_th → ∞ with T0 = T_amb = T_ref: the temperature stays at T_ref, η at η, and every ride
     metric is the isothermal run's (to the solver's tolerance: the thermal states change the
@@ -166,6 +170,7 @@ def test_quarter_car_heating_limit_is_the_isothermal_run(rough_road):
     assert 0.0 <= float(hot["temperature_rise"]) < 1e-6
 
 
+@pytest.mark.slow
 def test_drop_test_heats_the_oil():
     """A self-heating damper in the drop test: the damper's work = heat + elastic energy to
     1e-6, the temperature peak of the monitor is the run's largest temperature (at least every
@@ -217,6 +222,7 @@ def test_storey_heats_the_oil():
 
 
 # ---- derivatives, fade map, design ----------------------------------------------------------
+@pytest.mark.slow
 def test_temperature_sensitivity_against_central_differences():
     """∂T_max/∂(hA_th, C_th, d) and ∂T_rise/∂(…) by forward-mode AD through the solve against
     central differences of the metric (a relative step 1e-3 in ln p, tight tolerances)."""
@@ -235,6 +241,7 @@ def test_temperature_sensitivity_against_central_differences():
         assert max(s.fd_error.values()) < 1e-3, s.fd_error
 
 
+@pytest.mark.slow
 def test_fade_map_sweep(tmp_path):
     """A sweep over hA_th × d with the temperature metrics (a fade map) runs and its points are
     the single solves'; a temperature metric without C_th is refused before any work."""
