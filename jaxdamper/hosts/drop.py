@@ -83,6 +83,7 @@ class DropTest(AbstractHost):
 
     @property
     def n_state(self):
+        """States without self-heating; a self-heating damper adds 2 (`damper_initial`)."""
         return self.N_HOST + self.n_damper + 2
 
     def make_args(self, hp: DropParams, params, drive=None) -> DropArgs:

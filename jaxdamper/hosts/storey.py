@@ -66,6 +66,7 @@ class Storey(AbstractHost):
 
     @property
     def n_state(self):
+        """States without self-heating; a self-heating damper adds 2 (`damper_initial`)."""
         return self.N_HOST + self.n_damper + 3
 
     def make_args(self, hp: StoreyParams, params, ground=None, force=None) -> StoreyArgs:

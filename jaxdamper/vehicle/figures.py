@@ -1,6 +1,8 @@
 """Pictures of the damper in a vehicle: a run's panels (`jaxdamper vehicle --plot`), the
 comfort vs road-holding trade-off curve and the body-acceleration PSD with and without the
-blow-off valve (docs/figures/vehicle_*.png, made by benchmarks/bench_vehicle.py)."""
+blow-off valve (docs/figures/vehicle_*.png, made by benchmarks/bench_vehicle.py), and the oil
+temperature of a self-heating damper over a long rough road (`heating_figure`,
+docs/figures/fig_p7_quarter_car_heating.png, made by benchmarks/fig_quarter_car_heating.py)."""
 
 from __future__ import annotations
 
@@ -8,7 +10,7 @@ import numpy as np
 
 from jaxdamper._atomic import atomic_path
 
-__all__ = ["run_panels", "tradeoff_figure", "psd_figure"]
+__all__ = ["run_panels", "tradeoff_figure", "psd_figure", "heating_figure"]
 
 
 from jaxdamper._mpl import pyplot as _pyplot  # noqa: E402
@@ -96,4 +98,44 @@ def psd_figure(path, series, title=""):
     fig.tight_layout()
     with atomic_path(path, suffix=".png") as tmp:
         fig.savefig(tmp, dpi=120)
+    plt.close(fig)
+
+
+def heating_figure(path, run, params, title=""):
+    """A self-heating damper in the quarter-car (`run` a `VehicleRun` with the `temperature`
+    column, `params` its damper's `Params`): the oil temperature and η(T)/η(T_ref) over time,
+    and the damper's power, averaged over 1 s (docs/models.md §10.3)."""
+    plt = _pyplot()
+    d = run.data
+    t, T = d["t"], d["temperature"]
+    fig, ax = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
+    ax[0].plot(t, T - 273.15, lw=1.4, color="crimson", label="oil temperature")
+    ax[0].set_ylabel("T [°C]")
+    ax0 = ax[0].twinx()
+    ax0.plot(t, np.asarray(params.andrade_factor(T)), lw=1.0, ls="--", color="0.3",
+             label="η(T)/η(T_ref)")
+    ax0.set_ylabel("η(T)/η(T_ref) [–]")
+    h1, l1 = ax[0].get_legend_handles_labels()
+    h2, l2 = ax0.get_legend_handles_labels()
+    ax[0].legend(h1 + h2, l1 + l2, fontsize=8, loc="center right")
+    # mean damper power over 1 s windows, from the work integral the run carries
+    W = d["int_w_damper"]
+    n = max(1, int(round(1.0 / float(np.mean(np.diff(t))))))
+    P = (W[n:] - W[:-n]) / (t[n:] - t[:-n])
+    ax[1].plot(t[n:], 1e-3 * P, lw=1.0, label="damper power (1 s mean)")
+    C, hA, T_amb = (float(np.asarray(v)) for v in params.thermal()[:3])
+    ax[1].plot(t, 1e-3 * hA * (T - T_amb), lw=1.0, label="heat to ambient hA(T − T_amb)")
+    ax[1].set_ylabel("power [kW]")
+    ax[1].set_xlabel("t [s]")
+    ax[1].legend(fontsize=8)
+    m = run.metrics
+    ax[0].set_title((title + "\n" if title else "") +
+                    f"C_th = {C:g} J/K, hA_th = {hA:g} W/K: T_max = "
+                    f"{m['temperature_max'] - 273.15:.1f} °C, rise {m['temperature_rise']:.1f} K; "
+                    f"a_wk,rms = {m['rms_body_acc_wk']:.3g} m/s²", fontsize=9)
+    for a in ax:
+        a.grid(alpha=0.3)
+    fig.tight_layout()
+    with atomic_path(path, suffix=".png") as tmp:
+        fig.savefig(tmp, dpi=90)
     plt.close(fig)
