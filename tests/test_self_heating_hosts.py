@@ -336,3 +336,43 @@ def test_design_under_a_temperature_limit():
     check = check_design(prob, r, jd.eq41(), model="compressible", options=opts)
     assert check["passed"], dict(check)
     assert check["resim_temperature_max"] <= T_lim + 2e-3 * allowed
+
+
+@pytest.mark.slow
+def test_quarter_car_temperature_derivatives():
+    """∂(T_max, T_end)/∂(hA_th, d) in the quarter-car over a bump, forward-mode AD through the
+    solve, against central differences (relative step 1e-3). T_end agrees to 1e-3; T_max (the
+    follower's state, a maximum) to 2e-2 for d — its central difference moves by 1.6 % between
+    steps 1e-3 and 2e-4 (the maximum's step sequence), the AD value lies between them."""
+    import diffrax
+    import jax
+
+    from jaxdamper.vehicle.metrics import vehicle_metrics
+    from jaxdamper.vehicle.quarter_car import VehicleParams, quarter_car
+    from jaxdamper.vehicle.roads import parse_road
+
+    road = parse_road("bump:0.05:0.5:5", t_end=1.0)[0]
+    model = quarter_car("full")
+
+    @jax.jit
+    def f(hA, d):
+        p = jd.Params(**{**HEAT, "hA_th": hA, "d": d})
+        r = vehicle_metrics(model, VehicleParams(), p, road, t_end=1.0, t_start=0.0,
+                            rtol=1e-9, atol=1e-11, adjoint=diffrax.ForwardMode())
+        return jnp.stack([r["temperature_max"], r["temperature_end"]])
+
+    x = (jnp.asarray(HEAT["hA_th"]), jnp.asarray(5e-4))
+    y = np.asarray(f(*x))
+    assert y[0] > HEAT["T0"] + 50.0          # a 5 cm bump heats 40 J/K by ~80 K
+    h = 1e-3
+    for i, tol in ((0, (1e-3, 1e-3)), (1, (2e-2, 1e-3))):
+        e = [jnp.asarray(0.0), jnp.asarray(0.0)]
+        e[i] = jnp.asarray(1.0)
+        ad = np.asarray(jax.jvp(f, x, tuple(e))[1])
+        step = float(x[i]) * h
+        xp = [x[0], x[1]]
+        xm = [x[0], x[1]]
+        xp[i], xm[i] = x[i] + step, x[i] - step
+        cd = (np.asarray(f(*xp)) - np.asarray(f(*xm))) / (2 * step)
+        for k in range(2):
+            assert ad[k] == pytest.approx(cd[k], rel=tol[k]), (i, k, ad, cd)
