@@ -376,3 +376,32 @@ def test_quarter_car_temperature_derivatives():
         cd = (np.asarray(f(*xp)) - np.asarray(f(*xm))) / (2 * step)
         for k in range(2):
             assert ad[k] == pytest.approx(cd[k], rel=tol[k]), (i, k, ad, cd)
+
+
+@pytest.mark.slow
+def test_quarter_car_fade_map_sweep(tmp_path):
+    """A quarter-car sweep over hA_th with temperature_max: the points are the single runs'
+    (vehicle_metrics), more cooling a cooler oil; refused without C_th."""
+    import xarray as xr
+
+    from jaxdamper.sweep.config import SweepConfig
+    from jaxdamper.sweep.pool import run_sweep
+    from jaxdamper.vehicle.metrics import vehicle_metrics
+    from jaxdamper.vehicle.quarter_car import VehicleParams, quarter_car
+    from jaxdamper.vehicle.roads import parse_road
+
+    cfg = dict(model="quarter-car", input="bump:0.05:0.5:5", t_end=1.0, t_start=0.0,
+               metrics=["temperature_max", "damper_power"], chunk_size=2,
+               base=dict(C_th=40.0, T0=311.15), grid=dict(hA_th=dict(linspace=[5.0, 200.0, 2])))
+    with pytest.raises(ValueError, match="needs self-heating"):
+        SweepConfig.from_dict({**cfg, "base": {}, "grid": dict(d=dict(linspace=[4e-4, 5e-4, 2]))})
+    out = str(tmp_path / "qc.zarr")
+    assert run_sweep(SweepConfig.from_dict(cfg), out, progress=False, jobs=1)["complete"]
+    ds = xr.open_zarr(out).load()
+    T = np.asarray(ds["temperature_max"])
+    assert ds["temperature_max"].attrs.get("units") == "K"
+    assert T[1] < T[0] - 1.0
+    one = vehicle_metrics(quarter_car("full"), VehicleParams(),
+                          jd.Params(C_th=40.0, T0=311.15, hA_th=200.0),
+                          parse_road("bump:0.05:0.5:5", t_end=1.0)[0], t_end=1.0, t_start=0.0)
+    assert T[1] == pytest.approx(float(one["temperature_max"]), rel=1e-6)

@@ -19,7 +19,12 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 
 from jaxdamper.sweep.config import SweepConfig
-from jaxdamper.vehicle.metrics import DEFAULT_T_END, DEFAULT_T_START, VEHICLE_METRICS
+from jaxdamper.vehicle.metrics import (
+    DEFAULT_T_END,
+    DEFAULT_T_START,
+    VEHICLE_METRICS,
+    VEHICLE_THERMAL_METRICS,
+)
 from jaxdamper.vehicle.quarter_car import DAMPER_MODELS, VEHICLE_FIELDS, VEHICLE_UNITS
 
 __all__ = ["VehicleSweepConfig", "run_vehicle_chunk", "vehicle_kernel", "vehicle_batch",
@@ -111,7 +116,7 @@ class VehicleSweepConfig(SweepConfig):
                        "iso8608:C:20")
         parse_road(cfg["input"], t_end=t_end)   # one-line ValueError if malformed
         metrics = cfg["metrics"]
-        check_metrics(metrics, VEHICLE_METRICS, "quarter-car metric")
+        check_metrics(metrics, VEHICLE_METRICS + VEHICLE_THERMAL_METRICS, "quarter-car metric")
         base = cfg.get("base", {})
 
         def check_key(k, v):
@@ -125,6 +130,10 @@ class VehicleSweepConfig(SweepConfig):
         dims, coords = parse_grid(cfg.get("grid"), ALL_VEHICLE_NAMES, base,
                                   lambda n, v: build({n: v}, veh0, p0),
                                   "d = { linspace = [6e-4, 2e-3, 10] }")
+        hot = next((m for m in metrics if m in VEHICLE_THERMAL_METRICS), None)
+        if hot is not None and not (p0.has_heating or "C_th" in dims):
+            raise _err(f"metric {hot!r} needs self-heating: give C_th (J/K) in [base] or "
+                       f"[grid] (docs/models.md §10)")
         sens = cfg["sensitivities"]
         if not isinstance(sens, list):
             raise _err(f"sensitivities={sens!r} is invalid: must be a list of parameter names")
