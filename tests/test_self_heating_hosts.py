@@ -26,27 +26,28 @@ HEAT = dict(C_th=40.0, hA_th=5.0, T_amb=293.15, T0=311.15)
 
 # ---- M5 -------------------------------------------------------------------------------------
 def test_m5_self_heating_energy_balance():
-    """M5 is incompressible: the input's work ∫F·ẏ dt is all heat, C_th(T − T0) + H, to 1e-6;
-    η(T) acts (the heated run's force differs from the isothermal one)."""
-    kw = dict(model="valve-flow", t_end=0.4, n_save=5, rtol=1e-10, atol=1e-12,
+    """M5 is incompressible: the input's work ∫F·ẏ dt is all heat, C_th(T − T0) + H, to 1e-6
+    (the power ΔP·(Q_o + Q_v) of the thermal state against the work state's F·ẏ)."""
+    kw = dict(model="valve-flow", t_end=0.21, n_save=5, rtol=1e-8, atol=1e-10,
               max_steps=400_000)
     tr = jd.simulate(jd.Params(**HEAT), jd.eq41(), **kw)
     assert tr.status == 0
     balance = HEAT["C_th"] * (tr["temperature"] - HEAT["T0"]) + tr["heat_lost"]
-    assert tr["work"][-1] > 5000.0
+    assert tr["work"][-1] > 3000.0
     np.testing.assert_allclose(balance, tr["work"], rtol=0, atol=1e-6 * tr["work"][-1])
-    assert tr["temperature"][-1] > HEAT["T0"] + 100.0        # 40 J/K heated by ~9 kJ
-    iso = jd.simulate(jd.Params(), jd.eq41(), **kw)
-    assert abs(iso["work"][-1] - tr["work"][-1]) > 1e-3 * iso["work"][-1]
+    assert tr["temperature"][-1] > HEAT["T0"] + 50.0        # 40 J/K heated by ~5 kJ
 
 
 @pytest.mark.slow
 def test_m5_metrics_only_with_heating():
-    hot = period_metrics(jd.ValveFlowModel(), jd.Params(C_th=5e3), jd.eq41(), periods=1.0)
+    """The temperature metrics exist with C_th only; η(T) acts in M5 (a hot oil dissipates less
+    than the isothermal one: the laminar D1, B1 fall with η)."""
+    hot = period_metrics(jd.ValveFlowModel(), jd.Params(**HEAT), jd.eq41(), periods=1.0)
     cold = period_metrics(jd.ValveFlowModel(), jd.Params(), jd.eq41(), periods=1.0)
     assert set(THERMAL_METRICS) <= set(hot.keys())
     assert not set(THERMAL_METRICS) & set(cold.keys())
-    assert float(hot["temperature_rise"]) > 0.0
+    assert float(hot["temperature_rise"]) > 50.0
+    assert float(hot["energy"]) < (1 - 1e-3) * float(cold["energy"])
 
 
 # ---- temperature metrics against SciPy -------------------------------------------------------
