@@ -83,9 +83,9 @@ def _environment() -> str:
 
 def store_dir() -> Optional[pathlib.Path]:
     """The folder of stored kernels (None: no persistent compilation cache, store off)."""
-    import jax
-
     import importlib.util
+
+    import jax
 
     cache = jax.config.jax_compilation_cache_dir
     if not cache or os.environ.get("JAXDAMPER_KERNEL_STORE", "1") == "0":
