@@ -66,17 +66,21 @@ class HostMonitor(eqx.Module):
 
 
 def solve_host(host, args, ts, solver=None, rtol=1e-6, atol=1e-8,
-               max_steps: int = DEFAULT_MAX_STEPS):
+               max_steps: int = DEFAULT_MAX_STEPS, adjoint=None):
     """Integrate `host` with `args` and save at `ts`; the peaks come from the integration
-    (`HostMonitor`). Returns (states [n, ·], outputs dict, peaks dict, stats dict)."""
+    (`HostMonitor`). `adjoint`: diffrax's (default `RecursiveCheckpointAdjoint`;
+    `diffrax.ForwardMode()` for forward-mode derivatives, as the engines of
+    `jaxdamper.hosts.engine` take them). Returns (states [n, ·], outputs dict, peaks dict,
+    stats dict)."""
     args = as_traced(args)
     solver = solver if solver is not None else diffrax.Tsit5()
+    adjoint = adjoint if adjoint is not None else diffrax.RecursiveCheckpointAdjoint()
     return _solve_host(host, args, jnp.asarray(ts, float), solver, jnp.asarray(rtol),
-                       jnp.asarray(atol), int(max_steps))
+                       jnp.asarray(atol), int(max_steps), adjoint)
 
 
 @eqx.filter_jit
-def _solve_host(host, args, ts, solver, rtol, atol, max_steps):
+def _solve_host(host, args, ts, solver, rtol, atol, max_steps, adjoint):
     import jax
 
     monitor = HostMonitor(host)
@@ -86,7 +90,7 @@ def _solve_host(host, args, ts, solver, rtol, atol, max_steps):
         y0=host.initial_state(args), args=args,
         saveat=diffrax.SaveAt(ts=ts, solver_state=True),
         stepsize_controller=step_controller(host, rtol, atol), max_steps=max_steps,
-        throw=False)
+        adjoint=adjoint, throw=False)
     _, peaks = sol.solver_state
     outputs = jax.vmap(host.outputs, in_axes=(0, 0, None))(ts, sol.ys, args)
     stats = dict(n_steps=sol.stats["num_accepted_steps"],
