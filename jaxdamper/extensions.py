@@ -17,10 +17,14 @@ it serves in `register_hosts` (docs/architecture.md).
 
 from __future__ import annotations
 
+import functools
+
 from jaxdamper.derivatives.sensitivity import register_host_model as _register_sensitivity
 from jaxdamper.derivatives.sobol import register_host_model as _register_sobol
 from jaxdamper.hosts.drop import DropTest
+from jaxdamper.hosts.sensitivity import host_sensitivity_as_damper, host_sobol_from_config
 from jaxdamper.hosts.storey import Storey
+from jaxdamper.hosts.sweep import HostSweepConfig, run_host_chunk
 from jaxdamper.sweep.config import register_host_model as _register_sweep
 from jaxdamper.vehicle.quarter_car import QuarterCar
 from jaxdamper.vehicle.sensitivity import sensitivity_as_damper
@@ -34,10 +38,14 @@ HOSTS = {"quarter-car": QuarterCar, "drop-test": DropTest, "storey": Storey}
 
 
 def register_hosts() -> None:
-    """Register the hosts with the engines that serve them (idempotent): the quarter-car with
-    the sweep (`model = "quarter-car"` configs and chunks), the sensitivities and Sobol
-    indices. The drop test and the storey run through `jaxdamper.hosts.solve_host` (the CLI's
-    `simulate --host`) and need no engine table."""
+    """Register the hosts with the engines that serve them (idempotent): the quarter-car, the
+    drop test and the storey with the sweep (`model = NAME` configs and chunks), the
+    sensitivities and Sobol indices. The drop test and the storey share one module per
+    engine (`jaxdamper.hosts.sweep`, `.sensitivity`), parametrised by the host."""
     _register_sweep("quarter-car", VehicleSweepConfig.from_dict, run_vehicle_chunk)
     _register_sensitivity("quarter-car", sensitivity_as_damper)
     _register_sobol("quarter-car", vehicle_sobol_from_config)
+    for name in ("drop-test", "storey"):
+        _register_sweep(name, HostSweepConfig.from_dict, run_host_chunk)
+        _register_sensitivity(name, functools.partial(host_sensitivity_as_damper, name))
+        _register_sobol(name, host_sobol_from_config)

@@ -148,7 +148,7 @@ def test_the_hosts_are_registered_with_the_engines():
     for mod in ("jaxdamper.sweep.config", "jaxdamper.derivatives.sensitivity",
                 "jaxdamper.derivatives.sobol"):
         table = sys.modules[mod].HOST_MODELS
-        assert set(table) == {"quarter-car"}, mod
+        assert set(table) == {"quarter-car", "drop-test", "storey"}, mod
 
 
 def test_subpackages_declare_their_public_names():

@@ -97,8 +97,10 @@ def run(args) -> int:
     if not os.path.isfile(args.config):
         raise UsageError(f"file {args.config!r} not found")
     raw = read_toml(args.config)
-    if isinstance(raw.get("design"), dict) and raw["design"].get("model") == "quarter-car":
-        from ._vehicle import run_optimize  # the damper in a vehicle (docs/vehicle.md)
+    if isinstance(raw.get("design"), dict) and raw["design"].get("model") in (
+            "quarter-car", "drop-test", "storey"):
+        # the damper in a vehicle (docs/vehicle.md), a drop test or a storey (docs/models.md §10)
+        from ._vehicle import run_optimize
 
         return run_optimize(args, raw)
     if isinstance(raw.get("design"), dict) and raw["design"].get("objective") == "target_curve":

@@ -29,9 +29,11 @@ from ._common import (
 def add_parser(sub):
     p = sub.add_parser("sensitivity",
                        help="derivatives of a metric w.r.t. parameters, or Sobol indices")
-    p.add_argument("--metric", default="energy",
-                   help=f"one of {', '.join(METRICS)} (the counts valve_open_fraction, "
-                        "valve_openings, valve_impacts are refused: piecewise constant)")
+    p.add_argument("--metric", default=None,
+                   help=f"one of {', '.join(METRICS)} (default energy; the counts "
+                        "valve_open_fraction, valve_openings, valve_impacts are refused: "
+                        "piecewise constant); with --host one of the host's metrics "
+                        "(docs/models.md §10; default acceleration_max_g, drift_max)")
     p.add_argument("--wrt", default="beta,d,delta,k", metavar="NAME,NAME,…",
                    help="comma-separated parameter names (docs/models.md §1)")
     p.add_argument("--model", default="full", choices=ODE_MODELS)
@@ -47,6 +49,16 @@ def add_parser(sub):
     p.add_argument("--no-fd-check", action="store_true",
                    help="skip the finite-difference consistency check")
     p.add_argument("--fd-step", type=float, default=1e-3, help="relative step of the check")
+    p.add_argument("--host", choices=("drop-test", "storey"),
+                   help="the damper in a force-driven host (docs/models.md §10): derivatives "
+                        "of a host metric w.r.t. host (--set M=…, v_sink=…, m_st=…) and damper "
+                        "parameters, forward mode with the finite-difference check")
+    p.add_argument("--record", metavar="SPEC",
+                   help="--host storey: its input, csv:PATH (columns t,a; s, m/s^2) | "
+                        "kanai-tajimi[:PGA[:SEED[:DURATION]]] | force-sine:F0_N:OMEGA_RAD_S")
+    p.add_argument("--t-end", type=float, metavar="S",
+                   help="--host: run length (default 0.6 s for the drop test, the record's "
+                        "duration for the storey)")
     p.add_argument("--sobol", metavar="CONFIG.toml",
                    help="global sensitivity: Sobol indices over the ranges in the file")
     p.add_argument("--plot", metavar="PATH.png", help="bar chart of the sensitivities")
@@ -74,6 +86,10 @@ def run(args) -> int:
                          f"integer >= 1")
     if args.sobol:
         return _run_sobol(args)
+    if args.host:
+        return _run_host(args)
+    if args.record is not None or args.t_end is not None:
+        raise UsageError("--record and --t-end need --host")
     from jaxdamper.derivatives.sensitivity import (
         SolveOptions,
         check_metric,
@@ -81,7 +97,7 @@ def run(args) -> int:
         sensitivity,
     )
 
-    metric = check_metric(args.metric)
+    metric = check_metric(args.metric if args.metric is not None else "energy")
     names = check_names([n.strip() for n in args.wrt.split(",") if n.strip()])
     params = params_from_args(args)
     drive = parse_input(args.input)
@@ -120,6 +136,10 @@ def _fmt(v, spec=".6g"):
 def _print_table(res):
     print(f"{res.metric} = {res.value:.6g} {res.unit}   ({res.mode} mode, "
           f"{int(res.metrics['valve_openings'])} valve openings in the last period)")
+    _print_rows(res)
+
+
+def _print_rows(res):
     fd = res.fd_gradient is not None
     head = f"{'parameter':>10} {'value':>12} {'dM/dp':>14} {'dlnM/dlnp':>11}"
     if fd:
@@ -177,4 +197,53 @@ def _run_sobol(args):
             for i, n in enumerate(res["names"]):
                 print(f"{n:>10} {ind['S1'][i]:>8.3f} {ind['S1_conf'][i]:>7.3f} "
                       f"{ind['ST'][i]:>8.3f} {ind['ST_conf'][i]:>7.3f}")
+    return 0
+
+
+def _run_host(args) -> int:
+    """`sensitivity --host drop-test|storey`: a host metric's derivatives (forward mode)."""
+    from jaxdamper.hosts.engine import host_spec
+    from jaxdamper.hosts.sensitivity import host_sensitivity
+
+    from ._common import parse_set_pairs
+
+    if args.mode != "forward":
+        raise UsageError(f"--host {args.host}: --mode {args.mode} is invalid: the host "
+                         "sensitivities are forward mode only")
+    if args.solver != "tsit5":
+        raise UsageError(f"--host {args.host}: --solver {args.solver} is invalid: tsit5 only")
+    if args.host == "drop-test" and args.record is not None:
+        raise UsageError("--record is for --host storey: the drop test has no input")
+    _check_options(args)
+    spec = host_spec(args.host)
+    pairs = parse_set_pairs(args.set)
+    values = {}
+    if args.params:   # a flat table of host and damper names
+        from ._common import read_toml
+
+        for k, v in read_toml(args.params).items():
+            if isinstance(v, bool) or not isinstance(v, (int, float)):
+                raise UsageError(f"--params {args.params}: {k}={v!r} is invalid: must be a "
+                                 "number (the file must be a flat table)")
+            values[k] = float(v)
+    values.update(pairs)
+    names = [n.strip() for n in args.wrt.split(",") if n.strip()]
+    res = host_sensitivity(args.host, args.metric, names, values, args.record,
+                           damper_model=args.model, t_end=args.t_end, rtol=args.rtol,
+                           atol=args.atol, max_steps=args.max_steps,
+                           fd_check=not args.no_fd_check, fd_step=args.fd_step)
+    if res.metrics["status"] != 0:
+        raise UsageError(f"the solver failed (diffrax result code {int(res.metrics['status'])}):"
+                         " raise --max-steps or loosen --rtol/--atol")
+    if args.plot:
+        _bar_chart(args.plot, res)
+    if args.json:
+        out = res.to_json()
+        out.update(host=args.host, metrics={m: res.metrics[m] for m in spec.metrics})
+        out.pop("valve_openings", None)
+        print_json(out)
+    else:
+        print(f"{args.host}: {res.metric} = {res.value:.6g} {res.unit}   (forward mode, "
+              f"{int(res.metrics['n_steps'])} steps)")
+        _print_rows(res)
     return 0

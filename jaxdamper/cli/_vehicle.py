@@ -182,22 +182,42 @@ def run(args) -> int:
     return 0
 
 
-# ---- `jaxdamper optimize` on a config whose [design] model is "quarter-car" ------------------
+# ---- `jaxdamper optimize` on a config whose [design] model is a host's ----------------------
+def _design_functions(model):
+    """(load, optimize, check, write) of the design with host `model`: the quarter-car's
+    (`jaxdamper.vehicle.design`) or a force-driven host's (`jaxdamper.hosts.design`)."""
+    if model == "quarter-car":
+        from jaxdamper.vehicle.design import (
+            check_vehicle_design,
+            load_vehicle_design,
+            optimize_vehicle_design,
+            write_vehicle_design,
+        )
+
+        return (load_vehicle_design, optimize_vehicle_design, check_vehicle_design,
+                write_vehicle_design)
+    from jaxdamper.hosts.design import (
+        check_host_design,
+        load_host_design,
+        optimize_host_design,
+        write_host_design,
+    )
+
+    return load_host_design, optimize_host_design, check_host_design, write_host_design
+
+
 def run_optimize(args, cfg) -> int:
-    """The quarter-car branch of `jaxdamper optimize CONFIG --out DIR [--json]` (`cfg` the
-    parsed TOML): minimise the objective under the [design.constraints], check the optimum,
-    write DIR/result.json (with provenance) and DIR/history.csv."""
+    """The host branch of `jaxdamper optimize CONFIG --out DIR [--json]` (`cfg` the parsed
+    TOML; `[design] model` the quarter-car, the drop test or the storey): optimise the
+    objective under the [design.constraints], check the optimum, write DIR/result.json (with
+    provenance) and DIR/history.csv."""
     import json
 
     from jaxdamper.design.auglag import OptimizerSettings
     from jaxdamper.provenance import provenance
-    from jaxdamper.vehicle.design import (
-        check_vehicle_design,
-        load_vehicle_design,
-        optimize_vehicle_design,
-        write_vehicle_design,
-    )
 
+    load_design, optimize, check_design, write_design = _design_functions(
+        cfg["design"].get("model"))
     reject_unknown(args.config, cfg, ("design", "optimizer", "check", "params"), "table")
     params = dict(cfg.get("params", {}))
     if getattr(args, "params", None):   # optimize's --params FILE: a flat table
@@ -208,7 +228,7 @@ def run_optimize(args, cfg) -> int:
                              "flat")
         params.update(table)
     params.update(parse_set_pairs(getattr(args, "set", []) or []))
-    problem = load_vehicle_design(cfg.get("design", {}), params)
+    problem = load_design(cfg.get("design", {}), params)
     opt = dict(cfg.get("optimizer", {}))
     starts = int(opt.pop("starts", 2)) if args.starts is None else args.starts
     seed = int(opt.pop("seed", 0))
@@ -220,14 +240,14 @@ def run_optimize(args, cfg) -> int:
         raise UsageError(f"{args.config}: [optimizer]: {e}") from None
     # writable, checked now; created only once there is a result
     check_output_dir(args.out, "--out", parent_must_exist=True)
-    res = optimize_vehicle_design(problem, settings=settings, starts=starts, seed=seed)
+    res = optimize(problem, settings=settings, starts=starts, seed=seed)
     check = None
     chk = dict(cfg.get("check", {}))
     if not getattr(args, "no_check", False) and chk.pop("enabled", True):
-        check = check_vehicle_design(problem, res, **chk)
-    out = write_vehicle_design(args.out, problem, res, check,
-                               provenance(dict(config_file=os.path.abspath(args.config),
-                                               config=cfg, starts=starts)))
+        check = check_design(problem, res, **chk)
+    out = write_design(args.out, problem, res, check,
+                       provenance(dict(config_file=os.path.abspath(args.config), config=cfg,
+                                       starts=starts)))
     if args.json:
         print(json.dumps(out, allow_nan=False, default=float))
     else:
