@@ -14,7 +14,7 @@ import pytest
 
 import jaxdamper as jd
 from jaxdamper.cli import main
-from jaxdamper.hosts import DropParams, SineForce, StoreyParams, drop_test, storey_run
+from jaxdamper.hosts import SineForce, StoreyParams, drop_test, storey_run
 from jaxdamper.hosts.records import kanai_tajimi, write_record
 from jaxdamper.sweep.config import SweepConfig
 from jaxdamper.sweep.pool import run_sweep
@@ -144,6 +144,20 @@ def test_cli_bad_host_input_exits_2_before_any_work(tmp_path, capsys):
         assert not res.exists()
 
 
+def test_shipped_host_files_load():
+    from jaxdamper.hosts.design import load_host_design
+    from jaxdamper.sweep.config import load_config
+    from jaxdamper.toml_io import read_toml
+
+    drop, storey = load_config("sweeps/drop_test.toml"), load_config("sweeps/storey.toml")
+    assert (drop.model, drop.n_points, drop.dims) == ("drop-test", 20, ("d", "v_sink"))
+    assert (storey.model, storey.n_points, storey.t_end) == ("storey", 12, 5.0)
+    cfg = read_toml("sweeps/drop_test_design.toml")
+    prob = load_host_design(cfg["design"], cfg["params"])
+    assert prob.names == ("d", "k") and prob.limits == (("stroke_max", 0.07),)
+    assert dict(prob.base) == {"M": 400.0, "v_sink": 3.05} and prob.goal == "min"
+
+
 # ---- slow: the storey, Sobol, the design against a scan, the example files ---------------
 
 
@@ -178,13 +192,18 @@ def test_storey_sweep_under_a_csv_record_and_a_force_matches_single_runs(tmp_pat
 
 
 @pytest.mark.slow
-def test_storey_sensitivity_against_central_differences(tmp_path):
-    from jaxdamper.hosts.sensitivity import host_sensitivity
-
-    res = host_sensitivity("storey", "damper_energy", ("d", "m_st", "c_st"), None,
-                           "kanai-tajimi:3.0:0:2", rtol=1e-8, atol=1e-10)
-    assert res.consistent, (res.flags, res.fd_error)
-    assert all(np.isfinite(list(res.gradient.values())))
+def test_storey_sensitivity_cli_against_central_differences(capsys):
+    """`jaxdamper sensitivity --host storey` under a Kanai–Tajimi record: forward mode over a
+    damper, a host and a structural name against central differences of independent solves."""
+    assert main(["sensitivity", "--host", "storey", "--record", "kanai-tajimi:3.0:0:2",
+                 "--metric", "damper_energy", "--wrt", "d,m_st,c_st", "--set", "m_st=1.8e4",
+                 "--rtol", "1e-8", "--atol", "1e-10", "--json"]) == 0
+    r = json.loads(capsys.readouterr().out)
+    assert r["host"] == "storey" and r["unit"] == "J" and r["values"]["m_st"] == 1.8e4
+    assert r["consistent"] and r["flags"] == [], r
+    for n, g in r["gradient"].items():
+        assert np.isfinite(g) and r["fd_check"]["error"][n] < 1e-2, (n, r["fd_check"])
+    assert set(r["metrics"]) >= {"drift_max", "damper_share"}
 
 
 @pytest.mark.slow
