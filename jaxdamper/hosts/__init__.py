@@ -8,17 +8,32 @@ ODE damper model and move its piston by Newton's law instead of a prescribed dis
 - `records`: ground-motion records (CSV `t,a`, synthetic Kanai–Tajimi).
 - `core`: the shared solve, with the valve seats and a monitor that takes the peaks from the
   integration itself.
+- the engines (docs/models.md §10.5): `engine` (one jitted, vmapped kernel per setting,
+  `host_batch`), `sweep` (`model = "drop-test"/"storey"` sweep configs and chunks),
+  `sensitivity` (forward-mode sensitivities with the finite-difference check, Sobol indices),
+  `design` (gradient design with the project's augmented-Lagrangian optimizer).
 """
 
 from jaxdamper.hosts.core import GRAVITY, HostMonitor, solve_host
+from jaxdamper.hosts.design import (
+    HostDesignProblem,
+    check_host_design,
+    load_host_design,
+    optimize_host_design,
+)
 from jaxdamper.hosts.drop import DROP_FIELDS, DropParams, DropTest, drop_metrics
+from jaxdamper.hosts.engine import DROP_METRICS, HOST_SPECS, STOREY_METRICS, host_batch
 from jaxdamper.hosts.records import GroundRecord, kanai_tajimi, parse_record, read_record
+from jaxdamper.hosts.sensitivity import host_sensitivity, host_sobol
 from jaxdamper.hosts.storey import STOREY_FIELDS, SineForce, Storey, StoreyParams, storey_metrics
+from jaxdamper.hosts.sweep import HostSweepConfig, run_host_chunk
 
 __all__ = ["GRAVITY", "HostMonitor", "solve_host", "DROP_FIELDS", "DropParams", "DropTest",
            "drop_metrics", "GroundRecord", "kanai_tajimi", "parse_record", "read_record",
            "STOREY_FIELDS", "SineForce", "Storey", "StoreyParams", "storey_metrics",
-           "drop_test", "storey_run"]
+           "drop_test", "storey_run", "DROP_METRICS", "STOREY_METRICS", "HOST_SPECS",
+           "host_batch", "HostSweepConfig", "run_host_chunk", "host_sensitivity", "host_sobol",
+           "HostDesignProblem", "optimize_host_design", "check_host_design", "load_host_design"]
 
 
 def drop_test(params=None, hp=None, *, model="full", t_end=0.6, n_save=601, rtol=1e-6,
