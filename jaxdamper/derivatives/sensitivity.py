@@ -188,6 +188,52 @@ class Sensitivity:
         return out
 
 
+def batch_sensitivity(metric: str, unit: str, names: tuple, x, run, *, fd_check: bool = True,
+                      fd_step: float = 1e-3, fd_tol: float = 2e-2) -> Sensitivity:
+    """A `Sensitivity` of a host's metric from its batch evaluator (the quarter-car's
+    `vehicle_batch`, the drop test's and the storey's `host_batch`): `run(values, sens,
+    check)` evaluates the points `values` {name: [k]}, with forward-mode derivatives to the
+    names `sens` (the point itself, `check` False: every metric) or without (the 2·n
+    finite-difference neighbours p·(1 ± fd_step), `check` True: `metric` only), and returns
+    {metric: [k], d_<metric>_d_<name>: [k], status: [k], …}. `fd_error` = |AD − FD|·p
+    normalised by the largest |p·∂M/∂p|, flagged above `fd_tol` (module docstring)."""
+    x = np.asarray(x, dtype=float)
+    r = run({n: [v] for n, v in zip(names, x)}, names, False)
+    metrics = {k: float(v[0]) for k, v in r.items() if not k.startswith("d_")}
+    value = metrics[metric]
+    g = np.array([float(r[f"d_{metric}_d_{n}"][0]) for n in names])
+    out = Sensitivity(metric=metric, unit=unit, value=value,
+                      values=dict(zip(names, map(float, x))),
+                      gradient=dict(zip(names, map(float, g))),
+                      normalised={n: (None if v == 0 or value == 0 else float(gi * v / value))
+                                  for n, gi, v in zip(names, g, x)}, mode="forward",
+                      metrics=metrics)
+    if metrics["status"] != 0:
+        out.flags.append("solver_failed")
+    if not np.all(np.isfinite(g)):
+        out.flags.append("nonfinite_gradient")
+    if fd_check:
+        pts = []
+        for i in range(len(names)):
+            for s in (1 + fd_step, 1 - fd_step):
+                pts.append(x * np.where(np.arange(len(names)) == i, s, 1.0))
+        pts = np.array(pts)
+        fd_r = run({n: pts[:, i] for i, n in enumerate(names)}, (), True)
+        f = fd_r[metric]
+        fd = np.array([(f[2 * i] - f[2 * i + 1]) / (2 * fd_step * x[i])
+                       for i in range(len(names))])
+        scale = max(np.max(np.abs(g * x)), 1e-300)
+        err = np.abs(g - fd) * np.abs(x) / scale
+        out.fd_gradient = dict(zip(names, map(float, fd)))
+        out.fd_error = dict(zip(names, map(float, err)))
+        out.fd_step = fd_step
+        if np.any(err > fd_tol):
+            out.flags.append("fd_mismatch")
+        if np.any(fd_r["status"] != 0):
+            out.flags.append("solver_failed")
+    return out
+
+
 def _normalised(grad, values, value):
     return [None if (v == 0 or value == 0) else float(g * v / value)
             for g, v in zip(grad, values)]
@@ -309,5 +355,5 @@ def sensitivity_batch(metric: str, wrt: Sequence[str], values, params: Optional[
 
 
 __all__ = ["METRICS", "SMOOTH_METRICS", "PIECEWISE_CONSTANT_METRICS", "SolveOptions",
-           "Sensitivity", "sensitivity", "sensitivity_batch", "batch_metrics", "check_names",
-           "check_metric", "effective_value", "PARAM_FIELDS"]
+           "Sensitivity", "sensitivity", "sensitivity_batch", "batch_sensitivity",
+           "batch_metrics", "check_names", "check_metric", "effective_value", "PARAM_FIELDS"]

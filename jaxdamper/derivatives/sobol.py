@@ -194,6 +194,27 @@ def damper_sobol(ranges: Mapping, metrics: Sequence[str] = ("energy", "force_max
 HOST_MODELS: dict = {}
 
 
+def batch_model(run: Callable[[dict], Mapping[str, np.ndarray]], names: Sequence[str],
+                metrics: Sequence[str]) -> Callable[[np.ndarray], dict]:
+    """The model function `sobol_indices` takes, from a host's batch evaluator (the
+    quarter-car's `vehicle_batch`, the drop test's and the storey's `host_batch`): `run(values)`
+    evaluates the points {name: [B]} and returns {metric: [B], status: [B], …}. A point that
+    does not solve raises a one-line `ValueError` naming the first one (no index is estimated
+    from a NaN)."""
+
+    def func(x):
+        res = run({n: x[:, i] for i, n in enumerate(names)})
+        bad = np.asarray(res["status"]) != 0
+        if np.any(bad):
+            i = int(np.argmax(bad))
+            point = ", ".join(f"{n}={v:.4g}" for n, v in zip(names, x[i]))
+            raise ValueError(f"{int(bad.sum())} of {x.shape[0]} Sobol points did not solve "
+                             f"(first: {point}): narrow the ranges or raise max_steps")
+        return {m: res[m] for m in metrics}
+
+    return func
+
+
 def register_host_model(name: str, fn) -> None:
     """Make `sobol_from_config` hand a `[sobol]` table with `model = name` to `fn`."""
     HOST_MODELS[name] = fn

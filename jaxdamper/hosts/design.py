@@ -24,6 +24,12 @@ from typing import Mapping, Optional, Sequence
 import numpy as np
 
 from jaxdamper.design.auglag import check_box
+from jaxdamper.design.hosted import (
+    HostedDesignCheck,
+    HostedDesignResult,
+    multistart_points,
+    write_design_report,
+)
 from jaxdamper.hosts.engine import (
     build_host,
     check_damper_model,
@@ -34,7 +40,6 @@ from jaxdamper.hosts.engine import (
     host_spec,
     parse_drive,
 )
-from jaxdamper.results import MappingResult
 
 __all__ = ["HostDesignProblem", "HostDesignResult", "HostDesignCheck", "optimize_host_design",
            "check_host_design", "write_host_design", "load_host_design", "HOST_DESIGN_KEYS"]
@@ -137,48 +142,15 @@ def _fun(problem: HostDesignProblem):
 
 
 @dataclasses.dataclass(frozen=True)
-class HostDesignResult(MappingResult):
-    """An optimized host design (`optimize_host_design`): the multi-start optimizer's run
-    (`x` `[S, n]` final points in ln p, `objective` `[S]` (±metric, maximised), `constraints`
-    `[S, m]`, `aux` per-start metrics, `history`, `iterations`, `converged`, `best` start,
-    `feasible` `[S]`, `wall_time_s`) and the best start's `names`, `params` (SI), `metrics`
-    and `objective_value` (the metric); `optimizer` counts its compilations (`n_traces`)."""
-
-    x: object
-    objective: object
-    constraints: object
-    aux: dict
-    history: list
-    iterations: int
-    converged: bool
-    best: int
-    feasible: object
-    wall_time_s: float
-    names: tuple
-    params: dict
-    metrics: dict
-    objective_value: float
-    optimizer: object
+class HostDesignResult(HostedDesignResult):
+    """An optimized host design (`optimize_host_design`), `design.hosted.HostedDesignResult`'s
+    fields: `objective` `[S]` is ±metric (maximised), `objective_value` the metric."""
 
 
 @dataclasses.dataclass(frozen=True)
-class HostDesignCheck(MappingResult):
-    """The check of a host optimum (`check_host_design`): the local factorial sweep
-    (`sweep_points`, `sweep_feasible`, `sweep_better`: feasible neighbours better by more than
-    `tolerance`, `sweep_best`), the optimum's value (`optimum`), the re-run's metrics
-    (`resim`), `constraint_holds` (within `constraint_tol`), `no_better_neighbour`, `passed`."""
-
-    sweep_points: int
-    sweep_feasible: int
-    sweep_better: int
-    sweep_best: Optional[float]
-    optimum: float
-    resim: dict
-    constraint_holds: bool
-    no_better_neighbour: bool
-    tolerance: float
-    constraint_tol: float
-    passed: bool
+class HostDesignCheck(HostedDesignCheck):
+    """The check of a host optimum (`check_host_design`), `design.hosted.HostedDesignCheck`'s
+    fields; `sweep_best` and `optimum` are the metric."""
 
 
 def optimize_host_design(problem: HostDesignProblem, *, settings=None, starts: int = 2,
@@ -188,14 +160,10 @@ def optimize_host_design(problem: HostDesignProblem, *, settings=None, starts: i
 
     from jaxdamper.design.auglag import Optimizer
 
-    if isinstance(starts, bool) or int(starts) < 1:
-        raise ValueError(f"starts={starts!r} is invalid: must be an integer >= 1")
     bv = host_base_values(problem.host, dict(problem.base), problem.names)
     x0 = np.log([bv[n] for n in problem.names])
     lo, hi = np.log(problem.lower), np.log(problem.upper)
-    rng = np.random.default_rng(seed)
-    x0s = np.vstack([np.clip(x0, lo, hi)] + [lo + rng.random(len(lo)) * (hi - lo)
-                                             for _ in range(int(starts) - 1)])
+    x0s = multistart_points(x0, lo, hi, starts, seed)
     data = ({k: jnp.asarray(v) for k, v in bv.items()
              if k not in problem.names and not k.startswith("reb_")},
             jnp.asarray(problem.rtol), jnp.asarray(problem.atol))
@@ -254,12 +222,6 @@ def write_host_design(out_dir: str, problem: HostDesignProblem, result: HostDesi
     compilations, the check, provenance) and `out_dir/history.csv` (every start's iterate:
     design values, objective metric, constraint metrics), each written atomically.
     **Returns:** the result.json dict."""
-    import csv
-    import json
-    import os
-
-    from jaxdamper._atomic import atomic_path
-
     out = dict(model=problem.host, damper_model=problem.damper_model,
                input=problem.input or "", t_end=problem.t_end, params=result["params"],
                metrics=result["metrics"], objective=problem.objective, goal=problem.goal,
@@ -267,23 +229,9 @@ def write_host_design(out_dir: str, problem: HostDesignProblem, result: HostDesi
                iterations=result["iterations"], converged=bool(result["converged"]),
                n_traces=result["optimizer"].n_traces, wall_time_s=result["wall_time_s"],
                check=None if check is None else dict(check), provenance=dict(provenance))
-    os.makedirs(out_dir, exist_ok=True)
-    names = list(problem.names)
-    cons = [c for c, _ in problem.limits]
-    with atomic_path(os.path.join(out_dir, "history.csv")) as tmp:
-        with open(tmp, "w", newline="") as fh:
-            w = csv.writer(fh)
-            w.writerow(["iteration", "start"] + names + [problem.objective] + cons)
-            for rec in result["history"]:
-                for s in range(rec["x"].shape[0]):
-                    row = [rec["iteration"], s] + [float(np.exp(v)) for v in rec["x"][s]]
-                    row += [problem.sign * float(rec["objective"][s])]
-                    row += [float(rec["aux"][c][s]) for c in cons]
-                    w.writerow(row)
-    with atomic_path(os.path.join(out_dir, "result.json")) as tmp:
-        with open(tmp, "w") as fh:
-            json.dump(out, fh, indent=1, allow_nan=False, default=float)
-    return out
+    return write_design_report(out_dir, out, problem.names, problem.objective,
+                               [c for c, _ in problem.limits], result["history"],
+                               problem.sign)
 
 
 HOST_DESIGN_KEYS = ("model", "damper_model", "input", "t_end", "objective", "goal", "rtol",

@@ -74,7 +74,7 @@ def host_sensitivity(host: str, metric: Optional[str] = None, wrt: Sequence[str]
     """∂metric/∂p of host `host` for the parameters `wrt` (host or damper names) at the point
     `values` (default: the host's defaults and the reference damper), the storey under
     `input` (`engine.parse_drive`). **Returns:** a `Sensitivity`."""
-    from jaxdamper.derivatives.sensitivity import Sensitivity
+    from jaxdamper.derivatives.sensitivity import batch_sensitivity
 
     spec = host_spec(host)
     metric = DEFAULT_METRIC[host] if metric is None else metric
@@ -99,42 +99,15 @@ def host_sensitivity(host: str, metric: Optional[str] = None, wrt: Sequence[str]
     kw = dict(input=input, damper_model=damper_model, t_end=t_end, rtol=rtol, atol=atol,
               max_steps=max_steps)
     rest = {k: v for k, v in base.items() if k not in names}
-    r = host_batch(host, {n: [v] for n, v in zip(names, x)}, rest, sensitivities=names,
-                   metrics=spec.metrics, chunk=1, **kw)
-    metrics = {k: float(v[0]) for k, v in r.items() if not k.startswith("d_")}
-    value = metrics[metric]
-    g = np.array([float(r[f"d_{metric}_d_{n}"][0]) for n in names])
-    out = Sensitivity(metric=metric, unit=spec.metric_units[metric], value=value,
-                      values=dict(zip(names, map(float, x))),
-                      gradient=dict(zip(names, map(float, g))),
-                      normalised={n: (None if v == 0 or value == 0 else float(gi * v / value))
-                                  for n, gi, v in zip(names, g, x)}, mode="forward",
-                      metrics=metrics)
-    if metrics["status"] != 0:
-        out.flags.append("solver_failed")
-    if not np.all(np.isfinite(g)):
-        out.flags.append("nonfinite_gradient")
-    if fd_check:
-        pts = []
-        for i in range(len(names)):
-            for s in (1 + fd_step, 1 - fd_step):
-                pts.append(x * np.where(np.arange(len(names)) == i, s, 1.0))
-        pts = np.array(pts)
-        fd_r = host_batch(host, {n: pts[:, i] for i, n in enumerate(names)}, rest,
-                          metrics=(metric,), chunk=len(pts), **kw)
-        f = fd_r[metric]
-        fd = np.array([(f[2 * i] - f[2 * i + 1]) / (2 * fd_step * x[i])
-                       for i in range(len(names))])
-        scale = max(np.max(np.abs(g * x)), 1e-300)
-        err = np.abs(g - fd) * np.abs(x) / scale
-        out.fd_gradient = dict(zip(names, map(float, fd)))
-        out.fd_error = dict(zip(names, map(float, err)))
-        out.fd_step = fd_step
-        if np.any(err > fd_tol):
-            out.flags.append("fd_mismatch")
-        if np.any(fd_r["status"] != 0):
-            out.flags.append("solver_failed")
-    return out
+
+    def run(vals, sens, check):
+        if check:
+            return host_batch(host, vals, rest, metrics=(metric,), chunk=2 * len(names), **kw)
+        return host_batch(host, vals, rest, sensitivities=sens, metrics=spec.metrics, chunk=1,
+                          **kw)
+
+    return batch_sensitivity(metric, spec.metric_units[metric], names, x, run,
+                             fd_check=fd_check, fd_step=fd_step, fd_tol=fd_tol)
 
 
 def host_sensitivity_as_damper(host, metric, wrt, params=None, drive=None, *, mode="forward",
@@ -172,7 +145,7 @@ def host_sobol(host: str, ranges: Mapping, metrics: Optional[Sequence[str]] = No
     storey's input spec, "" for the drop test), `metrics`, `ranges`, `n_failed` (0: a point
     that does not solve raises a `ValueError`).
     """
-    from jaxdamper.derivatives.sobol import parse_ranges, sobol_indices
+    from jaxdamper.derivatives.sobol import batch_model, parse_ranges, sobol_indices
     from jaxdamper.hosts.engine import build_host
 
     spec = host_spec(host)
@@ -198,19 +171,13 @@ def host_sobol(host: str, ranges: Mapping, metrics: Optional[Sequence[str]] = No
         except ValueError as e:
             raise ValueError(f"ranges: {e}") from None
 
-    def func(x):
-        res = host_batch(host, {n: x[:, i] for i, n in enumerate(names)}, base, input=input,
-                         damper_model=damper_model, metrics=metrics, t_end=t_end,
-                         solver=solver, rtol=rtol, atol=atol, max_steps=max_steps, chunk=chunk)
-        bad = np.asarray(res["status"]) != 0
-        if np.any(bad):
-            i = int(np.argmax(bad))
-            point = ", ".join(f"{n}={v:.4g}" for n, v in zip(names, x[i]))
-            raise ValueError(f"{int(bad.sum())} of {x.shape[0]} Sobol points did not solve "
-                             f"(first: {point}): narrow the ranges or raise max_steps")
-        return {m: res[m] for m in metrics}
+    def run(values):
+        return host_batch(host, values, base, input=input, damper_model=damper_model,
+                          metrics=metrics, t_end=t_end, solver=solver, rtol=rtol, atol=atol,
+                          max_steps=max_steps, chunk=chunk)
 
-    out = sobol_indices(func, names, lo, hi, log=logs, n_base=n_base, seed=seed)
+    out = sobol_indices(batch_model(run, names, metrics), names, lo, hi, log=logs,
+                        n_base=n_base, seed=seed)
     return dataclasses.replace(
         out, model=host, damper_model=damper_model, road=input or "", metrics=list(metrics),
         n_failed=0, ranges={n: [float(a), float(b), bool(g)]

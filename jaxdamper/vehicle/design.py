@@ -22,7 +22,12 @@ from typing import Mapping, Optional, Sequence
 import numpy as np
 
 from jaxdamper.design.auglag import check_box
-from jaxdamper.results import MappingResult
+from jaxdamper.design.hosted import (
+    HostedDesignCheck,
+    HostedDesignResult,
+    multistart_points,
+    write_design_report,
+)
 from jaxdamper.vehicle.metrics import DEFAULT_T_END, DEFAULT_T_START, VEHICLE_METRICS
 
 __all__ = ["VehicleDesignProblem", "VehicleDesignResult", "VehicleDesignCheck",
@@ -115,49 +120,23 @@ def _fun(problem: VehicleDesignProblem):
 
 
 @dataclasses.dataclass(frozen=True)
-class VehicleDesignResult(MappingResult):
+class VehicleDesignResult(HostedDesignResult):
     """An optimized quarter-car design (`optimize_vehicle_design`): the multi-start optimizer's
     run (`x` `[S, n]` final points in ln p, `objective` `[S]` (−metric, maximised),
     `constraints` `[S, m]`, `aux` per-start metrics, `history`, `iterations`, `converged`,
     `best` start, `feasible` `[S]`, `wall_time_s`) and the best start's `names`, `params`
     (SI), `metrics` and `objective_value` (the metric, minimised); `optimizer` counts its
-    compilations (`n_traces`). Mapping access as the dict it replaces."""
-
-    x: object
-    objective: object
-    constraints: object
-    aux: dict
-    history: list
-    iterations: int
-    converged: bool
-    best: int
-    feasible: object
-    wall_time_s: float
-    names: tuple
-    params: dict
-    metrics: dict
-    objective_value: float
-    optimizer: object
+    compilations (`n_traces`). Mapping access as the dict it replaces. The fields are
+    `design.hosted.HostedDesignResult`'s, shared with the drop test's and the storey's."""
 
 
 @dataclasses.dataclass(frozen=True)
-class VehicleDesignCheck(MappingResult):
+class VehicleDesignCheck(HostedDesignCheck):
     """The check of a quarter-car optimum (`check_vehicle_design`): the local factorial sweep
     (`sweep_points`, `sweep_feasible`, `sweep_better`: feasible neighbours better by more than
     `tolerance`, `sweep_best`), the optimum's value (`optimum`), the re-simulation's metrics
-    (`resim`), `constraint_holds` (within `constraint_tol`), `no_better_neighbour`, `passed`."""
-
-    sweep_points: int
-    sweep_feasible: int
-    sweep_better: int
-    sweep_best: Optional[float]
-    optimum: float
-    resim: dict
-    constraint_holds: bool
-    no_better_neighbour: bool
-    tolerance: float
-    constraint_tol: float
-    passed: bool
+    (`resim`), `constraint_holds` (within `constraint_tol`), `no_better_neighbour`, `passed`
+    (`design.hosted.HostedDesignCheck`'s fields)."""
 
 
 def optimize_vehicle_design(problem: VehicleDesignProblem, *, settings=None, starts: int = 2,
@@ -175,9 +154,7 @@ def optimize_vehicle_design(problem: VehicleDesignProblem, *, settings=None, sta
     bv = _base_values(base, problem.names)
     x0 = np.log([bv[n] for n in problem.names])
     lo, hi = np.log(problem.lower), np.log(problem.upper)
-    rng = np.random.default_rng(seed)
-    x0s = np.vstack([np.clip(x0, lo, hi)] + [lo + rng.random(len(lo)) * (hi - lo)
-                                             for _ in range(int(starts) - 1)])
+    x0s = multistart_points(x0, lo, hi, starts, seed)
     road, _ = parse_road(problem.road, t_end=problem.t_end)
     data = ({k: jnp.asarray(v) for k, v in bv.items()
              if k not in problem.names and not k.startswith("reb_")},
@@ -242,35 +219,14 @@ def write_vehicle_design(out_dir: str, problem: VehicleDesignProblem,
     convergence, compilations, the check, provenance) and `out_dir/history.csv` (every start's
     iterate: design values, objective metric, constraint metrics), each written atomically.
     **Returns:** the result.json dict."""
-    import csv
-    import json
-    import os
-
-    from jaxdamper._atomic import atomic_path
-
     out = dict(model="quarter-car", damper_model=problem.damper_model, road=problem.road,
                params=result["params"], metrics=result["metrics"], objective=problem.objective,
                objective_value=result["objective_value"], limits=dict(problem.limits),
                iterations=result["iterations"], converged=bool(result["converged"]),
                n_traces=result["optimizer"].n_traces, wall_time_s=result["wall_time_s"],
                check=None if check is None else dict(check), provenance=dict(provenance))
-    os.makedirs(out_dir, exist_ok=True)
-    names = list(problem.names)
-    cons = [c for c, _ in problem.limits]
-    with atomic_path(os.path.join(out_dir, "history.csv")) as tmp:
-        with open(tmp, "w", newline="") as fh:
-            w = csv.writer(fh)
-            w.writerow(["iteration", "start"] + names + [problem.objective] + cons)
-            for rec in result["history"]:
-                for s in range(rec["x"].shape[0]):
-                    row = [rec["iteration"], s] + [float(np.exp(v)) for v in rec["x"][s]]
-                    row += [-float(rec["objective"][s])]
-                    row += [float(rec["aux"][c][s]) for c in cons]
-                    w.writerow(row)
-    with atomic_path(os.path.join(out_dir, "result.json")) as tmp:
-        with open(tmp, "w") as fh:
-            json.dump(out, fh, indent=1, allow_nan=False, default=float)
-    return out
+    return write_design_report(out_dir, out, problem.names, problem.objective,
+                               [c for c, _ in problem.limits], result["history"], -1.0)
 
 
 DESIGN_KEYS = ("model", "damper_model", "input", "road", "t_end", "t_start", "objective",

@@ -51,7 +51,7 @@ def vehicle_sensitivity(metric: str = "rms_body_acc_wk",
 
     **Returns:** a `jaxdamper.derivatives.sensitivity.Sensitivity`.
     """
-    from jaxdamper.derivatives.sensitivity import Sensitivity
+    from jaxdamper.derivatives.sensitivity import batch_sensitivity
     from jaxdamper.vehicle.design import SMOOTH_VEHICLE_METRICS
     from jaxdamper.vehicle.sweep import _base_values, vehicle_batch
 
@@ -69,43 +69,16 @@ def vehicle_sensitivity(metric: str = "rms_body_acc_wk",
     kw = dict(road=road, damper_model=damper_model, t_end=t_end, t_start=t_start, rtol=rtol,
               atol=atol, max_steps=max_steps)
     rest = {k: v for k, v in base.items() if k not in names}
-    r = vehicle_batch({n: [v] for n, v in zip(names, x)}, rest, sensitivities=names,
-                      metrics=(metric,) + tuple(m for m in SMOOTH_VEHICLE_METRICS
-                                                if m != metric), chunk=1, **kw)
-    metrics = {k: float(v[0]) for k, v in r.items() if not k.startswith("d_")}
-    value = metrics[metric]
-    g = np.array([float(r[f"d_{metric}_d_{n}"][0]) for n in names])
-    out = Sensitivity(metric=metric, unit=VEHICLE_UNITS_METRICS[metric], value=value,
-                      values=dict(zip(names, map(float, x))),
-                      gradient=dict(zip(names, map(float, g))),
-                      normalised={n: (None if v == 0 or value == 0 else float(gi * v / value))
-                                  for n, gi, v in zip(names, g, x)}, mode="forward",
-                      metrics=metrics)
-    if metrics["status"] != 0:
-        out.flags.append("solver_failed")
-    if not np.all(np.isfinite(g)):
-        out.flags.append("nonfinite_gradient")
-    if fd_check:
-        pts = []
-        for i in range(len(names)):
-            for s in (1 + fd_step, 1 - fd_step):
-                pts.append(x * np.where(np.arange(len(names)) == i, s, 1.0))
-        pts = np.array(pts)
-        fd_r = vehicle_batch({n: pts[:, i] for i, n in enumerate(names)}, rest,
-                             metrics=(metric,), chunk=len(pts), **kw)
-        f = fd_r[metric]
-        fd = np.array([(f[2 * i] - f[2 * i + 1]) / (2 * fd_step * x[i])
-                       for i in range(len(names))])
-        scale = max(np.max(np.abs(g * x)), 1e-300)
-        err = np.abs(g - fd) * np.abs(x) / scale
-        out.fd_gradient = dict(zip(names, map(float, fd)))
-        out.fd_error = dict(zip(names, map(float, err)))
-        out.fd_step = fd_step
-        if np.any(err > fd_tol):
-            out.flags.append("fd_mismatch")
-        if np.any(fd_r["status"] != 0):
-            out.flags.append("solver_failed")
-    return out
+    others = tuple(m for m in SMOOTH_VEHICLE_METRICS if m != metric)
+
+    def run(vals, sens, check):
+        if check:
+            return vehicle_batch(vals, rest, metrics=(metric,), chunk=2 * len(names), **kw)
+        return vehicle_batch(vals, rest, sensitivities=sens, metrics=(metric,) + others,
+                             chunk=1, **kw)
+
+    return batch_sensitivity(metric, VEHICLE_UNITS_METRICS[metric], names, x, run,
+                             fd_check=fd_check, fd_step=fd_step, fd_tol=fd_tol)
 
 
 def sensitivity_as_damper(metric, wrt, params=None, drive=None, *, mode="forward",

@@ -22,8 +22,6 @@ from __future__ import annotations
 
 from typing import Mapping, Optional, Sequence
 
-import numpy as np
-
 from jaxdamper.vehicle.metrics import DEFAULT_T_END, DEFAULT_T_START, VEHICLE_METRICS
 from jaxdamper.vehicle.quarter_car import DAMPER_MODELS
 
@@ -48,7 +46,7 @@ def vehicle_sobol(ranges: Mapping, metrics: Sequence[str] = ("rms_body_acc_wk",
     **Returns:** `sobol_indices`' dict plus `model`, `damper_model`, `road`, `metrics`,
     `ranges` and `n_failed` (0: a point that does not solve raises a `ValueError`).
     """
-    from jaxdamper.derivatives.sobol import parse_ranges, sobol_indices
+    from jaxdamper.derivatives.sobol import batch_model, parse_ranges, sobol_indices
     from jaxdamper.vehicle.sensitivity import _as_values
     from jaxdamper.vehicle.sweep import ALL_VEHICLE_NAMES, build, vehicle_batch
 
@@ -71,20 +69,13 @@ def vehicle_sobol(ranges: Mapping, metrics: Sequence[str] = ("rms_body_acc_wk",
     for corner in (lo, hi):   # every range end must make a valid vehicle and damper
         build({**base, **dict(zip(names, map(float, corner)))})
 
-    def func(x):
-        res = vehicle_batch({n: x[:, i] for i, n in enumerate(names)}, base, road=road,
-                            damper_model=damper_model, metrics=metrics, t_end=t_end,
-                            t_start=t_start, solver=solver, rtol=rtol, atol=atol,
-                            max_steps=max_steps, chunk=chunk)
-        bad = np.asarray(res["status"]) != 0
-        if np.any(bad):
-            i = int(np.argmax(bad))
-            point = ", ".join(f"{n}={v:.4g}" for n, v in zip(names, x[i]))
-            raise ValueError(f"{int(bad.sum())} of {x.shape[0]} Sobol points did not solve "
-                             f"(first: {point}): narrow the ranges or raise max_steps")
-        return {m: res[m] for m in metrics}
+    def run(values):
+        return vehicle_batch(values, base, road=road, damper_model=damper_model,
+                             metrics=metrics, t_end=t_end, t_start=t_start, solver=solver,
+                             rtol=rtol, atol=atol, max_steps=max_steps, chunk=chunk)
 
-    out = sobol_indices(func, names, lo, hi, log=logs, n_base=n_base, seed=seed)
+    out = sobol_indices(batch_model(run, names, metrics), names, lo, hi, log=logs,
+                        n_base=n_base, seed=seed)
     import dataclasses
 
     return dataclasses.replace(
