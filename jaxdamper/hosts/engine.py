@@ -229,14 +229,11 @@ def host_kernel(name: str, damper_model: str, separate: bool, drive_spec: Option
 def host_base_values(name: str, base: Mapping[str, float], names: Sequence[str] = ()) -> dict:
     """Concrete values of every name the kernel traces: the host's and the damper's
     parameters (the defaults under `base`); `names` must all have one."""
-    from jaxdamper.params import PARAM_FIELDS
+    from jaxdamper.params import params_as_dict
 
     hp, p = build_host(name, dict(base))
     out = {n: float(getattr(hp, n)) for n in host_spec(name).fields}
-    for n in PARAM_FIELDS:
-        val = getattr(p, n)
-        if val is not None:
-            out[n] = float(val)
+    out.update(params_as_dict(p))
     out.update({k: float(x) for k, x in base.items()})
     missing = [n for n in names if n not in out]
     if missing:

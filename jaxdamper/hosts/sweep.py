@@ -41,7 +41,6 @@ HOST_CONFIG_KEYS = ("model", "damper_model", "input", "t_end", "metrics", "base"
 HOST_DEFAULTS = dict(damper_model="full", input=None, t_end=None, rtol=1e-6, atol=1e-8,
                      max_steps=200_000, chunk_size=32, solver="tsit5", order="cost",
                      sensitivities=[], title="")
-SOLVERS = ("tsit5", "kvaerno5", "auto")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -55,11 +54,11 @@ class HostSweepConfig(SweepConfig):
 
     @staticmethod
     def from_dict(d: Mapping[str, Any]) -> "HostSweepConfig":
-        from jaxdamper.solve import _check_tolerances
         from jaxdamper.sweep.config import (
             _number,
             check_base,
             check_metrics,
+            check_run_settings,
             check_sizes,
             parse_grid,
         )
@@ -112,19 +111,7 @@ class HostSweepConfig(SweepConfig):
                                  "the reference set; set it in [base] or [grid]")
         if len(set(sens)) != len(sens):
             raise ValueError("sensitivities lists a parameter twice")
-        rtol, atol = _number("rtol", cfg["rtol"]), _number("atol", cfg["atol"])
-        _check_tolerances(rtol, atol)
-        ints = {}
-        for key, lo in (("max_steps", 1), ("chunk_size", 1)):
-            v = cfg[key]
-            if isinstance(v, bool) or not isinstance(v, int) or v < lo:
-                raise ValueError(f"{key}={v!r} is invalid: must be an integer >= {lo}")
-            ints[key] = v
-        if cfg["solver"] not in SOLVERS:
-            raise ValueError(f"solver={cfg['solver']!r} is invalid: allowed are "
-                             f"{', '.join(SOLVERS)}")
-        if cfg["order"] not in ("cost", "grid"):
-            raise ValueError(f"order={cfg['order']!r} is invalid: allowed are cost, grid")
+        rtol, atol, ints = check_run_settings(cfg)
         shape = tuple(len(c) for c in coords)
         ints["chunk_size"] = min(ints["chunk_size"], int(np.prod(shape)))
         check_sizes(shape, ints["chunk_size"], len(sens))

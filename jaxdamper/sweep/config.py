@@ -171,6 +171,28 @@ def parse_grid(grid, allowed, base, check, example: str):
     return dims, coords
 
 
+def check_run_settings(cfg: Mapping) -> tuple:
+    """The solve settings of a sweep config (the damper's, the quarter-car's, the force-driven
+    hosts'): `rtol`, `atol` (numbers, `solve._check_tolerances`), `max_steps` and
+    `chunk_size` (integers >= 1), `solver` (`SOLVERS`), `order` (`ORDERS`); one-line errors.
+    **Returns:** (rtol, atol, {max_steps, chunk_size})."""
+    from jaxdamper.solve import _check_tolerances
+
+    rtol, atol = _number("rtol", cfg["rtol"]), _number("atol", cfg["atol"])
+    _check_tolerances(rtol, atol)
+    ints = {}
+    for key, lo in (("max_steps", 1), ("chunk_size", 1)):
+        v = cfg[key]
+        if isinstance(v, bool) or not isinstance(v, int) or v < lo:
+            raise _err(f"{key}={v!r} is invalid: must be an integer >= {lo}")
+        ints[key] = v
+    if cfg["solver"] not in SOLVERS:
+        raise _err(f"solver={cfg['solver']!r} is invalid: allowed are {', '.join(SOLVERS)}")
+    if cfg["order"] not in ORDERS:
+        raise _err(f"order={cfg['order']!r} is invalid: allowed are {', '.join(ORDERS)}")
+    return rtol, atol, ints
+
+
 @dataclasses.dataclass(frozen=True)
 class SweepConfig:
     """A validated sweep definition (see `sweeps/*.toml` and the README).
@@ -206,7 +228,6 @@ class SweepConfig:
     def from_dict(d: Mapping[str, Any]) -> "SweepConfig":
         """Validate a parsed TOML mapping; bad input raises `ValueError` with one line."""
         from jaxdamper.params import ALL_NAMES, params_from_mapping
-        from jaxdamper.solve import _check_tolerances
 
         if not isinstance(d, Mapping):
             raise _err("sweep config must be a TOML table")
@@ -260,18 +281,7 @@ class SweepConfig:
                            f"reference set; set it in [base] or [grid]")
         if len(set(sens)) != len(sens):
             raise _err("sensitivities lists a parameter twice")
-        rtol, atol = _number("rtol", cfg["rtol"]), _number("atol", cfg["atol"])
-        _check_tolerances(rtol, atol)
-        ints = {}
-        for key, lo in (("max_steps", 1), ("chunk_size", 1)):
-            v = cfg[key]
-            if isinstance(v, bool) or not isinstance(v, int) or v < lo:
-                raise _err(f"{key}={v!r} is invalid: must be an integer >= {lo}")
-            ints[key] = v
-        if cfg["solver"] not in SOLVERS:
-            raise _err(f"solver={cfg['solver']!r} is invalid: allowed are {', '.join(SOLVERS)}")
-        if cfg["order"] not in ORDERS:
-            raise _err(f"order={cfg['order']!r} is invalid: allowed are {', '.join(ORDERS)}")
+        rtol, atol, ints = check_run_settings(cfg)
         thr = _number("stiff_threshold", cfg["stiff_threshold"])
         shape = tuple(len(c) for c in coords)
         n_points = math.prod(shape)

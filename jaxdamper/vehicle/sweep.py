@@ -81,8 +81,13 @@ class VehicleSweepConfig(SweepConfig):
 
     @staticmethod
     def from_dict(d: Mapping[str, Any]) -> "VehicleSweepConfig":
-        from jaxdamper.solve import _check_tolerances
-        from jaxdamper.sweep.config import _number, check_base, check_metrics, parse_grid
+        from jaxdamper.sweep.config import (
+            _number,
+            check_base,
+            check_metrics,
+            check_run_settings,
+            parse_grid,
+        )
         from jaxdamper.vehicle.roads import parse_road
 
         if not isinstance(d, Mapping):
@@ -139,18 +144,7 @@ class VehicleSweepConfig(SweepConfig):
                 raise _err("tyre_lift_off is a 0/1 flag: no derivative")
         if len(set(sens)) != len(sens):
             raise _err("sensitivities lists a parameter twice")
-        rtol, atol = _number("rtol", cfg["rtol"]), _number("atol", cfg["atol"])
-        _check_tolerances(rtol, atol)
-        ints = {}
-        for key, lo in (("max_steps", 1), ("chunk_size", 1)):
-            v = cfg[key]
-            if isinstance(v, bool) or not isinstance(v, int) or v < lo:
-                raise _err(f"{key}={v!r} is invalid: must be an integer >= {lo}")
-            ints[key] = v
-        if cfg["solver"] not in ("tsit5", "kvaerno5", "auto"):
-            raise _err(f"solver={cfg['solver']!r} is invalid: allowed are tsit5, kvaerno5, auto")
-        if cfg["order"] not in ("cost", "grid"):
-            raise _err(f"order={cfg['order']!r} is invalid: allowed are cost, grid")
+        rtol, atol, ints = check_run_settings(cfg)
         return VehicleSweepConfig(
             model="quarter-car", periods=1.0, input=cfg["input"], metrics=tuple(metrics),
             base=tuple((k, float(v)) for k, v in base.items()), dims=tuple(dims),
