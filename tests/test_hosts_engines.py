@@ -256,6 +256,35 @@ def test_drop_test_design_matches_a_scan(tmp_path):
 
 
 @pytest.mark.slow
+def test_storey_design_matches_a_scan():
+    """The storey at resonance (F0·sin(2π·t), 1 Hz storey): minimise the peak drift over the
+    valve preload x_pre with the peak damper force <= 12 kN (the brace's capacity): a higher
+    preload holds the valve shut longer, less drift but more force, so the optimum sits on the
+    force limit; it must agree with a brute-force scan within the scan's resolution."""
+    from jaxdamper.design.auglag import OptimizerSettings
+    from jaxdamper.hosts.design import HostDesignProblem, optimize_host_design
+    from jaxdamper.hosts.engine import host_batch
+
+    lo, hi, limit = 2e-4, 3e-3, 1.2e4
+    setting = dict(input="force-sine:2e4:6.283", t_end=2.0)
+    prob = HostDesignProblem(host="storey", names=("x_pre",), lower=(lo,), upper=(hi,),
+                             limits=(("damper_force_max", limit),), objective="drift_max",
+                             base=(("d", 1.5e-3),), **setting)
+    res = optimize_host_design(prob, settings=OptimizerSettings(
+        max_steps=60, inner_steps=10, learning_rate=0.05, mu=100.0), starts=1)
+    xs = np.geomspace(lo, hi, 31)
+    scan = host_batch("storey", {"x_pre": xs}, {"d": 1.5e-3}, chunk=31,
+                      metrics=("drift_max", "damper_force_max"), **setting)
+    feas = scan["damper_force_max"] <= limit
+    assert feas.any() and not feas.all()           # the force limit binds
+    i = int(np.argmin(np.where(feas, scan["drift_max"], np.inf)))
+    step = xs[1] / xs[0]
+    assert xs[i] / step <= res["params"]["x_pre"] <= xs[i] * step, (res["params"], xs[i])
+    assert res["objective_value"] <= scan["drift_max"][i] * 1.002
+    assert res["metrics"]["damper_force_max"] <= limit * (1 + 2e-3)
+
+
+@pytest.mark.slow
 @pytest.mark.parametrize("path", ["sweeps/drop_test.toml", "sweeps/storey.toml"])
 def test_example_host_sweeps_run(tmp_path, capsys, path):
     out = tmp_path / "x.zarr"
