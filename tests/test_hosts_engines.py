@@ -271,7 +271,7 @@ def test_storey_design_matches_a_scan():
                              limits=(("damper_force_max", limit),), objective="drift_max",
                              base=(("d", 1.5e-3),), **setting)
     res = optimize_host_design(prob, settings=OptimizerSettings(
-        max_steps=60, inner_steps=10, learning_rate=0.05, mu=100.0), starts=1)
+        max_steps=120, inner_steps=10, learning_rate=0.05, mu=100.0), starts=1)
     xs = np.geomspace(lo, hi, 31)
     scan = host_batch("storey", {"x_pre": xs}, {"d": 1.5e-3}, chunk=31,
                       metrics=("drift_max", "damper_force_max"), **setting)
