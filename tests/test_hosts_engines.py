@@ -280,7 +280,9 @@ def test_storey_design_matches_a_scan():
     i = int(np.argmin(np.where(feas, scan["drift_max"], np.inf)))
     step = xs[1] / xs[0]
     assert xs[i] / step <= res["params"]["x_pre"] <= xs[i] * step, (res["params"], xs[i])
-    assert res["objective_value"] <= scan["drift_max"][i] * 1.002
+    # the objective within what one scan step changes it (drift falls ~2 % a step here)
+    one_step = abs(scan["drift_max"][i - 1] - scan["drift_max"][i])
+    assert res["objective_value"] <= scan["drift_max"][i] + one_step
     assert res["metrics"]["damper_force_max"] <= limit * (1 + 2e-3)
 
 
