@@ -287,10 +287,13 @@ def test_storey_design_matches_a_scan():
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("path", ["sweeps/drop_test.toml", "sweeps/storey.toml"])
-def test_example_host_sweeps_run(tmp_path, capsys, path):
+@pytest.mark.parametrize("path, jobs", [("sweeps/drop_test.toml", "2"),
+                                        ("sweeps/storey.toml", "1")])
+def test_example_host_sweeps_run(tmp_path, capsys, path, jobs):
+    """The shipped files through the CLI, the drop test's in two worker processes (each
+    imports `jaxdamper`, which registers the hosts with the sweep engine)."""
     out = tmp_path / "x.zarr"
-    assert main(["sweep", path, "--out", str(out), "--jobs", "1", "--no-progress",
+    assert main(["sweep", path, "--out", str(out), "--jobs", jobs, "--no-progress",
                  "--json"]) == 0
     s = json.loads(capsys.readouterr().out)
     assert s["complete"] and s["failures"] == 0
