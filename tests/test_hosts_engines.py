@@ -43,6 +43,8 @@ def test_drop_test_sweep_against_single_runs_and_central_differences(tmp_path):
     ds = open_dataset(out)
     assert ds[METRIC].dims == ("d",) and ds.attrs["jaxdamper_sweep"]["config"]["model"] \
         == "drop-test"
+    assert ds[METRIC].attrs["units"] == "g" and ds["d"].attrs["units"] == "m"
+    assert ds[f"d_{METRIC}_d_d"].attrs["units"] == "(g)/(m)"
     vals, grads = ds[METRIC].values, ds[f"d_{METRIC}_d_d"].values
     for i, d in enumerate(ds["d"].values[[1, 3]]):
         _, met, st = drop_test(jd.Params(d=float(d), k=2.0e5), t_end=T_END, n_save=2,

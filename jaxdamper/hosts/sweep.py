@@ -133,6 +133,16 @@ class HostSweepConfig(SweepConfig):
             out["input"] = self.input
         return out
 
+    @property
+    def param_units(self) -> dict:
+        """The host's parameters' units (the store's coordinates; `sweep.storage.finalize`)."""
+        return dict(host_spec(self.model).units)
+
+    @property
+    def metric_units(self) -> dict:
+        """The host's metrics' units (the store's variables)."""
+        return dict(host_spec(self.model).metric_units)
+
     # the damper's Params (host names removed), for code that asks
     def base_params(self):
         from jaxdamper.hosts.engine import build_host

@@ -365,6 +365,9 @@ def finalize(path: str, config) -> int:
     from jaxdamper.metrics import UNITS
     from jaxdamper.sweep.config import LONG_NAMES, PARAM_UNITS
 
+    # a host's sweep config may name the units of its own parameters and metrics
+    param_units = {**PARAM_UNITS, **getattr(config, "param_units", {})}
+    units = {**UNITS, **getattr(config, "metric_units", {})}
     zarr = _zarr()
     meta = read_meta(path)
     if meta.get("finalized"):  # finished earlier: leave every byte as it is
@@ -378,7 +381,7 @@ def finalize(path: str, config) -> int:
     coords = {}
     for name, c in zip(config.dims, config.coords):
         coords[name] = xr.Variable((name,), np.asarray(c),
-                                   attrs=dict(units=PARAM_UNITS.get(name, "1")))
+                                   attrs=dict(units=param_units.get(name, "1")))
     failures = 0
     first = True
     for var in config.variables:
@@ -387,7 +390,7 @@ def finalize(path: str, config) -> int:
         data = flat.reshape(config.shape)
         if var == "status":
             failures = int(np.count_nonzero(data))
-        ds = xr.Dataset({var: (config.dims, data, _var_attrs(var, UNITS, PARAM_UNITS,
+        ds = xr.Dataset({var: (config.dims, data, _var_attrs(var, units, param_units,
                                                               LONG_NAMES))}, coords=coords)
         if first:
             ds.attrs.update(title=config.title or "jaxdamper sweep", model=config.model,
