@@ -215,6 +215,37 @@ def batch_model(run: Callable[[dict], Mapping[str, np.ndarray]], names: Sequence
     return func
 
 
+def read_host_sobol(path: str, cfg: Mapping, keys: Sequence[str], base=None) -> tuple:
+    """The common part of a host's `[sobol]` config (the quarter-car's, the drop test's, the
+    storey's): the `[sobol]` table checked against `keys`, the base point (a flat `[params]`
+    table of host and damper names over the damper `Params` `base`, the command line's
+    options) and `num(key, default, kind=float)`, which reads a number of the table (a
+    one-line `ValueError` naming the file and the key otherwise; an absent key with default
+    None is None). **Returns:** (table, values, num)."""
+    from jaxdamper.params import params_as_dict
+    from jaxdamper.toml_io import reject_unknown
+
+    s = cfg["sobol"]
+    reject_unknown(path, s, sorted(keys), "key", " in [sobol]")
+    params = cfg.get("params", {})
+    if not isinstance(params, Mapping) or any(isinstance(v, Mapping) for v in params.values()):
+        raise ValueError(f"{path}: [params] must be a flat table of name = value")
+    values = dict(params_as_dict(base)) if base is not None else {}
+    values.update(params)
+
+    def num(key, default, kind=float):
+        v = s.get(key, default)
+        if v is None and default is None:
+            return None
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or (
+                kind is int and not isinstance(v, int)):
+            raise ValueError(f"{path}: {key}={v!r} in [sobol] is invalid: must be "
+                             f"{'an integer' if kind is int else 'a number'}")
+        return kind(v)
+
+    return s, values, num
+
+
 def register_host_model(name: str, fn) -> None:
     """Make `sobol_from_config` hand a `[sobol]` table with `model = name` to `fn`."""
     HOST_MODELS[name] = fn

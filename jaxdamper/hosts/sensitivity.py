@@ -189,28 +189,10 @@ def host_sobol_from_config(path: str, cfg: Mapping, base=None):
     (`[sobol]` with `HOST_SOBOL_KEYS` and `[sobol.ranges]`, an optional flat `[params]` of host
     and damper names); `base` an optional damper `Params` (the command line's options) under
     `[params]`."""
-    from jaxdamper.params import params_as_dict
-    from jaxdamper.toml_io import reject_unknown
+    from jaxdamper.derivatives.sobol import read_host_sobol
 
-    s = cfg["sobol"]
+    s, values, num = read_host_sobol(path, cfg, HOST_SOBOL_KEYS, base)
     host = s["model"]
-    reject_unknown(path, s, sorted(HOST_SOBOL_KEYS), "key", " in [sobol]")
-    params = cfg.get("params", {})
-    if not isinstance(params, Mapping) or any(isinstance(v, Mapping) for v in params.values()):
-        raise ValueError(f"{path}: [params] must be a flat table of name = value")
-    values = dict(params_as_dict(base)) if base is not None else {}
-    values.update(params)
-
-    def num(key, default, kind=float):
-        v = s.get(key, default)
-        if v is None:
-            return None
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or (
-                kind is int and not isinstance(v, int)):
-            raise ValueError(f"{path}: {key}={v!r} in [sobol] is invalid: must be "
-                             f"{'an integer' if kind is int else 'a number'}")
-        return kind(v)
-
     solver = s.get("solver", "tsit5")
     try:
         if solver not in ("tsit5", "kvaerno5"):

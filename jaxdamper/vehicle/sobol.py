@@ -88,25 +88,9 @@ def vehicle_sobol_from_config(path: str, cfg: Mapping, base=None) -> dict:
     """`sobol_from_config` for `model = "quarter-car"`: `cfg` the file's tables (`[sobol]`,
     optional flat `[params]` of vehicle and damper names); `base` an optional damper `Params`
     (the command line's parameter options) under the `[params]` table."""
-    from jaxdamper.params import params_as_dict
-    from jaxdamper.toml_io import reject_unknown
+    from jaxdamper.derivatives.sobol import read_host_sobol
 
-    s = cfg["sobol"]
-    reject_unknown(path, s, sorted(VEHICLE_SOBOL_KEYS), "key", " in [sobol]")
-    params = cfg.get("params", {})
-    if not isinstance(params, Mapping) or any(isinstance(v, Mapping) for v in params.values()):
-        raise ValueError(f"{path}: [params] must be a flat table of name = value")
-    values = dict(params_as_dict(base)) if base is not None else {}
-    values.update(params)
-
-    def num(key, default, kind=float):
-        v = s.get(key, default)
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or (
-                kind is int and not isinstance(v, int)):
-            raise ValueError(f"{path}: {key}={v!r} in [sobol] is invalid: must be "
-                             f"{'an integer' if kind is int else 'a number'}")
-        return kind(v)
-
+    s, values, num = read_host_sobol(path, cfg, VEHICLE_SOBOL_KEYS, base)
     road = s.get("input", "iso8608:C:20")
     if not isinstance(road, str):
         raise ValueError(f"{path}: input={road!r} in [sobol] is invalid: must be a road spec "
