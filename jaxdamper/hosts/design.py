@@ -34,6 +34,7 @@ from jaxdamper.hosts.engine import (
     build_host,
     check_damper_model,
     check_drive,
+    check_host_metrics,
     host_base_values,
     host_batch,
     host_names,
@@ -82,17 +83,21 @@ class HostDesignProblem:
         if len(set(self.names)) != len(self.names):
             raise ValueError("a design variable is named twice")
         check_box(self.names, self.lower, self.upper)
-        if self.objective not in spec.metrics:
+        heated = "C_th" in dict(self.base) or "C_th" in self.names
+        if self.objective not in spec.allowed_metrics:
             raise ValueError(f"objective {self.objective!r}: allowed are "
-                             f"{', '.join(spec.metrics)}")
+                             f"{', '.join(spec.allowed_metrics)}")
+        check_host_metrics(self.host, (self.objective,), heated, "objective")
         if self.goal not in GOALS:
             raise ValueError(f"goal={self.goal!r} is invalid: allowed are min, max")
         if not self.limits:
             raise ValueError("no constraints: give at least one metric = limit, e.g. "
                              "stroke_max = 0.25")
         for m, lim in self.limits:
-            if m not in spec.metrics:
-                raise ValueError(f"constraint on {m!r}: allowed are {', '.join(spec.metrics)}")
+            if m not in spec.allowed_metrics:
+                raise ValueError(f"constraint on {m!r}: allowed are "
+                                 f"{', '.join(spec.allowed_metrics)}")
+            check_host_metrics(self.host, (m,), heated, "constraint")
             if not (math.isfinite(lim) and lim > 0):
                 raise ValueError(f"limit {m} <= {lim!r} is invalid: must be a finite number > 0")
         check_damper_model(self.host, self.damper_model)
@@ -105,6 +110,14 @@ class HostDesignProblem:
                     build_host(self.host, {**base, n: float(v)})
                 except ValueError as e:
                     raise ValueError(f"bounds of {n!r} [{a:g}, {b:g}]: {e}") from None
+
+    @property
+    def used_metrics(self) -> tuple:
+        """The host's metrics and those the objective and the constraints name (a temperature
+        metric with self-heating)."""
+        used = host_spec(self.host).metrics + (self.objective,) + tuple(c for c, _ in
+                                                                       self.limits)
+        return tuple(dict.fromkeys(used))
 
     @property
     def sign(self) -> float:
@@ -135,7 +148,7 @@ def _fun(problem: HostDesignProblem):
                        rtol=rtol, atol=atol, max_steps=problem.max_steps,
                        adjoint=diffrax.ForwardMode())
         g = jnp.stack([m[c] / lim - 1.0 for c, lim in problem.limits])
-        aux = {k: m[k] for k in spec.metrics + ("n_steps", "status")}
+        aux = {k: m[k] for k in problem.used_metrics + ("n_steps", "status")}
         return problem.sign * m[problem.objective], g, aux
 
     return fun
@@ -188,7 +201,7 @@ def check_host_design(problem: HostDesignProblem, result, *,
     vals = factorial_neighbours([result["params"][n] for n in names], problem.lower,
                                 problem.upper, steps)
     kw = dict(input=problem.input, damper_model=problem.damper_model, t_end=problem.t_end,
-              max_steps=problem.max_steps)
+              max_steps=problem.max_steps, metrics=problem.used_metrics)
     sw = host_batch(problem.host, {n: vals[:, i] for i, n in enumerate(names)},
                     dict(problem.base), rtol=problem.rtol, atol=problem.atol, chunk=len(vals),
                     **kw)

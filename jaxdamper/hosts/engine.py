@@ -38,6 +38,7 @@ from jaxdamper.hosts.storey import (
 
 __all__ = ["HOST_SPECS", "HostSpec", "host_spec", "host_names", "build_host", "parse_drive",
            "check_drive", "host_kernel", "host_batch", "host_base_values", "DROP_METRICS",
+           "THERMAL_UNITS", "check_host_metrics",
            "STOREY_METRICS", "HOST_DAMPER_MODELS"]
 
 DROP_METRICS = ("acceleration_max_g", "stroke_max", "strut_force_max", "tyre_force_max",
@@ -49,6 +50,10 @@ STOREY_METRICS = ("drift_max", "abs_acceleration_max_g", "damper_force_max", "en
                   "damper_energy", "damper_share")
 STOREY_METRIC_UNITS = dict(drift_max="m", abs_acceleration_max_g="g", damper_force_max="N",
                            energy_input="J", damper_energy="J", damper_share="1")
+# with self-heating (a damper with C_th, docs/models.md §10.3) every host also reports these
+THERMAL_UNITS = dict(temperature_max="K", temperature_end="K", temperature_rise="K")
+DROP_METRIC_UNITS.update(THERMAL_UNITS)
+STOREY_METRIC_UNITS.update(THERMAL_UNITS)
 
 
 def _ode_models():
@@ -76,6 +81,27 @@ class HostSpec:
     metrics_fn: Callable
     t_end: Optional[float]    # default run length [s] (None: the record's duration)
     drive: bool               # whether it needs an `input`
+
+    @property
+    def allowed_metrics(self) -> tuple:
+        """The host's metrics and, with self-heating, the temperature metrics."""
+        return self.metrics + tuple(THERMAL_UNITS)
+
+
+def check_host_metrics(name: str, metrics, heated: bool, what: str = "metric") -> tuple:
+    """`metrics` validated for host `name`: each one of the host's or a temperature metric,
+    which needs self-heating (`heated`: C_th given in the base, the grid or the variables).
+    One-line `ValueError`s naming the item and what is allowed."""
+    spec = host_spec(name)
+    metrics = tuple(metrics)
+    for m in metrics:
+        if m not in spec.allowed_metrics:
+            raise ValueError(f"unknown {name} {what} {m!r}: allowed are "
+                             f"{', '.join(spec.allowed_metrics)}")
+        if m in THERMAL_UNITS and not heated:
+            raise ValueError(f"{name} {what} {m!r} needs self-heating: give C_th (J/K) with "
+                             "the damper's parameters (docs/models.md §10.3)")
+    return metrics
 
 
 HOST_SPECS = {
@@ -199,6 +225,7 @@ def host_kernel(name: str, damper_model: str, separate: bool, drive_spec: Option
     import diffrax
     import jax.numpy as jnp
 
+    from jaxdamper._kernel_store import spec_digest, stored_kernel
     from jaxdamper.batch import point_outputs, vmap_points
     from jaxdamper.models.registry import damper_model as make_damper
     from jaxdamper.solve import solver_by_name
@@ -223,7 +250,10 @@ def host_kernel(name: str, damper_model: str, separate: bool, drive_spec: Option
                             else jnp.asarray(base_vals[s], float) for s in sens]) if sens else None
         return point_outputs(metrics_of, metrics, sens, theta0)
 
-    return vmap_points(point)
+    # the traced kernel kept on disk for the next worker and sweep (jaxdamper._kernel_store)
+    return stored_kernel(vmap_points(point), ("hosts.engine", name, damper_model, separate,
+                                              spec_digest(drive_spec or ""), metrics, sens,
+                                              solver, t_end, max_steps))
 
 
 def host_base_values(name: str, base: Mapping[str, float], names: Sequence[str] = ()) -> dict:
@@ -251,7 +281,8 @@ def kernel_inputs(name: str, base: Mapping[str, float], grid_names, sens=()) -> 
     """The kernel's base values: everything `host_base_values` knows that is not a grid
     column (the rebound valve's only with separate valves)."""
     separate = is_separate(list(grid_names) + list(base))
-    bv = host_base_values(name, base, sens)
+    # a parameter of the sensitivities that is a grid column takes its value from there
+    bv = host_base_values(name, base, [s for s in sens if s not in grid_names])
     return {k: v for k, v in bv.items() if k not in grid_names
             and (separate or not k.startswith("reb_"))}
 
@@ -274,12 +305,9 @@ def host_batch(name: str, values: Mapping[str, Sequence[float]],
 
     spec = host_spec(name)
     check_damper_model(name, damper_model)
-    metrics = tuple(spec.metrics if metrics is None else metrics)
-    for m in metrics:
-        if m not in spec.metrics:
-            raise ValueError(f"unknown {name} metric {m!r}: allowed are "
-                             f"{', '.join(spec.metrics)}")
     base = dict(base or {})
+    metrics = check_host_metrics(name, spec.metrics if metrics is None else metrics,
+                                 "C_th" in base or "C_th" in values)
     cols = {k: np.asarray(v, dtype=float) for k, v in values.items()}
     build_host(name, {k: float(v[0]) for k, v in cols.items()} | base)   # validate values
     t_end = check_drive(name, input, t_end)

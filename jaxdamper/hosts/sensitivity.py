@@ -26,6 +26,7 @@ import numpy as np
 from jaxdamper.hosts.engine import (
     check_damper_model,
     check_drive,
+    check_host_metrics,
     host_base_values,
     host_batch,
     host_names,
@@ -78,9 +79,6 @@ def host_sensitivity(host: str, metric: Optional[str] = None, wrt: Sequence[str]
 
     spec = host_spec(host)
     metric = DEFAULT_METRIC[host] if metric is None else metric
-    if metric not in spec.metrics:
-        raise ValueError(f"unknown {host} metric {metric!r}: allowed are "
-                         f"{', '.join(spec.metrics)}")
     names = tuple(wrt)
     if not names or len(set(names)) != len(names):
         raise ValueError("wrt must name each parameter once, at least one")
@@ -94,6 +92,7 @@ def host_sensitivity(host: str, metric: Optional[str] = None, wrt: Sequence[str]
     check_damper_model(host, damper_model)
     t_end = check_drive(host, input, t_end)
     base = _as_values(values)
+    check_host_metrics(host, (metric,), "C_th" in base or "C_th" in names)
     bv = host_base_values(host, base, names)   # validates names, fills defaults
     x = np.array([bv[n] for n in names])
     kw = dict(input=input, damper_model=damper_model, t_end=t_end, rtol=rtol, atol=atol,
@@ -103,8 +102,8 @@ def host_sensitivity(host: str, metric: Optional[str] = None, wrt: Sequence[str]
     def run(vals, sens, check):
         if check:
             return host_batch(host, vals, rest, metrics=(metric,), chunk=2 * len(names), **kw)
-        return host_batch(host, vals, rest, sensitivities=sens, metrics=spec.metrics, chunk=1,
-                          **kw)
+        return host_batch(host, vals, rest, sensitivities=sens, chunk=1, **kw,
+                          metrics=tuple(dict.fromkeys(spec.metrics + (metric,))))
 
     return batch_sensitivity(metric, spec.metric_units[metric], names, x, run,
                              fd_check=fd_check, fd_step=fd_step, fd_tol=fd_tol)
@@ -158,13 +157,10 @@ def host_sobol(host: str, ranges: Mapping, metrics: Optional[Sequence[str]] = No
     metrics = tuple(spec.metrics[:2] if metrics is None else metrics)
     if not metrics:
         raise ValueError(f"metrics is empty: give at least one of {', '.join(spec.metrics)}")
-    for m in metrics:
-        if m not in spec.metrics:
-            raise ValueError(f"unknown {host} metric {m!r}: allowed are "
-                             f"{', '.join(spec.metrics)}")
     check_damper_model(host, damper_model)
     t_end = check_drive(host, input, t_end)
     base = {k: v for k, v in _as_values(values).items() if k not in names}
+    check_host_metrics(host, metrics, "C_th" in base or "C_th" in names)
     for corner in (lo, hi):   # every range end must make a valid host and damper
         try:
             build_host(host, {**base, **dict(zip(names, map(float, corner)))})

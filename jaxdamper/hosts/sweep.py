@@ -81,7 +81,7 @@ class HostSweepConfig(SweepConfig):
                              "kanai-tajimi:3.0:0:10")
         t_end = check_drive(name, inp, cfg["t_end"])
         metrics = cfg["metrics"]
-        check_metrics(metrics, spec.metrics, f"{name} metric")
+        check_metrics(metrics, spec.allowed_metrics, f"{name} metric")
         base = cfg.get("base", {})
         allowed = host_names(name)
 
@@ -98,6 +98,9 @@ class HostSweepConfig(SweepConfig):
         dims, coords = parse_grid(cfg.get("grid"), allowed, base,
                                   lambda n, v: build_host(name, {**dict(base), n: v}),
                                   "d = { linspace = [1e-3, 3e-3, 5] }")
+        from jaxdamper.hosts.engine import check_host_metrics
+
+        check_host_metrics(name, metrics, "C_th" in base or "C_th" in dims)
         sens = cfg["sensitivities"]
         if not isinstance(sens, list):
             raise ValueError(f"sensitivities={sens!r} is invalid: must be a list of parameter "
