@@ -67,3 +67,39 @@ def test_host_temperature_sensitivity_matches_central_differences():
     assert max(s.fd_error.values()) < 1e-3 and not s.flags
     # more heat capacity, a smaller rise (rise ∝ 1/C_th while the losses to ambient are small)
     assert s.gradient["C_th"] < 0
+
+
+# ---- the quarter-car --------------------------------------------------------------------
+BUMP = "bump:0.05:1.0:10"
+
+
+def test_quarter_car_temperature_metrics_need_c_th_in_its_engines():
+    from jaxdamper.vehicle.design import VehicleDesignProblem
+    from jaxdamper.vehicle.sensitivity import vehicle_sensitivity
+    from jaxdamper.vehicle.sweep import vehicle_batch
+
+    with pytest.raises(ValueError, match="needs self-heating"):
+        VehicleDesignProblem(names=("d",), lower=(5e-4,), upper=(3e-3,),
+                             limits=(("temperature_max", 330.0),), road=BUMP, t_end=1.0,
+                             t_start=0.0)
+    with pytest.raises(ValueError, match="needs self-heating"):
+        vehicle_batch({"d": [1e-3]}, {}, road=BUMP, metrics=("temperature_end",), t_end=1.0,
+                      t_start=0.0)
+    with pytest.raises(ValueError, match="needs self-heating"):
+        vehicle_sensitivity("temperature_rise", ("d",), {}, BUMP, t_end=1.0, t_start=0.0)
+    # with C_th the design problem is accepted and computes the metric it constrains
+    ok = VehicleDesignProblem(names=("d",), lower=(5e-4,), upper=(3e-3,),
+                              limits=(("temperature_max", 330.0),), road=BUMP, t_end=1.0,
+                              t_start=0.0, base=tuple(HEAT.items()))
+    assert "temperature_max" in ok.used_metrics
+
+
+@pytest.mark.slow
+def test_quarter_car_temperature_sensitivity_matches_central_differences():
+    from jaxdamper.vehicle.sensitivity import vehicle_sensitivity
+
+    s = vehicle_sensitivity("temperature_end", ("hA_th", "C_th"), dict(HEAT), BUMP, t_end=1.0,
+                            t_start=0.0, rtol=1e-9, atol=1e-11, fd_tol=1e-3)
+    assert all(np.isfinite(v) for v in s.gradient.values())
+    assert max(s.fd_error.values()) < 1e-3 and not s.flags
+    assert s.gradient["hA_th"] < 0 and s.gradient["C_th"] < 0   # cooler with either

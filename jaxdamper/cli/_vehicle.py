@@ -125,11 +125,15 @@ def run(args) -> int:
     solver = solver_by_name(solver_name)
     if args.sensitivity:
         from jaxdamper.vehicle.design import SMOOTH_VEHICLE_METRICS
+        from jaxdamper.vehicle.metrics import VEHICLE_THERMAL_METRICS
         from jaxdamper.vehicle.sweep import ALL_VEHICLE_NAMES
 
-        if args.metric not in SMOOTH_VEHICLE_METRICS:
-            raise UsageError(f"--metric {args.metric!r}: allowed are "
-                             f"{', '.join(SMOOTH_VEHICLE_METRICS)}")
+        allowed = SMOOTH_VEHICLE_METRICS + (VEHICLE_THERMAL_METRICS if params.has_heating
+                                            else ())
+        if args.metric not in allowed:
+            raise UsageError(f"--metric {args.metric!r}: allowed are {', '.join(allowed)}"
+                             + ("" if params.has_heating else
+                                " (the temperature metrics need C_th)"))
         for n in args.sensitivity.split(","):
             if n.strip() and n.strip() not in ALL_VEHICLE_NAMES:
                 raise UsageError(f"--sensitivity: unknown parameter {n.strip()!r}: allowed "

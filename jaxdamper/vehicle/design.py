@@ -28,7 +28,13 @@ from jaxdamper.design.hosted import (
     multistart_points,
     write_design_report,
 )
-from jaxdamper.vehicle.metrics import DEFAULT_T_END, DEFAULT_T_START, VEHICLE_METRICS
+from jaxdamper.vehicle.metrics import (
+    DEFAULT_T_END,
+    DEFAULT_T_START,
+    VEHICLE_METRICS,
+    VEHICLE_THERMAL_METRICS,
+    check_thermal_metrics,
+)
 
 __all__ = ["VehicleDesignProblem", "VehicleDesignResult", "VehicleDesignCheck",
            "optimize_vehicle_design", "check_vehicle_design", "write_vehicle_design",
@@ -58,6 +64,12 @@ class VehicleDesignProblem:
     n_save: int = 2
     base: tuple = ()
 
+    @property
+    def used_metrics(self) -> tuple:
+        """The metrics a design run computes: the smooth ride metrics and the temperature
+        metrics its objective or constraints name."""
+        return _used_metrics(self)
+
     def __post_init__(self):
         from jaxdamper.vehicle.roads import parse_road
         from jaxdamper.vehicle.sweep import ALL_VEHICLE_NAMES, build
@@ -71,13 +83,17 @@ class VehicleDesignProblem:
         if len(set(self.names)) != len(self.names):
             raise ValueError("a design variable is named twice")
         check_box(self.names, self.lower, self.upper)
-        if self.objective not in SMOOTH_VEHICLE_METRICS:
+        allowed = SMOOTH_VEHICLE_METRICS + VEHICLE_THERMAL_METRICS
+        heated = "C_th" in dict(self.base) or "C_th" in self.names
+        if self.objective not in allowed:
             raise ValueError(f"objective {self.objective!r}: allowed are "
-                             f"{', '.join(SMOOTH_VEHICLE_METRICS)}")
+                             f"{', '.join(allowed)}")
+        check_thermal_metrics((self.objective,), heated, "objective")
         for m, lim in self.limits:
-            if m not in SMOOTH_VEHICLE_METRICS:
+            if m not in allowed:
                 raise ValueError(f"constraint on {m!r}: allowed are "
-                                 f"{', '.join(SMOOTH_VEHICLE_METRICS)}")
+                                 f"{', '.join(allowed)}")
+            check_thermal_metrics((m,), heated, "constraint")
             if not (math.isfinite(lim) and lim > 0):
                 raise ValueError(f"limit {m} <= {lim!r} is invalid: must be a finite number > 0")
         base = dict(self.base)
@@ -89,6 +105,14 @@ class VehicleDesignProblem:
                 except ValueError as e:
                     raise ValueError(f"bounds of {n!r} [{a:g}, {b:g}]: {e}") from None
         parse_road(self.road, t_end=self.t_end)
+
+
+def _used_metrics(problem) -> tuple:
+    """The smooth ride metrics and the temperature metrics the objective or a constraint
+    names (with self-heating)."""
+    named = (problem.objective,) + tuple(c for c, _ in problem.limits)
+    return SMOOTH_VEHICLE_METRICS + tuple(m for m in dict.fromkeys(named)
+                                          if m in VEHICLE_THERMAL_METRICS)
 
 
 def _fun(problem: VehicleDesignProblem):
@@ -113,7 +137,7 @@ def _fun(problem: VehicleDesignProblem):
                             n_save=problem.n_save, solver=solver, rtol=rtol, atol=atol,
                             max_steps=problem.max_steps, adjoint=diffrax.ForwardMode())
         g = jnp.stack([m[c] / lim - 1.0 for c, lim in problem.limits])
-        aux = {k: m[k] for k in SMOOTH_VEHICLE_METRICS + ("n_steps", "status")}
+        aux = {k: m[k] for k in problem.used_metrics + ("n_steps", "status")}
         return -m[problem.objective], g, aux
 
     return fun
@@ -184,7 +208,8 @@ def check_vehicle_design(problem: VehicleDesignProblem, result, *,
     sw = vehicle_batch({n: vals[:, i] for i, n in enumerate(names)}, dict(problem.base),
                        road=problem.road, damper_model=problem.damper_model,
                        t_end=problem.t_end, t_start=problem.t_start, rtol=problem.rtol,
-                       atol=problem.atol, max_steps=problem.max_steps, chunk=len(vals))
+                       atol=problem.atol, max_steps=problem.max_steps, chunk=len(vals),
+                       metrics=problem.used_metrics)
     feas = sw["status"] == 0
     for c, lim in problem.limits:
         feas &= sw[c] <= lim

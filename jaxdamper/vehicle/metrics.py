@@ -41,6 +41,7 @@ from jaxdamper.vehicle.quarter_car import INTEGRALS
 from jaxdamper.vehicle.solve import DEFAULT_DTMAX, solve_vehicle
 
 __all__ = ["VEHICLE_METRICS", "VEHICLE_UNITS_METRICS", "vehicle_metrics", "metrics_from_run",
+           "VEHICLE_THERMAL_METRICS", "check_thermal_metrics",
            "DEFAULT_T_END", "DEFAULT_T_START"]
 
 VEHICLE_METRICS = ("rms_body_acc", "rms_body_acc_wk", "rms_tyre_load_ratio", "rms_travel",
@@ -55,6 +56,15 @@ VEHICLE_UNITS_METRICS = dict(rms_body_acc="m/s^2", rms_body_acc_wk="m/s^2",
                              temperature_rise="K", n_steps="1", status="1")
 DEFAULT_T_END = 12.0
 DEFAULT_T_START = 2.0
+
+
+def check_thermal_metrics(metrics, heated: bool, what: str = "quarter-car metric") -> None:
+    """A temperature metric needs a self-heating damper (`heated`: C_th given with the
+    parameters or among the variables): a one-line `ValueError` otherwise."""
+    hot = next((m for m in metrics if m in VEHICLE_THERMAL_METRICS), None)
+    if hot is not None and not heated:
+        raise ValueError(f"{what} {hot!r} needs self-heating: give C_th (J/K) with the "
+                         "damper's parameters (docs/models.md §10.3)")
 
 
 def _safe_sqrt(x):

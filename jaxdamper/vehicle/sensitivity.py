@@ -53,10 +53,12 @@ def vehicle_sensitivity(metric: str = "rms_body_acc_wk",
     """
     from jaxdamper.derivatives.sensitivity import batch_sensitivity
     from jaxdamper.vehicle.design import SMOOTH_VEHICLE_METRICS
+    from jaxdamper.vehicle.metrics import VEHICLE_THERMAL_METRICS, check_thermal_metrics
     from jaxdamper.vehicle.sweep import _base_values, vehicle_batch
 
-    if metric not in SMOOTH_VEHICLE_METRICS:
-        raise ValueError(f"metric {metric!r}: allowed are {', '.join(SMOOTH_VEHICLE_METRICS)} "
+    allowed = SMOOTH_VEHICLE_METRICS + VEHICLE_THERMAL_METRICS
+    if metric not in allowed:
+        raise ValueError(f"metric {metric!r}: allowed are {', '.join(allowed)} "
                          "(tyre_lift_off is a 0/1 flag: no derivative)")
     names = tuple(wrt)
     if not names or len(set(names)) != len(names):
@@ -64,6 +66,7 @@ def vehicle_sensitivity(metric: str = "rms_body_acc_wk",
     if not (np.isfinite(fd_step) and 0 < fd_step < 0.5):
         raise ValueError(f"fd_step={fd_step!r} is invalid: must be a number in (0, 0.5)")
     base = _as_values(values)
+    check_thermal_metrics((metric,), "C_th" in base or "C_th" in names, "metric")
     bv = _base_values(base, names)   # validates names, fills defaults
     x = np.array([bv[n] for n in names])
     kw = dict(road=road, damper_model=damper_model, t_end=t_end, t_start=t_start, rtol=rtol,

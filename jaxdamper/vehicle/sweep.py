@@ -24,6 +24,7 @@ from jaxdamper.vehicle.metrics import (
     DEFAULT_T_START,
     VEHICLE_METRICS,
     VEHICLE_THERMAL_METRICS,
+    check_thermal_metrics,
 )
 from jaxdamper.vehicle.quarter_car import DAMPER_MODELS, VEHICLE_FIELDS, VEHICLE_UNITS
 
@@ -314,12 +315,14 @@ def vehicle_batch(values: Mapping[str, Sequence[float]], base: Mapping[str, floa
         if k not in ALL_VEHICLE_NAMES:
             raise _err(f"unknown parameter {k!r}: allowed names are {', '.join(ALL_VEHICLE_NAMES)}")
     for m in metrics:
-        if m not in VEHICLE_METRICS:
+        if m not in VEHICLE_METRICS + VEHICLE_THERMAL_METRICS:
             raise _err(f"unknown quarter-car metric {m!r}: allowed are "
-                       f"{', '.join(VEHICLE_METRICS)}")
+                       f"{', '.join(VEHICLE_METRICS + VEHICLE_THERMAL_METRICS)}")
+    check_thermal_metrics(metrics, "C_th" in cols or "C_th" in base)
     build({k: float(v[0]) for k, v in cols.items()} | base)   # validate values
     separate = any(k.startswith("reb_") for k in list(cols) + list(base))
-    bv = _base_values(base, tuple(sensitivities))
+    # a parameter of the sensitivities that is a column takes its value from there
+    bv = _base_values(base, tuple(s for s in sensitivities if s not in cols))
     bv = {k: jnp.asarray(v) for k, v in bv.items() if k not in cols and
           (separate or not k.startswith("reb_"))}
     fn = vehicle_kernel(damper_model, separate, road, tuple(metrics), tuple(sensitivities),
