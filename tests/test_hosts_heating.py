@@ -103,3 +103,10 @@ def test_quarter_car_temperature_sensitivity_matches_central_differences():
     assert all(np.isfinite(v) for v in s.gradient.values())
     assert max(s.fd_error.values()) < 1e-3 and not s.flags
     assert s.gradient["hA_th"] < 0 and s.gradient["C_th"] < 0   # cooler with either
+
+
+def test_simulate_host_takes_every_ode_damper_and_refuses_an_algebraic_one(capsys):
+    rc = main(["simulate", "--host", "drop-test", "--model", "algebraic", "--json"])
+    err = capsys.readouterr().err
+    assert rc == 2 and "valve-flow, quasi-static-valve" in err
+    assert len(err.strip().splitlines()) == 1

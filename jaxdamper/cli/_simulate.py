@@ -162,9 +162,11 @@ def run_host(args) -> int:
     )
     from jaxdamper.params import params_from_mapping
 
-    if args.model not in ("full", "compressible"):
+    from jaxdamper.hosts.engine import HOST_DAMPER_MODELS
+
+    if args.model not in HOST_DAMPER_MODELS:
         raise UsageError(f"--host {args.host}: --model {args.model} is invalid: allowed are "
-                         "full, compressible")
+                         f"{', '.join(HOST_DAMPER_MODELS)} (a damper with an ODE)")
     if args.dimensionless:
         raise UsageError("--host and --dimensionless exclude each other")
     fields = DROP_FIELDS if args.host == "drop-test" else STOREY_FIELDS
