@@ -105,7 +105,7 @@ def test_quarter_car_temperature_sensitivity_matches_central_differences():
     assert s.gradient["hA_th"] < 0 and s.gradient["C_th"] < 0   # cooler with either
 
 
-def test_simulate_host_takes_every_ode_damper_and_refuses_an_algebraic_one(capsys):
+def test_simulate_host_refuses_an_algebraic_damper_naming_the_ode_ones(capsys):
     rc = main(["simulate", "--host", "drop-test", "--model", "algebraic", "--json"])
     err = capsys.readouterr().err
     assert rc == 2 and "valve-flow, quasi-static-valve" in err
