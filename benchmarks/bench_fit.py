@@ -186,6 +186,8 @@ MARK = "<!-- issue 18: test log (bench_fit.py --log) -->"
 BASE_CFG = "starts = 2\nrefine = 1\nmax_iter = 30\nmax_cycles = 3\n"
 DAHL_FREE = ('free = ["d", "d_reb", "beta", "x_pre", "reb_x_pre", "d_v", "reb_d_v", "A_rod", '
              '"f_c", "k_f"]\n')
+LOG_LAWS = ('[adjusters]\nhsc = {parameter = "x_pre", law = "log"}\n'
+            'hsr = {parameter = "reb_x_pre", law = "log"}\n')
 VARIANTS = {  # name -> (what it adds, extra fit-config lines)
     "tanh": ("seal friction f_c·tanh(v/v_f); hsc/hsr move the preloads, lsc/lsr the orifices",
              'friction = "tanh"\nfree = ["d", "d_reb", "beta", "x_pre", "reb_x_pre", "d_v", '
@@ -202,6 +204,12 @@ VARIANTS = {  # name -> (what it adds, extra fit-config lines)
                 "E_eta 2140 K, T_ref 27 °C)",
                 'friction = "dahl"\ncompliance = "air"\n' + DAHL_FREE
                 + "[params]\neta_T = 1.0\nT_ref = 300.15\n"),
+    "air_log": ("as `air`, with the log preload law for hsc/hsr (x_pre = x_pre_ref·(1 + c·ln(p/2)))",
+                'friction = "dahl"\ncompliance = "air"\n' + DAHL_FREE + LOG_LAWS),
+    "air_log_rod": ("as `air_log`, with A_rod fixed at 4.08e-5 m² (the rod's section as measured)",
+                    'friction = "dahl"\ncompliance = "air"\nfree = ["d", "d_reb", "beta", '
+                    '"x_pre", "reb_x_pre", "d_v", "reb_d_v", "f_c", "k_f"]\n' + LOG_LAWS
+                    + "[params]\nA_rod = 4.08e-5\n"),
     "dahl2": ("+ Dahl, and hsc/hsr also move the valve's flow gain d_v / reb_d_v (exp)",
               'friction = "dahl"\n' + DAHL_FREE + "[adjusters]\n"
               'hsc = [{parameter = "x_pre", law = "linear"}, {parameter = "d_v", law = "exp"}]\n'

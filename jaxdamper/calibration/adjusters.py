@@ -25,7 +25,14 @@ reference and c the fitted coefficient:
   position, so extrapolation can never give a negative diameter.
 * `"linear"`: v = v_ref·(1 + c·Δ), floored smoothly at 1 % of v_ref — a screw that preloads
   the blow-off spring or shim stack moves its precompression by a fixed length per turn.
-  Default for `hsc` (compression valve preload `x_pre`) and `hsr` (rebound `reb_x_pre`).
+* `"log"`: v = v_ref·(1 + c·ln(p/p_ref)) (p the position itself, > 0), floored as linear —
+  a preload that grows ever less per position: a screw on a degressive (softening) stack
+  characteristic, such as coned-disc (Belleville-like) shims flattening. One coefficient:
+  the preload vanishes at p₀ = p_ref·e^{−1/c}. Default for `hsc` (compression valve preload
+  `x_pre`) and `hsr` (rebound `reb_x_pre`): the measured rebound knee moves ≈ 70 → 235 →
+  330 N over hsr 1 → 2 → 3, i.e. 0.30 : 1 : 1.40 of the middle, which the log law follows
+  with c ≈ 1.0 from either end alone, where the linear law would need c 0.70 below and 0.40
+  above (docs/calibration.md §14).
 
 An adjuster may move several parameters (each with its own law and coefficient; a parameter is
 moved by one adjuster at most): in `AdjusterModel` it then appears once per parameter in
@@ -51,11 +58,12 @@ __all__ = ["ADJUSTERS", "DEFAULT_LAWS", "LAWS", "AdjusterModel", "adjusted_param
            "COEF_BOUNDS", "split_positions"]
 
 ADJUSTERS = ("hsc", "hsr", "lsc", "lsr")
-LAWS = ("exp", "linear")
+LAWS = ("exp", "linear", "log")
 DEFAULT_LAWS = {"hsc": ("x_pre", "linear"), "hsr": ("reb_x_pre", "linear"),
                 "lsc": ("d", "exp"), "lsr": ("d_reb", "exp")}
 # per position unit: exp ±1 is a factor e per click; linear ±0.45 keeps 1 + cΔ > 0 over Δ = ±2
-COEF_BOUNDS = {"exp": (-1.0, 1.0), "linear": (-0.45, 2.0)}
+# log 3: over positions 1..3 about 2, 1 + c·ln(p/2) spans the floor .. 2.2 (a 3-fold knee range)
+COEF_BOUNDS = {"exp": (-1.0, 1.0), "linear": (-0.45, 2.0), "log": (-1.0, 3.0)}
 _FLOOR = 0.01
 
 
@@ -88,10 +96,13 @@ class AdjusterModel:
                                          self.hi)):
             raise ValueError("AdjusterModel: names, targets, laws, reference, lo, hi must have "
                              "one entry per adjuster")
-        for name, law in zip(self.names, self.laws):
+        for name, law, lo, ref in zip(self.names, self.laws, self.lo, self.reference):
             if law not in LAWS:
                 raise ValueError(f"adjuster {name}: law {law!r} is not allowed: use one of "
                                  f"{', '.join(LAWS)}")
+            if law == "log" and min(lo, ref) <= 0:
+                raise ValueError(f"adjuster {name}: law \"log\" needs positions > 0 (counted "
+                                 "from the zero-preload stop); use \"linear\" or \"exp\"")
         if len(set(self.targets)) != n:
             raise ValueError("adjusters: each parameter can be moved by one adjuster only")
 
@@ -117,9 +128,14 @@ class AdjusterModel:
             c = coef[i]
             if law == "exp":
                 changes[tgt] = v0 * jnp.exp(c * dx)
-            else:  # linear with a smooth floor at _FLOOR·v0 (softplus, width 1 % of v0)
-                u = 1.0 + c * dx - _FLOOR
-                changes[tgt] = v0 * (_FLOOR + _FLOOR * jnp.logaddexp(0.0, u / _FLOOR))
+                continue
+            if law == "linear":
+                u = 1.0 + c * dx
+            else:  # log: 1 + c·ln(p/p_ref); p ≤ 0 has no logarithm: clipped at 1e-6·p_ref
+                pos = jnp.maximum(dx + ref, 1e-6 * ref)
+                u = 1.0 + c * jnp.log(pos / ref)
+            # a smooth floor at _FLOOR·v0 (softplus, width 1 % of v0)
+            changes[tgt] = v0 * (_FLOOR + _FLOOR * jnp.logaddexp(0.0, (u - _FLOOR) / _FLOOR))
         if any(t.startswith("reb_") for t in self.targets):
             p = p.with_rebound_valve()
         return p.replace(**changes)
@@ -133,8 +149,9 @@ class AdjusterModel:
         out = {}
         for i, (n, tgt, law, ref, lo, hi) in enumerate(zip(self.names, self.targets, self.laws,
                                                            self.reference, self.lo, self.hi)):
-            formula = (f"{tgt} = {tgt}_ref * exp(c * ({n} - {ref:g}))" if law == "exp" else
-                       f"{tgt} = {tgt}_ref * (1 + c * ({n} - {ref:g}))")
+            formula = {"exp": f"{tgt} = {tgt}_ref * exp(c * ({n} - {ref:g}))",
+                       "linear": f"{tgt} = {tgt}_ref * (1 + c * ({n} - {ref:g}))",
+                       "log": f"{tgt} = {tgt}_ref * (1 + c * ln({n} / {ref:g}))"}[law]
             e = dict(parameter=tgt, law=law, formula=formula, coefficient=float(coef[i]))
             if stderr is not None:
                 e["stderr"] = float(stderr[i])
