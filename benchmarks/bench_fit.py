@@ -204,7 +204,8 @@ VARIANTS = {  # name -> (what it adds, extra fit-config lines)
                 "E_eta 2140 K, T_ref 27 °C)",
                 'friction = "dahl"\ncompliance = "air"\n' + DAHL_FREE
                 + "[params]\neta_T = 1.0\nT_ref = 300.15\n"),
-    "air_log": ("as `air`, with the log preload law for hsc/hsr (x_pre = x_pre_ref·(1 + c·ln(p/2)))",
+    "air_log": ("as `air`, with the log preload law for hsc/hsr "
+                "(x_pre = x_pre_ref·(1 + c·ln(p/2)))",
                 'friction = "dahl"\ncompliance = "air"\n' + DAHL_FREE + LOG_LAWS),
     "air_log_rod": ("as `air_log`, with A_rod fixed at 4.08e-5 m² (the rod's section as measured)",
                     'friction = "dahl"\ncompliance = "air"\nfree = ["d", "d_reb", "beta", '
