@@ -252,7 +252,7 @@ def _log_fit(recs, entries, cfg, keep):
                      max_iter=cfg.max_iter, separate_valves=True, adjusters=am, positions=pos,
                      max_cycles=cfg.max_cycles, friction=cfg.friction,
                      weighting="recordings", ftol=1e-6, progress=False,
-                     compliance=cfg.compliance or "constant")
+                     compliance=cfg.compliance or "constant", valve=cfg.valve)
 
 
 def log_variant(name, out_json):

@@ -37,7 +37,8 @@ __all__ = ["FitConfig", "load_fit_config", "DYNO_START", "recording_config_for",
 
 TOP_KEYS = ("model", "free", "separate_valves", "starts", "refine", "max_iter", "rtol", "atol",
             "seed", "params", "bounds", "recording", "recordings", "adjusters", "sample_every",
-            "max_cycles", "friction", "weighting", "ftol", "compliance")
+            "max_cycles", "friction", "weighting", "ftol", "compliance",
+            "valve")
 LOG_KEYS_INFO = ("speed", "cycles", "note", "run", "date", "temperature")
 PSI = 6894.757293168  # Pa
 
@@ -72,6 +73,7 @@ class FitConfig:
     weighting: Optional[str] = None
     ftol: Optional[float] = None
     compliance: Optional[str] = None  # None: "constant"; "air": entrained air (docs §13)
+    valve: str = "static"  # "lag": the valve's lift lags by tau = delta/k (docs §14)
     source: Optional[str] = None
 
     def as_dict(self) -> dict:
@@ -139,6 +141,11 @@ def load_fit_config(path: Optional[str]) -> FitConfig:
             raise ConfigError(f"{path}: compliance={raw['compliance']!r}: allowed are "
                               "\"constant\", \"air\" (entrained air, beta ~ 1/p^2)")
         cfg.compliance = raw["compliance"]
+    if "valve" in raw:
+        if raw["valve"] not in ("static", "lag"):
+            raise ConfigError(f"{path}: valve={raw['valve']!r}: allowed are \"static\" (the "
+                              "valve at its static lift), \"lag\" (lift lags by delta/k)")
+        cfg.valve = raw["valve"]
     if "weighting" in raw:
         if raw["weighting"] not in ("samples", "recordings"):
             raise ConfigError(f"{path}: weighting={raw['weighting']!r}: allowed are \"samples\", "

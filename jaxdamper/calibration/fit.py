@@ -81,18 +81,28 @@ FIT_MAX_STEPS = 400_000
 
 
 def model_by_name(name: str, separate_valves: bool = False, friction: str = "tanh",
-                  compliance: str = "constant"):
+                  compliance: str = "constant", valve: str = "static"):
     """The ODE model a fit uses (`FIT_MODELS`), from the one registry
     (`jaxdamper.models.registry`): the quasi-static-valve model (calibration default; seal
     friction `"tanh"` or Dahl's presliding `"dahl"`; `compliance` `"constant"` or `"air"`,
     entrained air) or one of the paper's M5–M7 (`full`, `compressible`, `valve-flow`: tanh
-    friction, constant compliance)."""
+    friction, constant compliance). `valve`: `"static"` or `"lag"` (the quasi-static valve's
+    lift lagging its static value by τ = δ/k, docs/calibration.md §14)."""
+    import dataclasses as _dc
+
+    from jaxdamper.models.qs_valve import VALVE_LAWS
     from jaxdamper.models.registry import damper_model
 
     if name not in FIT_MODELS:
         raise ValueError(f"model {name!r} cannot be fitted: allowed are {', '.join(FIT_MODELS)}")
-    return damper_model(name, separate_valves=separate_valves, friction=friction,
-                        compliance=compliance)
+    if valve not in VALVE_LAWS:
+        raise ValueError(f"valve {valve!r}: allowed are {', '.join(VALVE_LAWS)}")
+    if valve != "static" and name != "quasi-static-valve":
+        raise ValueError(f"valve {valve!r} is available for the quasi-static-valve model only, "
+                         f"not {name}")
+    mdl = damper_model(name, separate_valves=separate_valves, friction=friction,
+                       compliance=compliance)
+    return _dc.replace(mdl, valve=valve) if valve != "static" else mdl
 
 
 def _forces(model, p: Params, drive, ts, rtol, atol, max_steps, adjoint):
@@ -436,6 +446,7 @@ class FitResult:
     friction: str = "tanh"
     weighting: str = "samples"
     compliance: str = "constant"
+    valve: str = "static"
 
     def params_for_recording(self, i: int, rec, positions: Optional[dict] = None) -> Params:
         """The fitted damper as it ran recording `rec` (its overrides, e.g. p_gas, and its
@@ -487,6 +498,8 @@ class FitResult:
         out["friction"] = self.friction
         out["weighting"] = self.weighting
         out["compliance"] = self.compliance
+        if self.valve != "static":
+            out["valve"] = self.valve
         if self.n_fitted is not None and self.n_fitted != self.n_samples:
             out["n_fitted"] = self.n_fitted
         if provenance is not None:
@@ -531,7 +544,8 @@ def check_fit_options(starts: int, sample_every: int = 1, max_cycles=None) -> No
 
 
 def check_free(free: Sequence[str], base: Params, bounds: dict,
-               model: Optional[str] = None, friction: str = "tanh") -> None:
+               model: Optional[str] = None, friction: str = "tanh",
+               valve: str = "static") -> None:
     """Refuse unknown, unused (by `model`) or non-positive free parameters before any
     solve."""
     if not free:
@@ -542,7 +556,8 @@ def check_free(free: Sequence[str], base: Params, bounds: dict,
             raise ValueError(f"free parameter {n!r} is unknown: allowed are {', '.join(ALL_NAMES)}")
         if n in seen:
             raise ValueError(f"free parameter {n!r} is given twice")
-        if model is not None and n in UNUSED.get(model, ()):
+        lagged = valve == "lag" and n in ("delta", "reb_delta")  # τ = δ/k of the lag
+        if model is not None and n in UNUSED.get(model, ()) and not lagged:
             raise ValueError(f"free parameter {n!r}: {n} does not affect this model ({model}); "
                              "leave it fixed")
         if model is not None and n == "k_f" and friction != "dahl":
@@ -596,7 +611,8 @@ def fit_model(recordings, *, model: str = "quasi-static-valve", base: Optional[P
               positions: Optional[Sequence[dict]] = None, coef_start: Optional[dict] = None,
               sample_every: int = 1, max_cycles: Optional[float] = None,
               friction: str = "tanh", weighting: str = "samples",
-              ftol: float = 1e-9, compliance: str = "constant") -> FitResult:
+              ftol: float = 1e-9, compliance: str = "constant",
+              valve: str = "static") -> FitResult:
     """Fit `free` parameters of `model` to `recordings` (list of `Recording`).
 
     `base` holds the fixed parameters and the starting values of the free ones; each
@@ -627,7 +643,7 @@ def fit_model(recordings, *, model: str = "quasi-static-valve", base: Optional[P
     if separate_valves:
         base = base.with_rebound_valve()
     bounds = inside_piston_bounds(dict(DEFAULT_BOUNDS, **(bounds or {})), base, free)
-    check_free(free, base, bounds, model, friction)
+    check_free(free, base, bounds, model, friction, valve)
     if not separate_valves and any(n.startswith("reb_") for n in free):
         raise ValueError("free rebound-valve parameters (reb_*) need separate_valves = true")
     check_fit_options(starts, sample_every, max_cycles)
@@ -649,7 +665,7 @@ def fit_model(recordings, *, model: str = "quasi-static-valve", base: Optional[P
                                  f"{missing[0]!r}")
             pos_arrays.append([float(pos[n]) for n in adjusters.names])
         coef_names = adjusters.coef_names()
-    mdl = model_by_name(model, separate_valves, friction, compliance)
+    mdl = model_by_name(model, separate_valves, friction, compliance, valve)
     bases = [base.replace(**rec.overrides) if rec.overrides else base for rec in recordings]
     if weighting not in WEIGHTINGS:
         raise ValueError(f"weighting={weighting!r}: allowed are {', '.join(WEIGHTINGS)}")
@@ -793,7 +809,7 @@ def fit_model(recordings, *, model: str = "quasi-static-valve", base: Optional[P
                      warnings=warnings, separate_valves=bool(separate_valves), rtol=rtol,
                      atol=atol, adjusters=adj_json, at_bound=at_bound,
                      n_fitted=prob.n_samples, friction=friction, weighting=weighting,
-                     compliance=compliance)
+                     compliance=compliance, valve=valve)
 
 
 def _segments(prob: Problem):

@@ -55,6 +55,9 @@ def load_fit(path: str) -> dict:
     if fit.get("compliance", "constant") not in ("constant", "air"):
         raise ValueError(f"fit file {path!r}: compliance {fit.get('compliance')!r} is not one "
                          "of constant, air")
+    if fit.get("valve", "static") not in ("static", "lag"):
+        raise ValueError(f"fit file {path!r}: valve {fit.get('valve')!r} is not one of "
+                         "static, lag")
     if fit.get("model") not in FIT_MODELS:
         raise ValueError(f"fit file {path!r}: model {fit.get('model')!r} is not one of "
                          f"{', '.join(FIT_MODELS)}")
@@ -113,7 +116,8 @@ def predict(fit: dict, rec, overrides: Optional[dict] = None):
     p = _concrete(fitted_params(fit, overrides))
     sep = bool(fit.get("separate_valves", p.rebound is not None))
     model = model_by_name(fit["model"], sep or p.rebound is not None,
-                          fit.get("friction", "tanh"), fit.get("compliance", "constant"))
+                          fit.get("friction", "tanh"), fit.get("compliance", "constant"),
+                          fit.get("valve", "static"))
     out, code = simulate_recording(model, p, rec, rtol=float(fit.get("rtol", 1e-6)),
                                    atol=float(fit.get("atol", 1e-8)))
     if code != 0 or not np.all(np.isfinite(out["force"])):

@@ -145,7 +145,7 @@ def run(args) -> int:
                     sample_every=every, max_cycles=max_cycles, friction=friction,
                     weighting=cfg.weighting or ("recordings" if entries else "samples"),
                     ftol=cfg.ftol or (1e-6 if entries else 1e-9),
-                    compliance=compliance)
+                    compliance=compliance, valve=cfg.valve)
     if args.quiet:  # warnings are not progress: always on stderr
         for w in res.warnings:
             _say("warning: " + w)
@@ -174,7 +174,7 @@ def _plots(res, recs, positions, model, out_dir, log: bool, quiet: bool):
     from jaxdamper.calibration.fit import model_by_name, simulate_recording
     from jaxdamper.calibration.plots import fit_figure
 
-    mdl = model_by_name(model, res.separate_valves, res.friction, res.compliance)
+    mdl = model_by_name(model, res.separate_valves, res.friction, res.compliance, res.valve)
     forces = []
     for i, rec in enumerate(recs):
         p = res.params_for_recording(i, rec, positions[i] if positions else None)

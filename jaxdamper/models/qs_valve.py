@@ -23,6 +23,8 @@ from jaxdamper.models.terms import add_rig_force, at_oil_temperature, orifice_fl
 from jaxdamper.params import Params
 
 COMPLIANCE_LAWS = ("constant", "air")
+VALVE_LAWS = ("static", "lag")  # the valve at its static lift, or lagging it by tau = delta/k
+_X_SCALE = 1.0e-3  # m: the lagged lifts are states in mm
 P_ATM = 101_325.0  # Pa, the gauge pressures' zero
 P_REF = 1.0e6  # Pa absolute: where `beta` is the compressibility with compliance="air"
 
@@ -66,11 +68,19 @@ class QuasiStaticValveModel(AbstractPrescribedDamper):
     absolute pressure plus the pressure difference z. `beta` is then the compressibility at
     P_REF = 1 MPa absolute: no new constant, and the column stiffens at the stiff settings'
     higher pressures and at higher gas pressure, as the single-setting fits found (β 5·10⁻⁸
-    at 3_3_24_24, 1.9·10⁻⁷ at 1_1_18_18). `compliance="constant"` (default): β as given."""
+    at 3_3_24_24, 1.9·10⁻⁷ at 1_1_18_18). `compliance="constant"` (default): β as given.
+
+    `valve="lag"` (issue 18, docs/calibration.md §14) keeps eq 22's damping and drops only the
+    valve's mass: each valve's lift X is a state that follows its static lift X_s(z) with the
+    time constant τ = δ/k, dX/dt = (k/δ)·(X_s(z) − X). While the valve opens (X_s > X > 0)
+    this is eq 22 with m_v = 0 exactly, δ·Ẋ = A_v·z − k·(X + X_c); closing, the lift decays
+    towards the seat exponentially instead of reaching it in finite time. Free `delta` /
+    `reb_delta` then fit the lag. `valve="static"` (default): the model as before."""
 
     separate_valves: bool = eqx.field(static=True, default=False)
     friction: str = eqx.field(static=True, default="tanh")
     compliance: str = eqx.field(static=True, default="constant")
+    valve: str = eqx.field(static=True, default="static")
     name = "quasi-static-valve"
     seats = ()
     columns = ("t", "y", "ydot", "force", "z", "x", "q_orifice", "q_valve")
@@ -78,13 +88,26 @@ class QuasiStaticValveModel(AbstractPrescribedDamper):
     def __check_init__(self):
         if self.friction not in ("tanh", "dahl"):
             raise ValueError(f"friction={self.friction!r}: allowed are \"tanh\", \"dahl\"")
+        if self.valve not in VALVE_LAWS:
+            raise ValueError(f"valve={self.valve!r}: allowed are "
+                             + ", ".join(f'"{c}"' for c in VALVE_LAWS))
         if self.compliance not in COMPLIANCE_LAWS:
             raise ValueError(f"compliance={self.compliance!r}: allowed are "
                              + ", ".join(f'"{c}"' for c in COMPLIANCE_LAWS))
 
     @property
+    def n_valves(self) -> int:
+        return 2 if self.separate_valves else 1
+
+    @property
     def n_state(self) -> int:
-        return 3 if self.friction == "dahl" else 2
+        """[Z, (F_f/f with Dahl), (lifts/_X_SCALE with valve="lag"), W]."""
+        return (2 + (self.friction == "dahl")
+                + (self.n_valves if self.valve == "lag" else 0))
+
+    @property
+    def _i_lift(self) -> int:
+        return 2 if self.friction == "dahl" else 1
 
     def make_args(self, p: Params, drive):
         s = scales(p)
@@ -111,8 +134,18 @@ class QuasiStaticValveModel(AbstractPrescribedDamper):
         z = args.xi * sd[0]
         qo = orifice_flow_by_sign(z, args)
         lifts = self.lifts(z, p)
+        if self.valve == "lag":  # the lifts are states (never below the seat)
+            i = self._i_lift
+            lifts = tuple((v, jnp.maximum(_X_SCALE * sd[i + j], 0.0))
+                          for j, (v, _) in enumerate(lifts))
         R = sum(valve_R(v, x, p.rho) for v, x in lifts)
         return z, qo, valve_flow(z, R), lifts
+
+    def _lift_rates(self, sd, z, p):
+        """dX/dt = (k/δ)(X_s(z) − X) per valve, in state units (valve="lag")."""
+        i = self._i_lift
+        return [(v.k / v.delta) * (xs / _X_SCALE - sd[i + j])
+                for j, (v, xs) in enumerate(self.lifts(z, p))]
 
     def damper_rhs(self, t, sd, args, kin):
         """ż (eq 36) with the valve at its static lift, for piston kinematics `kin`."""
@@ -120,11 +153,14 @@ class QuasiStaticValveModel(AbstractPrescribedDamper):
         z, qo, qv, _ = self._flows(sd, at_oil_temperature(args, t))
         beta = compressibility(z, p, self.compliance)
         dz = (1.0 + p.zeta) / (beta * p.V) * (p.A * kin[1] - qo - qv)
+        out = [dz / args.xi]
         if self.friction == "dahl":  # Dahl: dF_f/dt = k_f (ẏ − |ẏ| F_f / f_c), F_f = f·S
             ff = args.f_scale * sd[1]
             dff = p.k_f * (kin[1] - jnp.abs(kin[1]) * ff / p.f_c)
-            return jnp.stack([dz / args.xi, dff / args.f_scale])
-        return (dz / args.xi)[None]
+            out.append(dff / args.f_scale)
+        if self.valve == "lag":
+            out.extend(self._lift_rates(sd, z, p))
+        return jnp.stack(out)
 
     def damper_force(self, t, sd, args, kin):
         """F = A·z + m·ÿ + the §8 gas spring and friction (Dahl's state F_f instead of
@@ -137,6 +173,9 @@ class QuasiStaticValveModel(AbstractPrescribedDamper):
         return add_rig_force(f, args, kin)
 
     def valve_lifts(self, sd, args):
+        if self.valve == "lag":
+            return tuple(jnp.maximum(_X_SCALE * sd[self._i_lift + j], 0.0)
+                         for j in range(self.n_valves))
         return tuple(x for _, x in self.lifts(args.xi * sd[0], args.p))
 
     def rhs(self, t, s, args):
