@@ -188,6 +188,8 @@ DAHL_FREE = ('free = ["d", "d_reb", "beta", "x_pre", "reb_x_pre", "d_v", "reb_d_
              '"f_c", "k_f"]\n')
 LOG_LAWS = ('[adjusters]\nhsc = {parameter = "x_pre", law = "log"}\n'
             'hsr = {parameter = "reb_x_pre", law = "log"}\n')
+# the lag's start and box: tau = delta/k from 2 ms (k = 2e4 N/m, DYNO_START) within 0.5..500 ms
+LAG_START = "[params]\ndelta = 40.0\n[bounds]\ndelta = [10.0, 1e4]\nreb_delta = [10.0, 1e4]\n"
 VARIANTS = {  # name -> (what it adds, extra fit-config lines)
     "tanh": ("seal friction f_c·tanh(v/v_f); hsc/hsr move the preloads, lsc/lsr the orifices",
              'friction = "tanh"\nfree = ["d", "d_reb", "beta", "x_pre", "reb_x_pre", "d_v", '
@@ -211,6 +213,18 @@ VARIANTS = {  # name -> (what it adds, extra fit-config lines)
                     'friction = "dahl"\ncompliance = "air"\nfree = ["d", "d_reb", "beta", '
                     '"x_pre", "reb_x_pre", "d_v", "reb_d_v", "f_c", "k_f"]\n' + LOG_LAWS
                     + "[params]\nA_rod = 4.08e-5\n"),
+    "air_log_lag": ("as `air_log`, and the valve's lift lagging its static value by "
+                    "tau = delta/k (valve = \"lag\", delta and reb_delta free)",
+                    'friction = "dahl"\ncompliance = "air"\nvalve = "lag"\n'
+                    + DAHL_FREE.replace('"k_f"]', '"k_f", "delta", "reb_delta"]') + LOG_LAWS
+                    + LAG_START),
+    "air_lag": ("as `air`, and the valve's lift lagging its static value (valve = \"lag\")",
+                'friction = "dahl"\ncompliance = "air"\nvalve = "lag"\n'
+                + DAHL_FREE.replace('"k_f"]', '"k_f", "delta", "reb_delta"]') + LAG_START),
+    "air_exp": ("as `air`, with the exp (convex) preload law for hsc/hsr "
+                "(x_pre = x_pre_ref·exp(c·(p − 2)))",
+                'friction = "dahl"\ncompliance = "air"\n' + DAHL_FREE
+                + LOG_LAWS.replace('"log"', '"exp"')),
     "dahl2": ("+ Dahl, and hsc/hsr also move the valve's flow gain d_v / reb_d_v (exp)",
               'friction = "dahl"\n' + DAHL_FREE + "[adjusters]\n"
               'hsc = [{parameter = "x_pre", law = "linear"}, {parameter = "d_v", law = "exp"}]\n'
