@@ -184,3 +184,18 @@ def test_valve_lag_frees_delta_only_when_lagged():
         check_free(("d", "delta"), P, DEFAULT_BOUNDS, "quasi-static-valve")
     with pytest.raises(ValueError, match="valve 'lag' is available for the quasi-static"):
         model_by_name("full", valve="lag")
+
+
+def test_valve_config_key(tmp_path):
+    from jaxdamper.calibration.config import load_fit_config
+    from jaxdamper.toml_io import ConfigError
+
+    good = tmp_path / "good.toml"
+    good.write_text('valve = "lag"\n')
+    assert load_fit_config(str(good)).valve == "lag"
+    assert load_fit_config(None).valve == "static"
+    bad = tmp_path / "bad.toml"
+    bad.write_text('valve = "slow"\n')
+    with pytest.raises(ConfigError, match="valve='slow': allowed are"):
+        load_fit_config(str(bad))
+    assert model_by_name("quasi-static-valve", friction="dahl", valve="lag").n_state == 4
