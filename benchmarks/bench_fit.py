@@ -262,7 +262,8 @@ def _log_fit(recs, entries, cfg, keep):
     es = [entries[i] for i in keep]
     am, pos, _ = adjuster_model_for_log(es, cfg.adjusters)
     return fit_model([recs[i] for i in keep], model=cfg.model, base=start_params(cfg),
-                     free=cfg.free, bounds=cfg.bounds, starts=cfg.starts, refine=cfg.refine, seed=cfg.seed,
+                     free=cfg.free, bounds=cfg.bounds,
+                     starts=cfg.starts, refine=cfg.refine, seed=cfg.seed,
                      max_iter=cfg.max_iter, separate_valves=True, adjusters=am, positions=pos,
                      max_cycles=cfg.max_cycles, friction=cfg.friction,
                      weighting="recordings", ftol=1e-6, progress=False,
