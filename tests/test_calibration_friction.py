@@ -199,3 +199,25 @@ def test_valve_config_key(tmp_path):
     with pytest.raises(ConfigError, match="valve='slow': allowed are"):
         load_fit_config(str(bad))
     assert model_by_name("quasi-static-valve", friction="dahl", valve="lag").n_state == 4
+
+
+@pytest.mark.slow
+def test_predict_rebuilds_the_lagged_valve(tmp_path):
+    """A fit.json with "valve": "lag" predicts with the lagged model (a recording made by it
+    is matched to the solver's tolerance; the same params without the lag are not)."""
+    from jaxdamper.calibration.predict import predict
+    from jaxdamper.calibration.recording import read_recording
+    from jaxdamper.calibration.synthetic import synthetic_samples, write_rig_csv
+
+    lag = model_by_name("quasi-static-valve", friction="dahl", valve="lag")
+    p = P.replace(delta=2e4 * 5e-3, x_pre=5e-4)
+    t, y, F, Fm, ym, T = synthetic_samples(lag, p, cycles=1, freq=1.0)
+    path = str(tmp_path / "syn_lag.csv")
+    write_rig_csv(path, t, y, Fm, T, force_sign=1.0)
+    rec = read_recording(path, {"smoothing": "none"})
+    fit = {"model": "quasi-static-valve", "params": jd.params_as_dict(p), "friction": "dahl",
+           "rtol": 1e-10, "atol": 1e-12}
+    right, _ = predict(dict(fit, valve="lag"), rec)
+    wrong, _ = predict(fit, rec)
+    # the CSV's rounded columns leave ~0.01 N; the lag itself is worth > 1 N here
+    assert right["rms"] < 0.02 * wrong["rms"] and wrong["rms"] > 1.0
