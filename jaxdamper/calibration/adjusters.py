@@ -25,14 +25,14 @@ reference and c the fitted coefficient:
   position, so extrapolation can never give a negative diameter.
 * `"linear"`: v = v_ref·(1 + c·Δ), floored smoothly at 1 % of v_ref — a screw that preloads
   the blow-off spring or shim stack moves its precompression by a fixed length per turn.
+  Default for `hsc` (compression valve preload `x_pre`) and `hsr` (rebound `reb_x_pre`).
 * `"log"`: v = v_ref·(1 + c·ln(p/p_ref)) (p the position itself, > 0), floored as linear —
   a preload that grows ever less per position: a screw on a degressive (softening) stack
   characteristic, such as coned-disc (Belleville-like) shims flattening. One coefficient:
-  the preload vanishes at p₀ = p_ref·e^{−1/c}. Default for `hsc` (compression valve preload
-  `x_pre`) and `hsr` (rebound `reb_x_pre`): the measured rebound knee moves ≈ 70 → 235 →
-  330 N over hsr 1 → 2 → 3, i.e. 0.30 : 1 : 1.40 of the middle, which the log law follows
-  with c ≈ 1.0 from either end alone, where the linear law would need c 0.70 below and 0.40
-  above (docs/calibration.md §14).
+  the preload vanishes at p₀ = p_ref·e^{−1/c}. The rebound knee read off the curves,
+  ≈ 70 → 235 → 330 N over hsr 1 → 2 → 3 (0.30 : 1 : 1.40 of the middle), is followed by it
+  with c ≈ 1.0 from either end alone, but the joint fit and leave-one-setting-out are worse
+  with it than with "linear" (docs/calibration.md §14): an option, not the default.
 
 An adjuster may move several parameters (each with its own law and coefficient; a parameter is
 moved by one adjuster at most): in `AdjusterModel` it then appears once per parameter in
