@@ -221,3 +221,20 @@ def test_predict_rebuilds_the_lagged_valve(tmp_path):
     wrong, _ = predict(fit, rec)
     # the CSV's rounded columns leave ~0.01 N; the lag itself is worth > 1 N here
     assert right["rms"] < 0.02 * wrong["rms"] and wrong["rms"] > 1.0
+
+
+def test_measured_config_key(tmp_path):
+    """`measured = ["A_rod"]`: the rod's section as measured, held at its [params] value."""
+    from jaxdamper.calibration.config import load_fit_config
+    from jaxdamper.toml_io import ConfigError
+
+    good = tmp_path / "good.toml"
+    good.write_text('measured = ["A_rod"]\n[params]\nA_rod = 4.08e-5\n')
+    assert load_fit_config(str(good)).measured == ("A_rod",)
+    for text, msg in (('measured = ["A_rod"]\n', "measured parameter 'A_rod' has no value"),
+                      ('measured = ["A_rod"]\nfree = ["d", "A_rod"]\n[params]\nA_rod = 4e-5\n',
+                       "'A_rod' is both measured and free")):
+        bad = tmp_path / "bad.toml"
+        bad.write_text(text)
+        with pytest.raises(ConfigError, match=msg):
+            load_fit_config(str(bad))

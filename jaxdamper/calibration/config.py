@@ -38,7 +38,7 @@ __all__ = ["FitConfig", "load_fit_config", "DYNO_START", "recording_config_for",
 TOP_KEYS = ("model", "free", "separate_valves", "starts", "refine", "max_iter", "rtol", "atol",
             "seed", "params", "bounds", "recording", "recordings", "adjusters", "sample_every",
             "max_cycles", "friction", "weighting", "ftol", "compliance",
-            "valve")
+            "valve", "measured")
 LOG_KEYS_INFO = ("speed", "cycles", "note", "run", "date", "temperature")
 PSI = 6894.757293168  # Pa
 
@@ -74,6 +74,7 @@ class FitConfig:
     ftol: Optional[float] = None
     compliance: Optional[str] = None  # None: "constant"; "air": entrained air (docs §13)
     valve: str = "static"  # "lag": the valve's lift lags by tau = delta/k (docs §14)
+    measured: tuple = ()  # parameters held at their [params] value, never fitted (docs §14)
     source: Optional[str] = None
 
     def as_dict(self) -> dict:
@@ -171,6 +172,18 @@ def load_fit_config(path: Optional[str]) -> FitConfig:
                 and 0 < v[0] < v[1] and math.isfinite(v[1])):
             raise ConfigError(f"{path}: [bounds] {k}={v!r}: must be [lo, hi] with 0 < lo < hi")
         cfg.bounds[k] = (float(v[0]), float(v[1]))
+    if "measured" in raw:
+        m = raw["measured"]
+        if not (isinstance(m, list) and all(isinstance(n, str) for n in m)):
+            raise ConfigError(f"{path}: measured must be a list of parameter names")
+        for n in m:
+            if n not in cfg.params:
+                raise ConfigError(f"{path}: measured parameter {n!r} has no value: give it in "
+                                  f"[params] ({n} = ...)")
+            if cfg.free is not None and n in cfg.free:
+                raise ConfigError(f"{path}: {n!r} is both measured and free: leave it out of "
+                                  "free")
+        cfg.measured = tuple(m)
     cfg.recording = check_recording_config(raw.get("recording", {}), f"{path}: [recording]")
     for name, table in raw.get("recordings", {}).items():
         if not isinstance(table, dict):

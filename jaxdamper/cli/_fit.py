@@ -84,6 +84,11 @@ def run(args) -> int:
                                     else "constant")
     free = tuple(s.strip() for s in args.free.split(",") if s.strip()) if args.free else (
         cfg.free or DEFAULT_FREE[model] + (("k_f",) if friction == "dahl" else ()))
+    both = [n for n in free if n in cfg.measured]
+    if both and args.free:
+        raise UsageError(f"--free {both[0]}: the config gives {both[0]} as measured; leave it "
+                         "out of --free")
+    free = tuple(n for n in free if n not in cfg.measured)  # measured: never fitted (§14)
     starts = args.starts if args.starts is not None else cfg.starts
     every = args.sample_every if args.sample_every is not None else cfg.sample_every
     max_cycles = args.max_cycles if args.max_cycles is not None else cfg.max_cycles
