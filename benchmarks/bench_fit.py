@@ -358,83 +358,29 @@ def _small_png(path):
     Image.open(path).convert("RGB").quantize(colors=128).save(path, optimize=True)
 
 
-def log_report(variants, results, default_cfg: str, fit_json=None):
-    """The command as a user runs it (wall, CPU; --plot for the report page) — or, with
-    `fit_json`, the report page of that earlier fit (its command's time as measured then) —,
-    the 100-cycle prediction's time, and fit.md's section from `log_variant`'s JSON files."""
-    tmp = tempfile.mkdtemp()
-    load0 = os.getloadavg()[0]
-    out = os.path.join(tmp, "joint")
-    if fit_json is None:
-        cfg = out + ".toml"
-        with open(cfg, "w") as fh:
-            fh.write(default_cfg)
-        wall, cpu, cp = _timed([sys.executable, "-m", "jaxdamper", "fit", "--recordings", LOG,
-                                "--config", cfg, "--out", out, "--plot"])
-        fit_json = os.path.join(out, "fit.json")
-        with open(fit_json) as fh:
-            cli_fit = json.load(fh)
-        import shutil
-
-        shutil.copy(os.path.join(out, "fit_report.png"),
-                    os.path.join(ROOT, "docs", "figures", "fit_log_report.png"))
-        _small_png(os.path.join(ROOT, "docs", "figures", "fit_log_report.png"))
-    else:
-        cli_fit = _report_from_fit(fit_json)
-        wall, cpu = cli_fit["seconds"], float("nan")
-    f100 = os.path.join(DYNO, "t1_3_3_18_18_s5_n100_50psi.csv")
-    pw, pc, pcp = _timed([sys.executable, "-m", "jaxdamper", "predict", f100, "--fit",
-                          fit_json, "--json"])
-    pred100 = json.loads(pcp.stdout)
-    load1 = os.getloadavg()[0]
+def _load_variants(variants, results):
     res = {}
     for v, path in zip(variants, results):
         while not os.path.exists(path):  # the variants may still be running
             time.sleep(20)
         with open(path) as fh:
             res[v] = json.load(fh)
+    return res
 
-    def row(*c):
-        return "| " + " | ".join(str(x) for x in c) + " |"
 
-    def setting(st):
-        return f"{st['hsc']:g}/{st['hsr']:g}/{st['lsc']:g}/{st['lsr']:g}"
+def _row(*c):
+    return "| " + " | ".join(str(x) for x in c) + " |"
 
-    timed = os.environ.get("BENCH_FIT_TIME")  # "wall,cpu,load0,load1" of the fit command
-    lf = load1
-    if timed:
-        wall, cpu, load0, lf = (float(x) for x in timed.split(","))
-    L = [MARK, "", "# The test log: joint fits, adjusters, leave-one-setting-out (issue 18)", "",
-         f"Produced by `python benchmarks/bench_fit.py --log` on {platform.machine()}, "
-         f"{os.cpu_count()} CPU cores **shared with other agents' jobs** (load averages quoted "
-         "with each timing): wall times are inflated by the sharing; CPU times (user + sys) "
-         "are what the work costs. Log: `../shared/data/dyno/recordings.toml` (six recordings, "
-         "four settings, 55,400 samples). The variant tables: quasi-static-valve, separate "
-         "valves, adjuster laws of docs/calibration.md §9, `weighting = \"recordings\"`, "
-         f"`starts = 2, refine = {os.environ.get('BENCH_REFINE', 1)}, max_iter = 30, ftol = 1e-6`, "
-         "`max_cycles = 3` (every run is fitted on its first 3 cycles, 4,900 of the 55,400 "
-         "samples, for time; **every RMS below is over all samples**).", "",
-         "## The command", "",
-         "`jaxdamper fit --recordings recordings.toml --out DIR --plot` with "
-         + ("the defaults of a log fit (Dahl friction, entrained-air compressibility, starts 4, "
-            "refine 2, max_iter 40, every sample fitted)" if timed else
-            f"`{default_cfg.strip()}`") + f": wall **{wall:.0f} s**, CPU {cpu:.0f} s "
-         f"(`/usr/bin/time -v`, load average {load0:.1f} at the start, {lf:.1f} at the end; "
-         "reading, compiling, fitting, plotting the report); converged "
-         f"{cli_fit['converged']}, RMS "
-         f"{cli_fit['rms']:.2f} N over {cli_fit['n_samples']} samples. Target <= 10 min.", "",
-         f"`jaxdamper predict t1_3_3_18_18_s5_n100_50psi.csv --fit fit.json` (28,750 samples, "
-         f"96 s, positions from the file name): wall **{pw:.1f} s**, CPU {pc:.1f} s (load "
-         f"{load1:.1f}); RMS {pred100['rms']:.2f} N ({100 * pred100['rms_relative']:.2f} % of "
-         "p-p). Target <= 30 s.", "",
-         "Per recording, that fit (target: at or below its own algebraic baseline, or < 2 % of "
-         "p-p):", "", "| recording | baseline | RMS (% p-p) | met |", "| --- | --- | --- | --- |"]
-    for r in cli_fit["recordings"]:
-        thr = max(r["baseline_rms"], 0.02 * r["rms"] / r["rms_relative"])
-        ok = "met" if r["rms"] <= thr else "**not met**"
-        L.append(f"| `{r['file']}` | {r['baseline_rms']:.2f} N | {r['rms']:.2f} N "
-                 f"({100 * r['rms_relative']:.2f} %) | {ok} |")
-    L += ["", "![report](../../docs/figures/fit_log_report.png)", ""]
+
+def _setting(st):
+    return f"{st['hsc']:g}/{st['hsr']:g}/{st['lsc']:g}/{st['lsr']:g}"
+
+
+def _variant_tables(variants, res) -> list:
+    """fit.md's tables of `log_variant` results: the joint fit per variant, leave one setting
+    out, and the residual by part of the loop."""
+    row, setting = _row, _setting
+    L = []
     L += ["## Joint fit per physics variant (targets: each recording <= its own baseline or "
           "< 2 % of its p-p)", "",
           row("recording", "hsc/hsr/lsc/lsr, psi", "baseline (own fit)",
@@ -500,12 +446,113 @@ def log_report(variants, results, default_cfg: str, fit_json=None):
         L.append(row(f"`{r['file']}`", "held out", *[cell(res[v]["loso"][i].get("regions"))
                                                      for v in variants]))
     L.append("")
+    return L
+
+
+MARK3 = "<!-- issue 18, round 3: adjuster laws, valve lag (bench_fit.py --round3) -->"
+
+
+def round3_report(variants, results):
+    """fit.md's section of issue 18's third round (docs/calibration.md §14), after the rest:
+    the variant tables of `log_variant` results (3-cycle fits, refine 2)."""
+    res = _load_variants(variants, results)
+    L = [MARK3, "", "# Issue 18, round 3: adjuster laws, valve lag, the rod as measured", "",
+         f"Produced by `python benchmarks/bench_fit.py --round3 ...` on {platform.machine()}, "
+         f"{os.cpu_count()} CPU cores shared with other agents' jobs. Every variant as in the "
+         "section above: `starts = 2, refine = 2, max_iter = 30, ftol = 1e-6`, `max_cycles = "
+         "3`, every RMS over all samples; the fits in one process per variant (`--log-variant "
+         "NAME`), CPU seconds per fit in the JSON (`joint_cpu`, `fit_cpu`).", ""]
+    L += _variant_tables(variants, res)
+    path = os.path.join(HERE, "results", "fit.md")
+    with open(path) as fh:
+        old = fh.read()
+    head = old.split(MARK3)[0].rstrip() + "\n\n"
+    with open(path, "w") as fh:
+        fh.write(head + "\n".join(L) + "\n")
+    print("\n".join(L))
+
+
+def log_report(variants, results, default_cfg: str, fit_json=None):
+    """The command as a user runs it (wall, CPU; --plot for the report page) — or, with
+    `fit_json`, the report page of that earlier fit (its command's time as measured then) —,
+    the 100-cycle prediction's time, and fit.md's section from `log_variant`'s JSON files."""
+    tmp = tempfile.mkdtemp()
+    load0 = os.getloadavg()[0]
+    out = os.path.join(tmp, "joint")
+    if fit_json is None:
+        cfg = out + ".toml"
+        with open(cfg, "w") as fh:
+            fh.write(default_cfg)
+        wall, cpu, cp = _timed([sys.executable, "-m", "jaxdamper", "fit", "--recordings", LOG,
+                                "--config", cfg, "--out", out, "--plot"])
+        fit_json = os.path.join(out, "fit.json")
+        with open(fit_json) as fh:
+            cli_fit = json.load(fh)
+        import shutil
+
+        shutil.copy(os.path.join(out, "fit_report.png"),
+                    os.path.join(ROOT, "docs", "figures", "fit_log_report.png"))
+        _small_png(os.path.join(ROOT, "docs", "figures", "fit_log_report.png"))
+    else:
+        cli_fit = _report_from_fit(fit_json)
+        wall, cpu = cli_fit["seconds"], float("nan")
+    f100 = os.path.join(DYNO, "t1_3_3_18_18_s5_n100_50psi.csv")
+    pw, pc, pcp = _timed([sys.executable, "-m", "jaxdamper", "predict", f100, "--fit",
+                          fit_json, "--json"])
+    pred100 = json.loads(pcp.stdout)
+    load1 = os.getloadavg()[0]
+    res = _load_variants(variants, results)
+
+    def row(*c):
+        return "| " + " | ".join(str(x) for x in c) + " |"
+
+    def setting(st):
+        return f"{st['hsc']:g}/{st['hsr']:g}/{st['lsc']:g}/{st['lsr']:g}"
+
+    timed = os.environ.get("BENCH_FIT_TIME")  # "wall,cpu,load0,load1" of the fit command
+    lf = load1
+    if timed:
+        wall, cpu, load0, lf = (float(x) for x in timed.split(","))
+    L = [MARK, "", "# The test log: joint fits, adjusters, leave-one-setting-out (issue 18)", "",
+         f"Produced by `python benchmarks/bench_fit.py --log` on {platform.machine()}, "
+         f"{os.cpu_count()} CPU cores **shared with other agents' jobs** (load averages quoted "
+         "with each timing): wall times are inflated by the sharing; CPU times (user + sys) "
+         "are what the work costs. Log: `../shared/data/dyno/recordings.toml` (six recordings, "
+         "four settings, 55,400 samples). The variant tables: quasi-static-valve, separate "
+         "valves, adjuster laws of docs/calibration.md §9, `weighting = \"recordings\"`, "
+         f"`starts = 2, refine = {os.environ.get('BENCH_REFINE', 1)}, max_iter = 30, ftol = 1e-6`, "
+         "`max_cycles = 3` (every run is fitted on its first 3 cycles, 4,900 of the 55,400 "
+         "samples, for time; **every RMS below is over all samples**).", "",
+         "## The command", "",
+         "`jaxdamper fit --recordings recordings.toml --out DIR --plot` with "
+         + ("the defaults of a log fit (Dahl friction, entrained-air compressibility, starts 4, "
+            "refine 2, max_iter 40, every sample fitted)" if timed else
+            f"`{default_cfg.strip()}`") + f": wall **{wall:.0f} s**, CPU {cpu:.0f} s "
+         f"(`/usr/bin/time -v`, load average {load0:.1f} at the start, {lf:.1f} at the end; "
+         "reading, compiling, fitting, plotting the report); converged "
+         f"{cli_fit['converged']}, RMS "
+         f"{cli_fit['rms']:.2f} N over {cli_fit['n_samples']} samples. Target <= 10 min.", "",
+         f"`jaxdamper predict t1_3_3_18_18_s5_n100_50psi.csv --fit fit.json` (28,750 samples, "
+         f"96 s, positions from the file name): wall **{pw:.1f} s**, CPU {pc:.1f} s (load "
+         f"{load1:.1f}); RMS {pred100['rms']:.2f} N ({100 * pred100['rms_relative']:.2f} % of "
+         "p-p). Target <= 30 s.", "",
+         "Per recording, that fit (target: at or below its own algebraic baseline, or < 2 % of "
+         "p-p):", "", "| recording | baseline | RMS (% p-p) | met |", "| --- | --- | --- | --- |"]
+    for r in cli_fit["recordings"]:
+        thr = max(r["baseline_rms"], 0.02 * r["rms"] / r["rms_relative"])
+        ok = "met" if r["rms"] <= thr else "**not met**"
+        L.append(f"| `{r['file']}` | {r['baseline_rms']:.2f} N | {r['rms']:.2f} N "
+                 f"({100 * r['rms_relative']:.2f} %) | {ok} |")
+    L += ["", "![report](../../docs/figures/fit_log_report.png)", ""]
+    L += _variant_tables(variants, res)
+    L.append("")
     path = os.path.join(HERE, "results", "fit.md")
     with open(path) as fh:
         old = fh.read()
     head = old.split(MARK)[0].rstrip() + "\n\n"
+    tail = "\n" + MARK3 + old.split(MARK3)[1] if MARK3 in old else ""  # round 3 stays
     with open(path, "w") as fh:
-        fh.write(head + "\n".join(L) + "\n")
+        fh.write(head + "\n".join(L) + "\n" + tail)
     print("\n".join(L))
     print(json.dumps(cli_fit["recordings"], indent=1))
 
@@ -514,6 +561,10 @@ if __name__ == "__main__":
     if "--log-variant" in sys.argv:  # python bench_fit.py --log-variant NAME OUT.json
         i = sys.argv.index("--log-variant")
         log_variant(sys.argv[i + 1], sys.argv[i + 2])
+    elif "--round3" in sys.argv:  # python bench_fit.py --round3 air=A.json,air_lag=B.json
+        i = sys.argv.index("--round3")
+        pairs = [p.split("=", 1) for p in sys.argv[i + 1].split(",")]
+        round3_report([a for a, _ in pairs], [b for _, b in pairs])
     elif "--log" in sys.argv:  # python bench_fit.py --log tanh=A.json,dahl=B.json
         i = sys.argv.index("--log")
         pairs = [p.split("=", 1) for p in sys.argv[i + 1].split(",")]
