@@ -225,6 +225,10 @@ VARIANTS = {  # name -> (what it adds, extra fit-config lines)
                 "(x_pre = x_pre_ref·exp(c·(p − 2)))",
                 'friction = "dahl"\ncompliance = "air"\n' + DAHL_FREE
                 + LOG_LAWS.replace('"log"', '"exp"')),
+    "air_gamma": ("as `air`, and the valves' opening shape free: gamma, reb_gamma (eq 14's "
+                  "lift-dependent flow coefficient, gamma·X/(1 + gamma·X))",
+                  'friction = "dahl"\ncompliance = "air"\n'
+                  + DAHL_FREE.replace('"k_f"]', '"k_f", "gamma", "reb_gamma"]')),
     "dahl2": ("+ Dahl, and hsc/hsr also move the valve's flow gain d_v / reb_d_v (exp)",
               'friction = "dahl"\n' + DAHL_FREE + "[adjusters]\n"
               'hsc = [{parameter = "x_pre", law = "linear"}, {parameter = "d_v", law = "exp"}]\n'
