@@ -147,23 +147,20 @@ def test_valve_lag_against_scipy():
     drive = jd.Harmonic(a=jnp.array([-amp]), b=jnp.zeros(1), omega=w)
     ts = np.linspace(0, 1.0, 301)
     lag = model_by_name("quasi-static-valve", valve="lag")
-    static = model_by_name("quasi-static-valve")
-    assert lag.n_state == static.n_state + 1
+    assert lag.n_state == model_by_name("quasi-static-valve").n_state + 1
     out = jd.solve_ode(lag, lag.make_args(p, drive), jnp.asarray(ts),
                        jd.solve.default_solver(), 1e-10, 1e-12)[1]
-    out_s = jd.solve_ode(static, static.make_args(p, drive), jnp.asarray(ts),
-                         jd.solve.default_solver(), 1e-10, 1e-12)[1]
     A, V, beta = 4.9e-4, 2.5e-5, 5e-8
     D1 = 128 * 0.016 * 0.017 / (np.pi * 0.9e-3**4)
     D2 = 0.5 * 870 / (2 * (np.pi * 0.9e-3**2 / 4) ** 2)
     xc, Av, dv, g = 5e-4, 4.9e-5, 5e-3, 4e3
 
-    def f(t, s):
+    def f(t, s, static=False):
         z, X = s
         v = amp * w * np.sin(w * t)
         qo = np.sign(z) * 2 * abs(z) / (D1 + np.sqrt(D1**2 + 4 * D2 * abs(z)))
         Xs = max(Av * abs(z) - k * xc, 0.0) / k
-        Xe = max(X, 0.0)
+        Xe = Xs if static else max(X, 0.0)
         R = 0.7 * (g * Xe / (1 + g * Xe)) * Xe * np.pi * dv * np.sin(np.pi / 4) * np.sqrt(2 / 870)
         qv = np.sign(z) * R * np.sqrt(abs(z))
         return [2.0 / (beta * V) * (A * v - qo - qv), (Xs - X) / tau]
@@ -173,7 +170,10 @@ def test_valve_lag_against_scipy():
     assert np.max(ref.y[1]) > 1e-4  # the valve opens in this run
     np.testing.assert_allclose(np.asarray(out["force"]), A * ref.y[0], rtol=1e-5, atol=1e-2)
     np.testing.assert_allclose(np.asarray(out["x"]), ref.y[1], rtol=1e-4, atol=1e-8)
-    assert np.max(np.abs(np.asarray(out["force"]) - np.asarray(out_s["force"]))) > 5.0
+    # the static valve (SciPy, X = X_s) differs: the lag acts
+    st = solve_ivp(lambda t, s: f(t, s, True), (0, 1.0), [0.0, 0.0], t_eval=ts, rtol=1e-10,
+                   atol=[1e-6, 1e-12], method="LSODA")
+    assert np.max(np.abs(np.asarray(out["force"]) - A * st.y[0])) > 5.0
 
 
 def test_valve_lag_frees_delta_only_when_lagged():
