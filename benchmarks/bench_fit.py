@@ -309,6 +309,9 @@ def log_variant(name, out_json):
     settings = list(dict.fromkeys(tuple(e.positions[n] for n in SETTING) for e in entries))
     if only:
         settings = [settings[int(i)] for i in only.split(",")]
+    skip = os.environ.get("BENCH_SKIP_SETTINGS")  # e.g. "3": the joint fit, not those settings
+    if skip:
+        settings = [st for i, st in enumerate(settings) if str(i) not in skip.split(",")]
     for key in settings:
         keep = [i for i, e in enumerate(entries) if tuple(e.positions[n] for n in SETTING) != key]
         c0 = _cpu()
@@ -415,11 +418,15 @@ def _variant_tables(variants, res) -> list:
           "positions and gas pressure.", "",
           row("held-out recording", "setting", *[f"`{v}` RMS (% p-p)" for v in variants],
               "extrapolated"), row(*["---"] * (3 + len(variants)))]
+    def held(v, file):  # a variant run with BENCH_SKIP_SETTINGS may lack a held-out run
+        return next((q for q in res[v]["loso"] if q["file"] == file), None)
+
     for i, r in enumerate(res[variants[0]]["loso"]):
         cells = []
         for v in variants:
-            q = res[v]["loso"][i]
-            cells.append(f"{q['rms']:.2f} N ({100 * q['rms_relative']:.2f} %) "
+            q = held(v, r["file"])
+            cells.append("– (not run)" if q is None else
+                         f"{q['rms']:.2f} N ({100 * q['rms_relative']:.2f} %) "
                          + ("met" if q["rms_relative"] <= 0.05 else "**not met**"))
         ex = "; ".join(sorted({w.split(" is outside")[0] for w in r["warnings"]
                                if "outside" in w})) or "–"
@@ -447,8 +454,8 @@ def _variant_tables(variants, res) -> list:
         L.append(row(f"`{r['file']}`", "joint", *[cell(res[v].get("joint_regions", {}).get(
             r["file"])) for v in variants]))
     for i, r in enumerate(res[variants[0]]["loso"]):
-        L.append(row(f"`{r['file']}`", "held out", *[cell(res[v]["loso"][i].get("regions"))
-                                                     for v in variants]))
+        L.append(row(f"`{r['file']}`", "held out", *[cell((held(v, r["file"]) or {}).get(
+            "regions")) for v in variants]))
     L.append("")
     return L
 
