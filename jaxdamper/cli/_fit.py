@@ -74,6 +74,9 @@ def run(args) -> int:
     if cfg.friction not in (None, "tanh") and model != "quasi-static-valve":
         raise UsageError(f"friction = {cfg.friction!r} is available for the quasi-static-valve "
                          f"model only, not {model}")
+    if cfg.valve != "static" and model != "quasi-static-valve":
+        raise UsageError(f"valve = {cfg.valve!r} is available for the quasi-static-valve model "
+                         f"only, not {model}")
     if cfg.compliance not in (None, "constant") and model != "quasi-static-valve":
         raise UsageError(f"compliance = {cfg.compliance!r} is available for the "
                          f"quasi-static-valve model only, not {model}")
@@ -130,7 +133,7 @@ def run(args) -> int:
     if sep is None:
         sep = any(n.startswith("reb_") for n in free)
     check_free(free, base.with_rebound_valve() if sep else base,
-               dict(DEFAULT_BOUNDS, **cfg.bounds), model, friction)
+               dict(DEFAULT_BOUNDS, **cfg.bounds), model, friction, cfg.valve)
     recs = []
     for i, path in enumerate(paths):
         if not args.quiet and entries is not None:
