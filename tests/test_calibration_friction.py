@@ -238,3 +238,37 @@ def test_measured_config_key(tmp_path):
         bad.write_text(text)
         with pytest.raises(ConfigError, match=msg):
             load_fit_config(str(bad))
+
+
+@pytest.mark.slow
+def test_cli_fit_with_lagged_valve_and_measured_rod(tmp_path):
+    """`fit` with `valve = "lag"` and `measured = ["A_rod"]`: fit.json says "valve": "lag",
+    A_rod is not fitted and keeps its value, `predict` rebuilds the same model (its RMS is the
+    fit's); `--free` naming the measured A_rod exits 2 before any work."""
+    import json
+    import subprocess
+    import sys
+
+    from jaxdamper.calibration.synthetic import synthetic_samples, write_rig_csv
+
+    t, y, F, Fm, ym, T = synthetic_samples(model_by_name("quasi-static-valve"), P, cycles=1.5)
+    csv = str(tmp_path / "syn.csv")
+    write_rig_csv(csv, t, y, Fm, T)
+    cfg = tmp_path / "cfg.toml"
+    cfg.write_text('valve = "lag"\nmeasured = ["A_rod"]\nstarts = 1\nrefine = 1\nmax_iter = 2\n'
+                   'free = ["d", "delta"]\n[params]\nA_rod = 3e-5\ndelta = 40.0\n')
+    out = tmp_path / "out"
+    run = [sys.executable, "-m", "jaxdamper"]
+    cp = subprocess.run(run + ["fit", csv, "--config", str(cfg), "--out", str(out), "--quiet"],
+                        capture_output=True, text=True)
+    assert cp.returncode == 0, cp.stderr
+    fit = json.loads((out / "fit.json").read_text())
+    assert fit["valve"] == "lag" and fit["free"] == ["d", "delta"]
+    assert fit["params"]["A_rod"] == 3e-5
+    cp = subprocess.run(run + ["predict", csv, "--fit", str(out / "fit.json"), "--json"],
+                        capture_output=True, text=True)
+    assert cp.returncode == 0, cp.stderr
+    assert json.loads(cp.stdout)["rms"] == pytest.approx(fit["rms"], rel=1e-6)
+    cp = subprocess.run(run + ["fit", csv, "--config", str(cfg), "--free", "d,A_rod", "--out",
+                               str(tmp_path / "o2")], capture_output=True, text=True)
+    assert cp.returncode == 2 and "A_rod as measured" in cp.stderr
