@@ -186,6 +186,10 @@ MARK = "<!-- issue 18: test log (bench_fit.py --log) -->"
 BASE_CFG = "starts = 2\nrefine = 1\nmax_iter = 30\nmax_cycles = 3\n"
 DAHL_FREE = ('free = ["d", "d_reb", "beta", "x_pre", "reb_x_pre", "d_v", "reb_d_v", "A_rod", '
              '"f_c", "k_f"]\n')
+LOG_LAWS = ('[adjusters]\nhsc = {parameter = "x_pre", law = "log"}\n'
+            'hsr = {parameter = "reb_x_pre", law = "log"}\n')
+# the lag's start and box: tau = delta/k from 2 ms (k = 2e4 N/m, DYNO_START) within 0.5..500 ms
+LAG_START = "[params]\ndelta = 40.0\n[bounds]\ndelta = [10.0, 1e4]\nreb_delta = [10.0, 1e4]\n"
 VARIANTS = {  # name -> (what it adds, extra fit-config lines)
     "tanh": ("seal friction f_c·tanh(v/v_f); hsc/hsr move the preloads, lsc/lsr the orifices",
              'friction = "tanh"\nfree = ["d", "d_reb", "beta", "x_pre", "reb_x_pre", "d_v", '
@@ -202,6 +206,29 @@ VARIANTS = {  # name -> (what it adds, extra fit-config lines)
                 "E_eta 2140 K, T_ref 27 °C)",
                 'friction = "dahl"\ncompliance = "air"\n' + DAHL_FREE
                 + "[params]\neta_T = 1.0\nT_ref = 300.15\n"),
+    "air_log": ("as `air`, with the log preload law for hsc/hsr "
+                "(x_pre = x_pre_ref·(1 + c·ln(p/2)))",
+                'friction = "dahl"\ncompliance = "air"\n' + DAHL_FREE + LOG_LAWS),
+    "air_log_rod": ("as `air_log`, with A_rod fixed at 4.08e-5 m² (the rod's section as measured)",
+                    'friction = "dahl"\ncompliance = "air"\nfree = ["d", "d_reb", "beta", '
+                    '"x_pre", "reb_x_pre", "d_v", "reb_d_v", "f_c", "k_f"]\n' + LOG_LAWS
+                    + "[params]\nA_rod = 4.08e-5\n"),
+    "air_log_lag": ("as `air_log`, and the valve's lift lagging its static value by "
+                    "tau = delta/k (valve = \"lag\", delta and reb_delta free)",
+                    'friction = "dahl"\ncompliance = "air"\nvalve = "lag"\n'
+                    + DAHL_FREE.replace('"k_f"]', '"k_f", "delta", "reb_delta"]') + LOG_LAWS
+                    + LAG_START),
+    "air_lag": ("as `air`, and the valve's lift lagging its static value (valve = \"lag\")",
+                'friction = "dahl"\ncompliance = "air"\nvalve = "lag"\n'
+                + DAHL_FREE.replace('"k_f"]', '"k_f", "delta", "reb_delta"]') + LAG_START),
+    "air_exp": ("as `air`, with the exp (convex) preload law for hsc/hsr "
+                "(x_pre = x_pre_ref·exp(c·(p − 2)))",
+                'friction = "dahl"\ncompliance = "air"\n' + DAHL_FREE
+                + LOG_LAWS.replace('"log"', '"exp"')),
+    "air_gamma": ("as `air`, and the valves' opening shape free: gamma, reb_gamma (eq 14's "
+                  "lift-dependent flow coefficient, gamma·X/(1 + gamma·X))",
+                  'friction = "dahl"\ncompliance = "air"\n'
+                  + DAHL_FREE.replace('"k_f"]', '"k_f", "gamma", "reb_gamma"]')),
     "dahl2": ("+ Dahl, and hsc/hsr also move the valve's flow gain d_v / reb_d_v (exp)",
               'friction = "dahl"\n' + DAHL_FREE + "[adjusters]\n"
               'hsc = [{parameter = "x_pre", law = "linear"}, {parameter = "d_v", law = "exp"}]\n'
@@ -239,11 +266,12 @@ def _log_fit(recs, entries, cfg, keep):
     es = [entries[i] for i in keep]
     am, pos, _ = adjuster_model_for_log(es, cfg.adjusters)
     return fit_model([recs[i] for i in keep], model=cfg.model, base=start_params(cfg),
-                     free=cfg.free, starts=cfg.starts, refine=cfg.refine, seed=cfg.seed,
+                     free=cfg.free, bounds=cfg.bounds,
+                     starts=cfg.starts, refine=cfg.refine, seed=cfg.seed,
                      max_iter=cfg.max_iter, separate_valves=True, adjusters=am, positions=pos,
                      max_cycles=cfg.max_cycles, friction=cfg.friction,
                      weighting="recordings", ftol=1e-6, progress=False,
-                     compliance=cfg.compliance or "constant")
+                     compliance=cfg.compliance or "constant", valve=cfg.valve)
 
 
 def log_variant(name, out_json):
@@ -281,6 +309,9 @@ def log_variant(name, out_json):
     settings = list(dict.fromkeys(tuple(e.positions[n] for n in SETTING) for e in entries))
     if only:
         settings = [settings[int(i)] for i in only.split(",")]
+    skip = os.environ.get("BENCH_SKIP_SETTINGS")  # e.g. "3": the joint fit, not those settings
+    if skip:
+        settings = [st for i, st in enumerate(settings) if str(i) not in skip.split(",")]
     for key in settings:
         keep = [i for i, e in enumerate(entries) if tuple(e.positions[n] for n in SETTING) != key]
         c0 = _cpu()
@@ -334,6 +365,124 @@ def _small_png(path):
     Image.open(path).convert("RGB").quantize(colors=128).save(path, optimize=True)
 
 
+def _load_variants(variants, results):
+    res = {}
+    for v, path in zip(variants, results):
+        while not os.path.exists(path):  # the variants may still be running
+            time.sleep(20)
+        with open(path) as fh:
+            res[v] = json.load(fh)
+    return res
+
+
+def _row(*c):
+    return "| " + " | ".join(str(x) for x in c) + " |"
+
+
+def _setting(st):
+    return f"{st['hsc']:g}/{st['hsr']:g}/{st['lsc']:g}/{st['lsr']:g}"
+
+
+def _variant_tables(variants, res) -> list:
+    """fit.md's tables of `log_variant` results: the joint fit per variant, leave one setting
+    out, and the residual by part of the loop."""
+    row, setting = _row, _setting
+    L = []
+    L += ["## Joint fit per physics variant (targets: each recording <= its own baseline or "
+          "< 2 % of its p-p)", "",
+          row("recording", "hsc/hsr/lsc/lsr, psi", "baseline (own fit)",
+              *[f"`{v}` RMS (% p-p)" for v in variants]), row(*["---"] * (3 + len(variants)))]
+    first = res[variants[0]]["joint"]["recordings"]
+    for i, r in enumerate(first):
+        cells = []
+        for v in variants:
+            q = res[v]["joint"]["recordings"][i]
+            thr = max(q["baseline_rms"], 0.02 * q["rms"] / q["rms_relative"])
+            cells.append(f"{q['rms']:.2f} N ({100 * q['rms_relative']:.2f} %) "
+                         + ("met" if q["rms"] <= thr else "**not met**"))
+        L.append(row(f"`{r['file']}`", f"{setting(r['set'])}, {r['set']['p_gas'] / 6894.757:.0f}",
+                     f"{r['baseline_rms']:.2f} N", *cells))
+    L.append(row("all samples", "", "", *[f"{res[v]['joint']['rms']:.2f} N, CPU "
+                                          f"{res[v]['joint_cpu']:.0f} s" for v in variants]))
+    L += ["", "Variants: " + "; ".join(f"`{v}`: {VARIANTS[v][0]}" for v in variants) + ".", ""]
+    for v in variants:
+        j = res[v]["joint"]
+        L.append(f"* `{v}` adjusters: " + "; ".join(
+            f"{n}: {a['formula']}, c = {a['coefficient']:.4g}" + "".join(
+                f", {b['formula']}, c = {b['coefficient']:.4g}" for b in a.get("also", []))
+            for n, a in j["adjusters"].items()) + ". Parameters at the reference: " + ", ".join(
+            f"{n} = {j['params'][n]:.4g}" for n in j["free"] if n in j["params"]) + ". Warnings: "
+            + ("; ".join(j["warnings"]) or "none") + ".")
+    L += ["", "## Leave one setting out (target: every held-out recording <= 5 % of p-p)", "",
+          "Each setting's recordings are left out of the fit in turn and predicted at their own "
+          "positions and gas pressure.", "",
+          row("held-out recording", "setting", *[f"`{v}` RMS (% p-p)" for v in variants],
+              "extrapolated"), row(*["---"] * (3 + len(variants)))]
+    def held(v, file):  # a variant run with BENCH_SKIP_SETTINGS may lack a held-out run
+        return next((q for q in res[v]["loso"] if q["file"] == file), None)
+
+    for i, r in enumerate(res[variants[0]]["loso"]):
+        cells = []
+        for v in variants:
+            q = held(v, r["file"])
+            cells.append("– (not run)" if q is None else
+                         f"{q['rms']:.2f} N ({100 * q['rms_relative']:.2f} %) "
+                         + ("met" if q["rms_relative"] <= 0.05 else "**not met**"))
+        ex = "; ".join(sorted({w.split(" is outside")[0] for w in r["warnings"]
+                               if "outside" in w})) or "–"
+        L.append(row(f"`{r['file']}`", "/".join(f"{x:g}" for x in r["setting"]), *cells, ex))
+    L += ["", "## Where in the loop the error sits", "",
+          "Residual model − measured by part of the loop (`calibration/report.py` "
+          "`loop_regions`): |ẏ| < 10 mm/s (rev: the reversal, the seal's presliding step), "
+          "10–50 mm/s (low: bleed and knee), > 50 mm/s (high: the open valve), each "
+          "compression/rebound; cells are RMS [N] c/r, and the largest bias (mean residual, "
+          "negative = model below the measured force in that direction).", "",
+          row("recording", "fit", *[f"`{v}`" for v in variants]),
+          row(*["---"] * (2 + len(variants)))]
+
+    def cell(reg):
+        if not reg:
+            return "–"
+        parts = [f"{b} " + "/".join(f"{reg[f'{b}_{s}']['rms']:.0f}" if f"{b}_{s}" in reg
+                                    else "–" for s in ("comp", "reb"))
+                 for b in ("reversal", "low", "high")]
+        k = max(reg, key=lambda k: abs(reg[k]["mean"]))
+        return (", ".join(parts).replace("reversal", "rev") + f"; bias {k} "
+                f"{reg[k]['mean']:+.0f}")
+
+    for i, r in enumerate(first):
+        L.append(row(f"`{r['file']}`", "joint", *[cell(res[v].get("joint_regions", {}).get(
+            r["file"])) for v in variants]))
+    for i, r in enumerate(res[variants[0]]["loso"]):
+        L.append(row(f"`{r['file']}`", "held out", *[cell((held(v, r["file"]) or {}).get(
+            "regions")) for v in variants]))
+    L.append("")
+    return L
+
+
+MARK3 = "<!-- issue 18, round 3: adjuster laws, valve lag (bench_fit.py --round3) -->"
+
+
+def round3_report(variants, results):
+    """fit.md's section of issue 18's third round (docs/calibration.md §14), after the rest:
+    the variant tables of `log_variant` results (3-cycle fits, refine 2)."""
+    res = _load_variants(variants, results)
+    L = [MARK3, "", "# Issue 18, round 3: adjuster laws, valve lag, the rod as measured", "",
+         f"Produced by `python benchmarks/bench_fit.py --round3 ...` on {platform.machine()}, "
+         f"{os.cpu_count()} CPU cores shared with other agents' jobs. Every variant as in the "
+         "section above: `starts = 2, refine = 2, max_iter = 30, ftol = 1e-6`, `max_cycles = "
+         "3`, every RMS over all samples; the fits in one process per variant (`--log-variant "
+         "NAME`), CPU seconds per fit in the JSON (`joint_cpu`, `fit_cpu`).", ""]
+    L += _variant_tables(variants, res)
+    path = os.path.join(HERE, "results", "fit.md")
+    with open(path) as fh:
+        old = fh.read()
+    head = old.split(MARK3)[0].rstrip() + "\n\n"
+    with open(path, "w") as fh:
+        fh.write(head + "\n".join(L) + "\n")
+    print("\n".join(L))
+
+
 def log_report(variants, results, default_cfg: str, fit_json=None):
     """The command as a user runs it (wall, CPU; --plot for the report page) — or, with
     `fit_json`, the report page of that earlier fit (its command's time as measured then) —,
@@ -363,12 +512,7 @@ def log_report(variants, results, default_cfg: str, fit_json=None):
                           fit_json, "--json"])
     pred100 = json.loads(pcp.stdout)
     load1 = os.getloadavg()[0]
-    res = {}
-    for v, path in zip(variants, results):
-        while not os.path.exists(path):  # the variants may still be running
-            time.sleep(20)
-        with open(path) as fh:
-            res[v] = json.load(fh)
+    res = _load_variants(variants, results)
 
     def row(*c):
         return "| " + " | ".join(str(x) for x in c) + " |"
@@ -411,77 +555,15 @@ def log_report(variants, results, default_cfg: str, fit_json=None):
         L.append(f"| `{r['file']}` | {r['baseline_rms']:.2f} N | {r['rms']:.2f} N "
                  f"({100 * r['rms_relative']:.2f} %) | {ok} |")
     L += ["", "![report](../../docs/figures/fit_log_report.png)", ""]
-    L += ["## Joint fit per physics variant (targets: each recording <= its own baseline or "
-          "< 2 % of its p-p)", "",
-          row("recording", "hsc/hsr/lsc/lsr, psi", "baseline (own fit)",
-              *[f"`{v}` RMS (% p-p)" for v in variants]), row(*["---"] * (3 + len(variants)))]
-    first = res[variants[0]]["joint"]["recordings"]
-    for i, r in enumerate(first):
-        cells = []
-        for v in variants:
-            q = res[v]["joint"]["recordings"][i]
-            thr = max(q["baseline_rms"], 0.02 * q["rms"] / q["rms_relative"])
-            cells.append(f"{q['rms']:.2f} N ({100 * q['rms_relative']:.2f} %) "
-                         + ("met" if q["rms"] <= thr else "**not met**"))
-        L.append(row(f"`{r['file']}`", f"{setting(r['set'])}, {r['set']['p_gas'] / 6894.757:.0f}",
-                     f"{r['baseline_rms']:.2f} N", *cells))
-    L.append(row("all samples", "", "", *[f"{res[v]['joint']['rms']:.2f} N, CPU "
-                                          f"{res[v]['joint_cpu']:.0f} s" for v in variants]))
-    L += ["", "Variants: " + "; ".join(f"`{v}`: {VARIANTS[v][0]}" for v in variants) + ".", ""]
-    for v in variants:
-        j = res[v]["joint"]
-        L.append(f"* `{v}` adjusters: " + "; ".join(
-            f"{n}: {a['formula']}, c = {a['coefficient']:.4g}" + "".join(
-                f", {b['formula']}, c = {b['coefficient']:.4g}" for b in a.get("also", []))
-            for n, a in j["adjusters"].items()) + ". Parameters at the reference: " + ", ".join(
-            f"{n} = {j['params'][n]:.4g}" for n in j["free"] if n in j["params"]) + ". Warnings: "
-            + ("; ".join(j["warnings"]) or "none") + ".")
-    L += ["", "## Leave one setting out (target: every held-out recording <= 5 % of p-p)", "",
-          "Each setting's recordings are left out of the fit in turn and predicted at their own "
-          "positions and gas pressure.", "",
-          row("held-out recording", "setting", *[f"`{v}` RMS (% p-p)" for v in variants],
-              "extrapolated"), row(*["---"] * (3 + len(variants)))]
-    for i, r in enumerate(res[variants[0]]["loso"]):
-        cells = []
-        for v in variants:
-            q = res[v]["loso"][i]
-            cells.append(f"{q['rms']:.2f} N ({100 * q['rms_relative']:.2f} %) "
-                         + ("met" if q["rms_relative"] <= 0.05 else "**not met**"))
-        ex = "; ".join(sorted({w.split(" is outside")[0] for w in r["warnings"]
-                               if "outside" in w})) or "–"
-        L.append(row(f"`{r['file']}`", "/".join(f"{x:g}" for x in r["setting"]), *cells, ex))
-    L += ["", "## Where in the loop the error sits", "",
-          "Residual model − measured by part of the loop (`calibration/report.py` "
-          "`loop_regions`): |ẏ| < 10 mm/s (rev: the reversal, the seal's presliding step), "
-          "10–50 mm/s (low: bleed and knee), > 50 mm/s (high: the open valve), each "
-          "compression/rebound; cells are RMS [N] c/r, and the largest bias (mean residual, "
-          "negative = model below the measured force in that direction).", "",
-          row("recording", "fit", *[f"`{v}`" for v in variants]),
-          row(*["---"] * (2 + len(variants)))]
-
-    def cell(reg):
-        if not reg:
-            return "–"
-        parts = [f"{b} " + "/".join(f"{reg[f'{b}_{s}']['rms']:.0f}" if f"{b}_{s}" in reg
-                                    else "–" for s in ("comp", "reb"))
-                 for b in ("reversal", "low", "high")]
-        k = max(reg, key=lambda k: abs(reg[k]["mean"]))
-        return (", ".join(parts).replace("reversal", "rev") + f"; bias {k} "
-                f"{reg[k]['mean']:+.0f}")
-
-    for i, r in enumerate(first):
-        L.append(row(f"`{r['file']}`", "joint", *[cell(res[v].get("joint_regions", {}).get(
-            r["file"])) for v in variants]))
-    for i, r in enumerate(res[variants[0]]["loso"]):
-        L.append(row(f"`{r['file']}`", "held out", *[cell(res[v]["loso"][i].get("regions"))
-                                                     for v in variants]))
+    L += _variant_tables(variants, res)
     L.append("")
     path = os.path.join(HERE, "results", "fit.md")
     with open(path) as fh:
         old = fh.read()
     head = old.split(MARK)[0].rstrip() + "\n\n"
+    tail = "\n" + MARK3 + old.split(MARK3)[1] if MARK3 in old else ""  # round 3 stays
     with open(path, "w") as fh:
-        fh.write(head + "\n".join(L) + "\n")
+        fh.write(head + "\n".join(L) + "\n" + tail)
     print("\n".join(L))
     print(json.dumps(cli_fit["recordings"], indent=1))
 
@@ -490,6 +572,10 @@ if __name__ == "__main__":
     if "--log-variant" in sys.argv:  # python bench_fit.py --log-variant NAME OUT.json
         i = sys.argv.index("--log-variant")
         log_variant(sys.argv[i + 1], sys.argv[i + 2])
+    elif "--round3" in sys.argv:  # python bench_fit.py --round3 air=A.json,air_lag=B.json
+        i = sys.argv.index("--round3")
+        pairs = [p.split("=", 1) for p in sys.argv[i + 1].split(",")]
+        round3_report([a for a, _ in pairs], [b for _, b in pairs])
     elif "--log" in sys.argv:  # python bench_fit.py --log tanh=A.json,dahl=B.json
         i = sys.argv.index("--log")
         pairs = [p.split("=", 1) for p in sys.argv[i + 1].split(",")]

@@ -74,6 +74,9 @@ def run(args) -> int:
     if cfg.friction not in (None, "tanh") and model != "quasi-static-valve":
         raise UsageError(f"friction = {cfg.friction!r} is available for the quasi-static-valve "
                          f"model only, not {model}")
+    if cfg.valve != "static" and model != "quasi-static-valve":
+        raise UsageError(f"valve = {cfg.valve!r} is available for the quasi-static-valve model "
+                         f"only, not {model}")
     if cfg.compliance not in (None, "constant") and model != "quasi-static-valve":
         raise UsageError(f"compliance = {cfg.compliance!r} is available for the "
                          f"quasi-static-valve model only, not {model}")
@@ -84,6 +87,11 @@ def run(args) -> int:
                                     else "constant")
     free = tuple(s.strip() for s in args.free.split(",") if s.strip()) if args.free else (
         cfg.free or DEFAULT_FREE[model] + (("k_f",) if friction == "dahl" else ()))
+    both = [n for n in free if n in cfg.measured]
+    if both and args.free:
+        raise UsageError(f"--free {both[0]}: the config gives {both[0]} as measured; leave it "
+                         "out of --free")
+    free = tuple(n for n in free if n not in cfg.measured)  # measured: never fitted (§14)
     starts = args.starts if args.starts is not None else cfg.starts
     every = args.sample_every if args.sample_every is not None else cfg.sample_every
     max_cycles = args.max_cycles if args.max_cycles is not None else cfg.max_cycles
@@ -125,7 +133,7 @@ def run(args) -> int:
     if sep is None:
         sep = any(n.startswith("reb_") for n in free)
     check_free(free, base.with_rebound_valve() if sep else base,
-               dict(DEFAULT_BOUNDS, **cfg.bounds), model, friction)
+               dict(DEFAULT_BOUNDS, **cfg.bounds), model, friction, cfg.valve)
     recs = []
     for i, path in enumerate(paths):
         if not args.quiet and entries is not None:
@@ -145,7 +153,7 @@ def run(args) -> int:
                     sample_every=every, max_cycles=max_cycles, friction=friction,
                     weighting=cfg.weighting or ("recordings" if entries else "samples"),
                     ftol=cfg.ftol or (1e-6 if entries else 1e-9),
-                    compliance=compliance)
+                    compliance=compliance, valve=cfg.valve)
     if args.quiet:  # warnings are not progress: always on stderr
         for w in res.warnings:
             _say("warning: " + w)
@@ -174,7 +182,7 @@ def _plots(res, recs, positions, model, out_dir, log: bool, quiet: bool):
     from jaxdamper.calibration.fit import model_by_name, simulate_recording
     from jaxdamper.calibration.plots import fit_figure
 
-    mdl = model_by_name(model, res.separate_valves, res.friction, res.compliance)
+    mdl = model_by_name(model, res.separate_valves, res.friction, res.compliance, res.valve)
     forces = []
     for i, rec in enumerate(recs):
         p = res.params_for_recording(i, rec, positions[i] if positions else None)
