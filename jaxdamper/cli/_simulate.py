@@ -160,9 +160,8 @@ def run_host(args) -> int:
         parse_record,
         storey_run,
     )
-    from jaxdamper.params import params_from_mapping
-
     from jaxdamper.hosts.engine import HOST_DAMPER_MODELS
+    from jaxdamper.params import params_from_mapping
 
     if args.model not in HOST_DAMPER_MODELS:
         raise UsageError(f"--host {args.host}: --model {args.model} is invalid: allowed are "
