@@ -46,8 +46,8 @@ from jaxdamper.solve import (
 from jaxdamper.solver.status import Status
 
 __all__ = ["SolveOptions", "batch_metrics", "point_metrics", "check_names", "with_values",
-           "model_for", "vmap_points", "point_outputs", "pad_rows", "run_chunked", "stored",
-           "sens_name", "STATUS_NONFINITE"]
+           "model_for", "vmap_points", "point_outputs", "named_point", "pad_rows",
+           "run_chunked", "stored", "sens_name", "STATUS_NONFINITE"]
 
 # the status of a point whose solver succeeded but whose values are not finite
 STATUS_NONFINITE = int(Status.NONFINITE_VALUES)
@@ -123,6 +123,27 @@ def point_outputs(metrics_of, metrics: tuple, sens: tuple, theta0) -> dict:
     out["n_steps"] = n_steps
     out["status"] = status
     return out
+
+
+def named_point(run, metrics: tuple, sens: tuple):
+    """A host kernel's point function (the quarter-car's, the drop test's, the storey's):
+    `point(base_vals, grid_vals, rtol, atol)` merges the shared and the batched values by name
+    (the parameters of `sens` differentiated), calls `run(vals, rtol, atol)` → a metrics
+    dict with `n_steps` and `status`, and returns `point_outputs` of it."""
+
+    def point(base_vals, grid_vals, rtol, atol):
+        def metrics_of(theta):
+            vals = dict(base_vals)
+            vals.update(grid_vals)
+            vals.update(zip(sens, theta))
+            r = run(vals, rtol, atol)
+            return {m: r[m] for m in metrics}, (r["n_steps"], r["status"])
+
+        theta0 = jnp.stack([grid_vals[s] if s in grid_vals
+                            else jnp.asarray(base_vals[s], float) for s in sens]) if sens else None
+        return point_outputs(metrics_of, metrics, sens, theta0)
+
+    return point
 
 
 def _jac_with_value(f, theta0):

@@ -223,10 +223,9 @@ def host_kernel(name: str, damper_model: str, separate: bool, drive_spec: Option
     alike, traced); returns {metric: [n], d_<metric>_d_<param>: [n], n_steps, status}, NaN
     metrics where the solve failed (status != 0) or a value is not finite (`point_outputs`)."""
     import diffrax
-    import jax.numpy as jnp
 
     from jaxdamper._kernel_store import spec_digest, stored_kernel
-    from jaxdamper.batch import point_outputs, vmap_points
+    from jaxdamper.batch import named_point, vmap_points
     from jaxdamper.models.registry import damper_model as make_damper
     from jaxdamper.solve import solver_by_name
 
@@ -236,19 +235,12 @@ def host_kernel(name: str, damper_model: str, separate: bool, drive_spec: Option
     solver_obj = solver_by_name(solver)
     adjoint = diffrax.ForwardMode() if sens else None
 
-    def point(base_vals, grid_vals, rtol, atol):
-        def metrics_of(theta):
-            vals = dict(base_vals)
-            vals.update(grid_vals)
-            vals.update(zip(sens, theta))
-            hp, p = build_host(name, vals)
-            r = host_point(name, host, hp, p, drive, t_end, solver=solver_obj, rtol=rtol,
-                           atol=atol, max_steps=max_steps, adjoint=adjoint)
-            return {m: r[m] for m in metrics}, (r["n_steps"], r["status"])
+    def run(vals, rtol, atol):
+        hp, p = build_host(name, vals)
+        return host_point(name, host, hp, p, drive, t_end, solver=solver_obj, rtol=rtol,
+                          atol=atol, max_steps=max_steps, adjoint=adjoint)
 
-        theta0 = jnp.stack([grid_vals[s] if s in grid_vals
-                            else jnp.asarray(base_vals[s], float) for s in sens]) if sens else None
-        return point_outputs(metrics_of, metrics, sens, theta0)
+    point = named_point(run, metrics, sens)
 
     # the traced kernel kept on disk for the next worker and sweep (jaxdamper._kernel_store)
     return stored_kernel(vmap_points(point), ("hosts.engine", name, damper_model, separate,

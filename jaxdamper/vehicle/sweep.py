@@ -217,10 +217,9 @@ def vehicle_kernel(damper_model: str, separate: bool, road_spec: str, metrics: t
     damper names alike, traced); returns {metric: [n], d_<metric>_d_<param>: [n], n_steps,
     status} with NaN metrics where the solve failed (status != 0) or a value is not finite."""
     import diffrax
-    import jax.numpy as jnp
 
     from jaxdamper._kernel_store import spec_digest, stored_kernel
-    from jaxdamper.batch import point_outputs, vmap_points
+    from jaxdamper.batch import named_point, vmap_points
     from jaxdamper.solve import solver_by_name
     from jaxdamper.vehicle.metrics import vehicle_metrics
     from jaxdamper.vehicle.quarter_car import quarter_car
@@ -231,21 +230,13 @@ def vehicle_kernel(damper_model: str, separate: bool, road_spec: str, metrics: t
     road, _ = parse_road(road_spec, t_end=t_end)
     adjoint = diffrax.ForwardMode() if sens else None
 
-    def point(base_vals, grid_vals, rtol, atol):
-        def metrics_of(theta):
-            vals = dict(base_vals)
-            vals.update(grid_vals)
-            vals.update(zip(sens, theta))
-            v, p = build(vals)
-            rd = road
-            r = vehicle_metrics(model, v, p, rd, t_end=t_end, t_start=t_start, n_save=n_save,
-                                solver=solver_obj, rtol=rtol, atol=atol, max_steps=max_steps,
-                                adjoint=adjoint)
-            return {m: r[m] for m in metrics}, (r["n_steps"], r["status"])
+    def run(vals, rtol, atol):
+        v, p = build(vals)
+        return vehicle_metrics(model, v, p, road, t_end=t_end, t_start=t_start, n_save=n_save,
+                               solver=solver_obj, rtol=rtol, atol=atol, max_steps=max_steps,
+                               adjoint=adjoint)
 
-        theta0 = jnp.stack([grid_vals[s] if s in grid_vals
-                            else jnp.asarray(base_vals[s], float) for s in sens]) if sens else None
-        return point_outputs(metrics_of, metrics, sens, theta0)
+    point = named_point(run, metrics, sens)
 
     # the traced kernel kept on disk for the next worker and sweep (jaxdamper._kernel_store)
     return stored_kernel(vmap_points(point), ("vehicle.sweep", damper_model, separate,
