@@ -35,6 +35,7 @@ from jaxdamper.hosts.storey import (
     StoreyParams,
     storey_metrics,
 )
+from jaxdamper.metrics import check_heated
 
 __all__ = ["HOST_SPECS", "HostSpec", "host_spec", "host_names", "build_host", "parse_drive",
            "check_drive", "host_kernel", "host_batch", "host_base_values", "DROP_METRICS",
@@ -98,9 +99,7 @@ def check_host_metrics(name: str, metrics, heated: bool, what: str = "metric") -
         if m not in spec.allowed_metrics:
             raise ValueError(f"unknown {name} {what} {m!r}: allowed are "
                              f"{', '.join(spec.allowed_metrics)}")
-        if m in THERMAL_UNITS and not heated:
-            raise ValueError(f"{name} {what} {m!r} needs self-heating: give C_th (J/K) with "
-                             "the damper's parameters (docs/models.md §10.3)")
+    check_heated(metrics, heated, f"{name} {what}")
     return metrics
 
 

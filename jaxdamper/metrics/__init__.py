@@ -12,12 +12,14 @@ from jaxdamper.metrics.period import (
     THERMAL_METRICS,
     UNITS,
     PeriodMetrics,
+    check_heated,
     last_period_times,
     period_metrics,
     solve_period,
 )
 
 __all__ = ["THETAS", "PeriodMonitor", "refined_max", "METRICS", "THERMAL_METRICS", "UNITS",
+           "check_heated",
            "PeriodMetrics",
            "last_period_times",
            "period_metrics", "solve_period"]

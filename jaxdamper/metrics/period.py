@@ -67,6 +67,17 @@ UNITS = {"energy": "J", "force_max": "N", "force_min": "N", "valve_open_fraction
 THERMAL_METRICS = ("temperature_max", "temperature_end", "temperature_rise")
 
 
+def check_heated(metrics, heated: bool, what: str = "metric",
+                 give: str = "with the damper's parameters") -> None:
+    """A temperature metric (`THERMAL_METRICS`) exists only with self-heating: a one-line
+    `ValueError` naming the first one of `metrics` when the damper is not `heated` (C_th not
+    given; `give` says where it goes)."""
+    hot = next((m for m in metrics if m in THERMAL_METRICS), None)
+    if hot is not None and not heated:
+        raise ValueError(f"{what} {hot!r} needs self-heating: give C_th (J/K) {give} "
+                         "(docs/models.md §10.3)")
+
+
 def solve_period(model, args, t_s, t_end, solver, rtol, atol,
                  max_steps: int = DEFAULT_MAX_STEPS,
                  adjoint: Optional[diffrax.AbstractAdjoint] = None, samples: int = 1):

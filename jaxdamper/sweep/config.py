@@ -27,7 +27,7 @@ from typing import Any, Mapping
 import numpy as np
 
 from jaxdamper.batch import STATUS_NONFINITE, sens_name  # noqa: F401 (re-exported)
-from jaxdamper.metrics import METRICS, THERMAL_METRICS
+from jaxdamper.metrics import METRICS, THERMAL_METRICS, check_heated
 from jaxdamper.models.registry import ODE_MODELS
 from jaxdamper.sweep.cost import predicted_cost, stiffness_ratio
 
@@ -269,10 +269,8 @@ class SweepConfig:
         dims, coords = parse_grid(cfg.get("grid"), ALL_NAMES, base,
                                   lambda n, v: base_params.replace(**{n: v}),
                                   "beta = { logspace = [1e-10, 1e-8, 10] }")
-        hot = next((m for m in metrics if m in THERMAL_METRICS), None)
-        if hot is not None and not (base_params.has_heating or "C_th" in dims):
-            raise _err(f"metric {hot!r} needs self-heating: give C_th (J/K) in [base] or "
-                       f"[grid] (docs/models.md §10)")
+        check_heated(metrics, base_params.has_heating or "C_th" in dims,
+                     give="in [base] or [grid]")
         sens = cfg["sensitivities"]
         if not isinstance(sens, list):
             raise _err(f"sensitivities={sens!r} is invalid: must be a list of parameter names")

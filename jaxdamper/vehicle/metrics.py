@@ -36,6 +36,7 @@ from typing import Optional
 import diffrax
 import jax.numpy as jnp
 
+from jaxdamper.metrics import THERMAL_METRICS, check_heated
 from jaxdamper.solve import DEFAULT_ATOL, DEFAULT_MAX_STEPS, DEFAULT_RTOL, default_solver
 from jaxdamper.vehicle.quarter_car import INTEGRALS
 from jaxdamper.vehicle.solve import DEFAULT_DTMAX, solve_vehicle
@@ -48,7 +49,7 @@ VEHICLE_METRICS = ("rms_body_acc", "rms_body_acc_wk", "rms_tyre_load_ratio", "rm
                    "max_travel", "damper_power", "tyre_power", "tyre_lift_off",
                    "lift_off_impulse")
 # metrics of a self-heating damper (`C_th`): present only then (docs/models.md §10)
-VEHICLE_THERMAL_METRICS = ("temperature_max", "temperature_end", "temperature_rise")
+VEHICLE_THERMAL_METRICS = THERMAL_METRICS
 VEHICLE_UNITS_METRICS = dict(rms_body_acc="m/s^2", rms_body_acc_wk="m/s^2",
                              rms_tyre_load_ratio="1", rms_travel="m", max_travel="m",
                              damper_power="W", tyre_power="W", tyre_lift_off="1",
@@ -59,12 +60,9 @@ DEFAULT_T_START = 2.0
 
 
 def check_thermal_metrics(metrics, heated: bool, what: str = "quarter-car metric") -> None:
-    """A temperature metric needs a self-heating damper (`heated`: C_th given with the
-    parameters or among the variables): a one-line `ValueError` otherwise."""
-    hot = next((m for m in metrics if m in VEHICLE_THERMAL_METRICS), None)
-    if hot is not None and not heated:
-        raise ValueError(f"{what} {hot!r} needs self-heating: give C_th (J/K) with the "
-                         "damper's parameters (docs/models.md §10.3)")
+    """`jaxdamper.metrics.check_heated` for the quarter-car (`heated`: C_th given with the
+    parameters or among the variables)."""
+    check_heated(metrics, heated, what)
 
 
 def _safe_sqrt(x):

@@ -18,6 +18,7 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
+from jaxdamper.metrics import check_heated
 from jaxdamper.sweep.config import SweepConfig
 from jaxdamper.vehicle.metrics import (
     DEFAULT_T_END,
@@ -136,10 +137,7 @@ class VehicleSweepConfig(SweepConfig):
         dims, coords = parse_grid(cfg.get("grid"), ALL_VEHICLE_NAMES, base,
                                   lambda n, v: build({n: v}, veh0, p0),
                                   "d = { linspace = [6e-4, 2e-3, 10] }")
-        hot = next((m for m in metrics if m in VEHICLE_THERMAL_METRICS), None)
-        if hot is not None and not (p0.has_heating or "C_th" in dims):
-            raise _err(f"metric {hot!r} needs self-heating: give C_th (J/K) in [base] or "
-                       f"[grid] (docs/models.md §10)")
+        check_heated(metrics, p0.has_heating or "C_th" in dims, give="in [base] or [grid]")
         sens = cfg["sensitivities"]
         if not isinstance(sens, list):
             raise _err(f"sensitivities={sens!r} is invalid: must be a list of parameter names")
