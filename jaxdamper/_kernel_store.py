@@ -172,9 +172,9 @@ class StoredKernel:
             if call is None:
                 return self.fn
             # compile while holding the lock: the waiting workers then load the executable
-            # from the persistent cache instead of compiling the same one beside this one
-            call.lower(*args).compile()
-            return call
+            # from the persistent cache instead of compiling the same one beside this one;
+            # this process runs that executable (its signature is the one of `sig`)
+            return call.lower(*args).compile()
 
 
 def stored_kernel(fn: Callable, key: Any) -> StoredKernel:
