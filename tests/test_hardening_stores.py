@@ -118,6 +118,7 @@ def test_damaged_chunk_of_a_partial_store_is_recomputed_before_any_work(damage, 
     ("truncate_chunk_energy", ("chunk 1", "cannot be read")),
     ("truncate_dataset_energy", ("'energy'", "cannot be read")),
     ("edit_chunk_energy", ("chunk 2", "fails its checksum")),
+    ("edit_dataset_force_max", ("'force_max'", "differs from the chunks")),
 ])
 def test_damaged_finished_store_is_named_and_left_untouched(damage, words, reference,
                                                             tmp_path, capsys):
@@ -137,6 +138,10 @@ def test_damaged_finished_store_is_named_and_left_untouched(damage, words, refer
     elif damage == "edit_chunk_energy":
         g = zarr.open_group(out, mode="r+", use_consolidated=False)
         g["_chunks/energy"][2] = 1.0
+    elif damage == "edit_dataset_force_max":
+        g = zarr.open_group(out, mode="r+", use_consolidated=False)
+        a = g["force_max"]
+        a[(0,) * a.ndim] = 1.0
     before = _tree_bytes(out)
     rc, stdout, err = _resume(cfg, out, capsys)
     check_bad(rc, stdout, err, "damaged", *words)

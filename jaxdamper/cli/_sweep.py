@@ -80,6 +80,7 @@ def run(args) -> int:
 def _run_locked(args, config) -> int:
     from jaxdamper.sweep.pool import run_sweep, summary_line
 
+    meta = None
     if args.resume and os.path.exists(args.out):
         from jaxdamper.sweep.storage import verify_store
 
@@ -100,7 +101,8 @@ def _run_locked(args, config) -> int:
     else:
         sweep = functools.partial(run_sweep, jobs=args.jobs)
     try:
-        summary = sweep(config, args.out, resume=args.resume, progress=progress)
+        # the store was verified above under this command's store lock: not read twice
+        summary = sweep(config, args.out, resume=args.resume, progress=progress, verified=meta)
     except KeyboardInterrupt as e:  # Ctrl-C or SIGTERM: say what is kept, exit 130 / 143
         raise type(e)(_kept(args.out, config)) from None
     if summary.get("complete", True):

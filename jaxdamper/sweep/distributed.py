@@ -180,7 +180,8 @@ def _worker_table(infos: list, wall: float) -> dict:
 def run_sweep_distributed(config, out: str, *, resume: bool = False,
                           workers: Optional[int] = None, scheduler: Optional[str] = None,
                           progress: bool = True, stop_after_chunks: Optional[int] = None,
-                          cache_dir="default", client=None, on_chunk_written=None) -> dict:
+                          cache_dir="default", client=None, on_chunk_written=None,
+                          verified: Optional[dict] = None) -> dict:
     """Run the sweep `config` on a dask cluster and stream it into the zarr store `out`: the
     same store, resume and dataset as `pool.run_sweep`.
 
@@ -197,6 +198,8 @@ def run_sweep_distributed(config, out: str, *, resume: bool = False,
     - `cache_dir`: JAX persistent compilation cache for the workers (`"default"`: see
       `default_cache_dir`; None: off).
     - `on_chunk_written`: called as `f(index, info)` after each chunk is in the store.
+    - `verified`: `storage.verify_store`'s metadata of `out`, when the caller has just checked
+      it under the store lock (it is not read again).
 
     **Returns:** a `SweepSummary` (`points`, `chunks`, `chunks_computed`,
     `chunks_skipped`, `points_computed`, `seconds`, `points_per_s`, `failures`, `complete`,
@@ -220,7 +223,7 @@ def run_sweep_distributed(config, out: str, *, resume: bool = False,
     t_start = time.perf_counter()
     existed = os.path.exists(out)
     if existed:  # check it before starting a cluster: raises unless `resume` and same config
-        _storage.create_store(out, config, resume=resume)
+        _storage.create_store(out, config, resume=resume, verified=verified)
     done = _storage.done_chunks(out)
     todo = [i for i in range(config.n_chunks) if i not in done]
 

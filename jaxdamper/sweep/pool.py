@@ -203,7 +203,8 @@ def default_jobs() -> int:
 
 
 def run_sweep(config: SweepConfig, out: str, resume: bool = False, progress: bool = True,
-              stop_after_chunks: Optional[int] = None, jobs: Optional[int] = None) -> dict:
+              stop_after_chunks: Optional[int] = None, jobs: Optional[int] = None,
+              verified: Optional[dict] = None) -> dict:
     """Run a sweep into the zarr store `out`, streaming every finished chunk to disk.
 
     **Arguments:**
@@ -214,13 +215,15 @@ def run_sweep(config: SweepConfig, out: str, resume: bool = False, progress: boo
     - `stop_after_chunks`: stop (without finalising) after this many chunks were written in
       this call (deterministic interruption, for tests).
     - `jobs`: worker processes (default: one per core; 1 = compute in this process).
+    - `verified`: `storage.verify_store`'s metadata of `out`, when the caller has just checked
+      it under the store lock (it is not read again).
 
     **Returns:** a `SweepSummary` (the data itself: `open_dataset(out)`).
     """
     from jaxdamper.sweep import storage as _storage
     t0 = time.perf_counter()
     # before any worker starts: a sweep stopped at any moment after that can be resumed
-    _storage.create_store(out, config, resume=resume)
+    _storage.create_store(out, config, resume=resume, verified=verified)
     done = _storage.done_chunks(out)
     todo = [i for i in range(config.n_chunks) if i not in done]
     if stop_after_chunks is not None:

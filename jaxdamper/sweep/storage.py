@@ -24,6 +24,7 @@ import os
 import shutil
 import sys
 import warnings
+from typing import Optional
 
 import numpy as np
 
@@ -49,21 +50,23 @@ def _dtype(var):
     return "int64" if var in _INT_VARS else "float64"
 
 
-def create_store(path: str, config, resume: bool) -> None:
+def create_store(path: str, config, resume: bool, verified: Optional[dict] = None) -> None:
     """Create the store for `config` at `path`, or check an existing one when `resume`.
 
     A new store is built under a temporary name and renamed into place, so a store that
     exists is always complete in its layout. Without `resume` an existing path is an error
     (nothing already computed is overwritten); with `resume` the store must pass
     `verify_store` (same format and config, every array it needs intact), else `ValueError`
-    says what is wrong and nothing is written.
+    says what is wrong and nothing is written. `verified`: the metadata `verify_store` has
+    just returned for this store and config, under the same store lock (the CLI checks a store
+    before any work starts): it is not verified a second time.
     """
     zarr = _zarr()
     if os.path.lexists(path):
         if not resume:
             raise ValueError(f"output {path!r} already exists: pass --resume to continue it, or "
                              f"choose another --out")
-        meta = verify_store(path, config)
+        meta = verified if verified is not None else verify_store(path, config)
         if not meta.get("finalized"):
             repair_damaged(path, config, meta["damaged_chunks"])
         return
@@ -175,7 +178,8 @@ def verify_store(path: str, config) -> dict:
     except Exception as e:  # a truncated or garbled done-marker file
         raise _damaged(path, f"its done markers (_chunks/done) cannot be read "
                              f"({type(e).__name__})") from None
-    bad = damaged_chunks(path, config, done, g)
+    sums = _checksums(path, g)
+    bad = damaged_chunks(path, config, done, g, sums)
     if meta.get("finalized"):
         if bad:
             raise _damaged(path, _bad_line(bad))
@@ -186,7 +190,7 @@ def verify_store(path: str, config) -> dict:
             if m is None or tuple(m.get("shape", ())) != want:
                 raise _damaged(path, f"the finished dataset's array {name!r} is missing or has "
                                      f"the wrong shape")
-        _check_finished_data(path, config, g)
+        _check_finished_data(path, config, g, sums)
     meta = dict(meta, damaged_chunks=bad)
     return meta
 
@@ -223,7 +227,7 @@ def _config_difference(stored, config) -> str:
     return ""
 
 
-def damaged_chunks(path: str, config, done, g=None) -> dict:
+def damaged_chunks(path: str, config, done, g=None, sums="read") -> dict:
     """{chunk index: what is wrong} for the chunks marked done whose data is missing, cannot
     be read (a truncated or garbled file) or fails its checksum (`chunk_checksum`)."""
     zarr = _zarr()
@@ -235,28 +239,66 @@ def damaged_chunks(path: str, config, done, g=None) -> dict:
             if not os.path.exists(os.path.join(path, "_chunks", var, "c", str(int(i)))):
                 bad.setdefault(int(i), f"its {var} data is missing")
     has_sums = _array_meta(path, "_chunks/checksum") is not None
-    sums = None
-    if has_sums:
-        try:
-            sums = g["checksum"][:]
-        except Exception:
-            sums = None
-    cs = config.chunk_size
-    for i in done:
-        i = int(i)
-        if i in bad:
-            continue
-        n = len(config.chunk_points(i))
-        try:
-            arrays = {v: g[v][i * cs:i * cs + n] for v in config.variables}
-        except Exception as e:
-            bad[i] = f"its data cannot be read ({type(e).__name__})"
-            continue
+    if isinstance(sums, str):  # not given: read them (`_checksums`)
+        sums = _checksums(path, g)
+    todo = [int(i) for i in done if int(i) not in bad]
+    for i, arrays in _chunk_arrays(g, config, todo, bad):
         if has_sums:
             want = None if sums is None else int(sums[i])
             if not want or chunk_checksum(config, arrays) != want:
                 bad[i] = "its data fails its checksum"
     return bad
+
+
+# points read at once when the done chunks are verified: each variable is read in runs of
+# consecutive chunks of about this many points (one zarr call a run, not one a chunk: the
+# finished 10^6-point store's 7,813 chunks took 333 s chunk by chunk), so memory stays bounded
+VERIFY_POINTS = 1 << 20
+
+
+def _chunk_arrays(g, config, chunks, bad):
+    """Yield `(chunk index, {variable: its values})` for the sorted `chunks`, reading runs of
+    consecutive chunks together; a run that cannot be read is read again chunk by chunk, so
+    the damaged chunk is the one named in `bad`."""
+    cs = config.chunk_size
+    per_run = max(1, VERIFY_POINTS // cs)
+    runs, run = [], []
+    for i in sorted(chunks):
+        if run and (i != run[-1] + 1 or len(run) >= per_run):
+            runs.append(run)
+            run = []
+        run.append(i)
+    if run:
+        runs.append(run)
+    for run in runs:
+        lo = run[0] * cs
+        hi = run[-1] * cs + len(config.chunk_points(run[-1]))
+        try:
+            block = {v: g[v][lo:hi] for v in config.variables}
+        except Exception:
+            block = None
+        for i in run:
+            a = i * cs - lo
+            b = a + len(config.chunk_points(i))
+            if block is not None:
+                yield i, {v: block[v][a:b] for v in config.variables}
+                continue
+            try:
+                arrays = {v: g[v][i * cs:i * cs + b - a] for v in config.variables}
+            except Exception as e:
+                bad[i] = f"its data cannot be read ({type(e).__name__})"
+                continue
+            yield i, arrays
+
+
+def _checksums(path: str, g):
+    """The chunks' checksums, or None (a store made before them, or an unreadable array)."""
+    if _array_meta(path, "_chunks/checksum") is None:
+        return None
+    try:
+        return g["checksum"][:]
+    except Exception:
+        return None
 
 
 def _bad_line(bad: dict) -> str:
@@ -266,24 +308,55 @@ def _bad_line(bad: dict) -> str:
     return f"chunk {first} is marked done but {bad[first]}{more}"
 
 
-def _check_finished_data(path: str, config, g) -> None:
+def _check_finished_data(path: str, config, g, sums=None) -> None:
     """A finished store: every array of the dataset readable and equal to the verified chunk
-    data it was made from (a truncated or edited file of the dataset is named)."""
+    data it was made from (a truncated or edited file of the dataset is named).
+
+    With the chunks' checksums (`sums`, already checked against the chunk data by
+    `damaged_chunks`), each chunk's values are gathered from the dataset and hashed: equal
+    checksums are equal values, and the chunk data is not read a second time (that re-read was
+    most of a finished 10⁶-point store's resume). Without them, or where the whole dataset
+    would not fit in `FINISHED_CHECK_BYTES`, variable by variable against the chunk data."""
     zarr = _zarr()
     root = zarr.open_group(path, mode="r", use_consolidated=False)
     order = g["order"][:]
-    for var in config.variables:
+
+    def dataset(var):
         try:
-            data = root[var][...]
+            return np.asarray(root[var][...]).reshape(-1)
         except Exception as e:
             raise _damaged(path, f"the finished dataset's array {var!r} cannot be read "
                                  f"({type(e).__name__})") from None
+
+    def differs(var):
+        return _damaged(path, f"the finished dataset's array {var!r} differs from the chunks "
+                              f"it was made from")
+
+    if sums is not None and len(config.variables) * config.n_points * 8 <= FINISHED_CHECK_BYTES:
+        data = {v: dataset(v) for v in config.variables}
+        cs = config.chunk_size
+        for i in range(config.n_chunks):
+            idx = order[i * cs:i * cs + len(config.chunk_points(i))]
+            arrays = {v: data[v][idx] for v in config.variables}
+            if chunk_checksum(config, arrays) != int(sums[i]):
+                # name the variable: compare this chunk's values one by one (a small read)
+                for v in config.variables:
+                    kept = g[v][i * cs:i * cs + len(idx)]
+                    if not np.array_equal(arrays[v], kept, equal_nan=kept.dtype.kind == "f"):
+                        raise differs(v)
+                raise differs(config.variables[0])
+        return
+    for var in config.variables:
+        data = dataset(var)
         flat = np.empty(config.n_points, dtype=_dtype(var))
         flat[order] = g[var][:]
-        if not np.array_equal(np.asarray(data).reshape(-1), flat, equal_nan=flat.dtype.kind
-                              == "f"):
-            raise _damaged(path, f"the finished dataset's array {var!r} differs from the "
-                                 f"chunks it was made from")
+        if not np.array_equal(data, flat, equal_nan=flat.dtype.kind == "f"):
+            raise differs(var)
+
+
+# the largest dataset (all variables, 8 bytes a value) a finished store's check holds at once
+# to compare it with the chunks' checksums (10⁶ points of 11 variables: 88 MB)
+FINISHED_CHECK_BYTES = 1 << 30
 
 
 def repair_damaged(path: str, config, bad: dict) -> None:
