@@ -6,6 +6,13 @@ The physics runs in float64: importing jaxdamper enables `jax_enable_x64`.
 from jaxdamper import _startup_signals
 
 _startup_signals.install()  # before JAX's seconds of import: the program's Ctrl-C is one line
+if _startup_signals.is_program():
+    # the program keeps its kernels on disk (`jaxdamper.cli._persistent_caches`): equinox's
+    # runtime checks must be NaN, not host callbacks (which no cache keeps), and equinox reads
+    # this when it is imported
+    import os as _os
+
+    _os.environ.setdefault("EQX_ON_ERROR", "nan")
 
 import jax  # noqa: E402
 

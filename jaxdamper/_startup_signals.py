@@ -17,7 +17,8 @@ import signal
 import sys
 
 
-def _is_program() -> bool:
+def is_program() -> bool:
+    """True when this process is the `jaxdamper` program (its script or `python -m`)."""
     argv0 = os.path.basename(sys.argv[0]) if sys.argv else ""
     if argv0 in ("jaxdamper", "jaxdamper.exe"):
         return True
@@ -37,7 +38,7 @@ def _leave(signum, frame):  # pragma: no cover - runs in a child process (tests 
 def install() -> None:
     """Install `_leave` for SIGINT and SIGTERM if this process is the program and the signal is
     at its default (not ignored)."""
-    if not _is_program():
+    if not is_program():
         return
     try:
         if signal.getsignal(signal.SIGINT) is signal.default_int_handler:

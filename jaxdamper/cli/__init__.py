@@ -214,6 +214,21 @@ def _redeliver_swallowed_signals() -> None:
 PIPE_CLOSED = 141  # 128 + SIGPIPE: the reader of stdout left (`| head -0`), as a shell tool
 
 
+def _persistent_caches() -> None:
+    """Keep this command's compiled kernels on disk, as the sweep's workers do: JAX's
+    persistent compilation cache and the traced kernels beside it (`jaxdamper._kernel_store`),
+    in `JAXDAMPER_JAX_CACHE` (default ~/.cache/jaxdamper/jax; empty: off). A second `simulate`,
+    `sensitivity`, `fit` or single-process sweep of the same setting loads what the first one
+    compiled (docs/benchmarks.md, "Compiling once"). equinox's runtime checks are host
+    callbacks, which no cache can keep: `EQX_ON_ERROR=nan` (unless set) turns them into NaN,
+    which every command already reports as a failed solve (status), as in the sweep's workers.
+    Only for the program (`as_program`), never inside a caller's process (the package sets
+    `EQX_ON_ERROR` when it is imported by the program, before equinox is)."""
+    from jaxdamper.sweep.chunk import default_cache_dir, enable_compile_cache
+
+    enable_compile_cache(default_cache_dir())
+
+
 def main(argv=None) -> int:
     """Run one subcommand. Exit status: 0 success, 2 bad input or an output that cannot be
     written (one line on stderr naming it), 1 a failure while computing (one line), 130 Ctrl-C,
@@ -254,6 +269,8 @@ def _main(argv, as_program: bool) -> int:
             _redeliver_swallowed_signals()
             _start_signal_watchdog()
     args = None
+    if as_program:  # before anything is imported or compiled
+        _persistent_caches()
     try:
         parser = build_parser()
         args = parser.parse_args(argv)
