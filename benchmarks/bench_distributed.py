@@ -157,7 +157,7 @@ if __name__ == "__main__":
         s = run_sweep_distributed(config, out, workers=2, progress=False, cache_dir=cache)
     else:
         s = run_sweep(config, out, progress=False, jobs=int(mode))
-    print(json.dumps(s))
+    print(json.dumps(s.to_dict()))
 """
 
 

@@ -45,12 +45,19 @@ def heatmaps(ds, out_dir: str, config: Optional[SweepConfig] = None) -> list:
         title = var + ("" if not extra else " at " + ", ".join(
             f"{d}={float(ds[d].values[0]):.3g}" for d in extra))
         ax.set_title(title)
-        fig.tight_layout()
+        # fixed margins, not `tight_layout`: that draws every figure once more only to measure
+        # it (4.9 -> 2.5 CPU-s for BD-10k's eight heatmaps)
+        fig.subplots_adjust(**_MARGINS)
         path = os.path.join(out_dir, f"{var}.png")
         fig.savefig(path, dpi=110)
         plt.close(fig)
         paths.append(path)
     return paths
+
+
+# room for the tick labels (10⁻¹⁰ on a log axis, −50000 on a colorbar), the axis and colorbar
+# labels and the title at figsize 6.4 × 4.8
+_MARGINS = dict(left=0.14, right=0.88, bottom=0.12, top=0.93)
 
 
 def _maybe_log(ax, which, v):
