@@ -229,6 +229,11 @@ VARIANTS = {  # name -> (what it adds, extra fit-config lines)
                   "lift-dependent flow coefficient, gamma·X/(1 + gamma·X))",
                   'friction = "dahl"\ncompliance = "air"\n'
                   + DAHL_FREE.replace('"k_f"]', '"k_f", "gamma", "reb_gamma"]')),
+    "air_lam": ("as `air`, and the orifice's laminar share free: its effective length L_eff "
+                "per direction (`l`, `l_reb`: D1 = 128·η·L_eff/(π·d⁴) of eq 16, beside eq 17's "
+                "turbulent D2; L_eff = 17 mm fixed before)",
+                'friction = "dahl"\ncompliance = "air"\n'
+                + DAHL_FREE.replace('"k_f"]', '"k_f", "l", "l_reb"]')),
     "dahl2": ("+ Dahl, and hsc/hsr also move the valve's flow gain d_v / reb_d_v (exp)",
               'friction = "dahl"\n' + DAHL_FREE + "[adjusters]\n"
               'hsc = [{parameter = "x_pre", law = "linear"}, {parameter = "d_v", law = "exp"}]\n'
