@@ -234,6 +234,14 @@ VARIANTS = {  # name -> (what it adds, extra fit-config lines)
                 "turbulent D2; L_eff = 17 mm fixed before)",
                 'friction = "dahl"\ncompliance = "air"\n'
                 + DAHL_FREE.replace('"k_f"]', '"k_f", "l", "l_reb"]')),
+    "air_hys": ("as `air`, and the valves' opening/closing hysteresis: crack p_hys above, "
+                "reclose p_hys below the static crack pressure (valve = \"hysteresis\", p_hys "
+                "free)",
+                'friction = "dahl"\ncompliance = "air"\nvalve = "hysteresis"\n'
+                + DAHL_FREE.replace('"k_f"]', '"k_f", "p_hys"]')),
+    "air_lam_hys": ("`air_lam` and `air_hys` together",
+                    'friction = "dahl"\ncompliance = "air"\nvalve = "hysteresis"\n'
+                    + DAHL_FREE.replace('"k_f"]', '"k_f", "l", "l_reb", "p_hys"]')),
     "dahl2": ("+ Dahl, and hsc/hsr also move the valve's flow gain d_v / reb_d_v (exp)",
               'friction = "dahl"\n' + DAHL_FREE + "[adjusters]\n"
               'hsc = [{parameter = "x_pre", law = "linear"}, {parameter = "d_v", law = "exp"}]\n'
@@ -263,14 +271,23 @@ def _cpu():
     return t.user + t.system
 
 
-def _log_fit(recs, entries, cfg, keep):
+def _log_fit(recs, entries, cfg, keep, start=None):
+    """The log fit of runs `keep`; `start`: another fit.json of the same runs to start from (its
+    free values and adjuster coefficients; a nested model then starts at the smaller model's
+    optimum and can only improve on it)."""
     from jaxdamper.calibration.adjusters import adjuster_model_for_log
     from jaxdamper.calibration.config import start_params
-    from jaxdamper.calibration.fit import fit_model
+    from jaxdamper.calibration.fit import DEFAULT_FREE, fit_model
 
     es = [entries[i] for i in keep]
     am, pos, _ = adjuster_model_for_log(es, cfg.adjusters)
-    return fit_model([recs[i] for i in keep], model=cfg.model, base=start_params(cfg),
+    base, coef_start = start_params(cfg), None
+    if start is not None:
+        free = cfg.free or DEFAULT_FREE[cfg.model]
+        base = base.with_rebound_valve().replace(
+            **{n: start["params"][n] for n in free if n in start["params"]})
+        coef_start = dict(zip(am.coef_names(), am.coefficients_from_json(start["adjusters"])))
+    return fit_model([recs[i] for i in keep], model=cfg.model, base=base, coef_start=coef_start,
                      free=cfg.free, bounds=cfg.bounds,
                      starts=cfg.starts, refine=cfg.refine, seed=cfg.seed,
                      max_iter=cfg.max_iter, separate_valves=True, adjusters=am, positions=pos,
@@ -301,11 +318,17 @@ def log_variant(name, out_json):
     cfg = load_fit_config(cfg_path)
     recs = [read_recording(e.file, dict(recording_config_for(cfg, e.file, False),
                                         set={"p_gas": e.p_gas})) for e in entries]
+    # BENCH_START_FROM=V.json: every fit starts at the same fit of variant V's result (nested)
+    src = os.environ.get("BENCH_START_FROM")
+    if src:
+        with open(src) as fh:
+            src = json.load(fh)
     c0 = _cpu()
     t0 = time.time()
-    out = dict(name=name, loso=[], max_cycles=cfg.max_cycles)
+    out = dict(name=name, loso=[], max_cycles=cfg.max_cycles,
+               start_from=src["name"] if src else None)
     if not only:
-        joint = _log_fit(recs, entries, cfg, range(len(entries)))
+        joint = _log_fit(recs, entries, cfg, range(len(entries)), src["joint"] if src else None)
         out.update(joint=joint.as_json(), joint_wall=time.time() - t0, joint_cpu=_cpu() - c0)
         out["joint_regions"] = {}
         for i, e in enumerate(entries):
@@ -320,7 +343,9 @@ def log_variant(name, out_json):
     for key in settings:
         keep = [i for i, e in enumerate(entries) if tuple(e.positions[n] for n in SETTING) != key]
         c0 = _cpu()
-        fit = _log_fit(recs, entries, cfg, keep).as_json()
+        st = next((q["fit"] for q in src["loso"] if q["setting"] == list(key)), None) if src \
+            else None
+        fit = _log_fit(recs, entries, cfg, keep, st).as_json()
         cpu = _cpu() - c0
         for i, e in enumerate(entries):
             if i in keep:

@@ -114,3 +114,71 @@ def test_synthetic_fit_recovers_a_known_effective_length(tmp_path):
     assert fit["params"]["l"] == pytest.approx(0.04, rel=1e-4)
     pr, f = predict(fit, rec)
     assert pr["rms"] == pytest.approx(res.rms, rel=1e-3, abs=1e-3)
+
+
+# ---- valve = "hysteresis" (docs/calibration.md §15) -------------------------------------------
+def test_valve_hysteresis_against_scipy():
+    """valve="hysteresis": the static lift taken at z − P_h, dP_h/dt = ż − |ż|·P_h/p_hys,
+    against an independent SciPy LSODA solve of the same two-state law (separate valves);
+    the compression valve must open above and reclose below its static crack pressure."""
+    from scipy.integrate import solve_ivp
+
+    import jaxdamper as jd
+
+    amp, w, ph = 0.0185, 2 * np.pi, 1.5e5
+    p = start_params(FitConfig()).replace(p_gas=0.0, A_rod=0.0, f_c=0.0, x_pre=5e-4,
+                                          p_hys=ph).with_rebound_valve()
+    drive = jd.Harmonic(a=jnp.array([-amp]), b=jnp.zeros(1), omega=w)
+    ts = np.linspace(0, 1.5, 451)
+    hys = model_by_name("quasi-static-valve", True, valve="hysteresis")
+    assert hys.n_state == model_by_name("quasi-static-valve", True).n_state + 1
+    _, out, st = jd.solve_ode(hys, hys.make_args(p, drive), jnp.asarray(ts),
+                              jd.solve.default_solver(), 1e-10, 1e-12)
+    assert int(st["result"]) == 0
+    A, V, beta, k, xc, Av, dv, g = 4.9e-4, 2.5e-5, 5e-8, 2e4, 5e-4, 4.9e-5, 5e-3, 4e3
+    D1, D2 = _coefs(0.017, 0.9e-3)
+
+    def R(X):
+        return 0.7 * (g * X / (1 + g * X)) * X * np.pi * dv * np.sin(np.pi / 4) * np.sqrt(2 / RHO)
+
+    def f(t, s):
+        z, P = s
+        v = amp * w * np.sin(w * t)
+        qo = 2 * z / (D1 + np.sqrt(D1**2 + 4 * D2 * abs(z)))
+        Xc = max(Av * (z - P) - k * xc, 0.0) / k
+        Xr = max(-Av * (z - P) - k * xc, 0.0) / k
+        qv = np.sign(z) * (R(Xc) + R(Xr)) * np.sqrt(abs(z))
+        dz = 2.0 / (beta * V) * (A * v - qo - qv)
+        return [dz, dz - abs(dz) * P / ph]
+
+    ref = solve_ivp(f, (0, 1.5), [0.0, 0.0], t_eval=ts, rtol=1e-10, atol=[1e-4, 1e-4],
+                    method="LSODA")
+    np.testing.assert_allclose(np.asarray(out["force"]), A * ref.y[0], rtol=1e-5, atol=1e-2)
+    # opening vs reclosing of the compression valve: z at the first and last open sample
+    z, x = np.asarray(out["z"]), np.asarray(out["x"])
+    half = (ts > 1.0) & (ts < 1.5)  # the second compression half-cycle (ẏ > 0)
+    iz = np.flatnonzero(half & (x > 0) & (z > 0))
+    z_crack = k * xc / Av
+    assert z[iz[0]] > z_crack + 0.8 * ph and z[iz[-1]] < z_crack - 0.8 * ph
+
+
+def test_hysteresis_limits_and_checks():
+    """p_hys → 0 is the static valve (100 Pa: the state's rate |ż|/p_hys stays explicit);
+    p_hys is refused as a free parameter unless valve = "hysteresis"."""
+    import jaxdamper as jd
+    from jaxdamper.calibration.fit import DEFAULT_BOUNDS, check_free
+
+    p = start_params(FitConfig()).replace(p_gas=0.0, A_rod=0.0, f_c=0.0, x_pre=5e-4)
+    drive = jd.Harmonic(a=jnp.array([-0.0185]), b=jnp.zeros(1), omega=2 * np.pi)
+    ts = jnp.linspace(0, 1.0, 101)
+    forces = []
+    for valve, q in (("static", p), ("hysteresis", p.replace(p_hys=100.0))):
+        m = model_by_name("quasi-static-valve", valve=valve)
+        forces.append(np.asarray(jd.solve_ode(m, m.make_args(q, drive), ts,
+                                              jd.solve.default_solver(), 1e-9, 1e-11)[1]["force"]))
+    # 100 Pa of a ~1 MPa crack pressure: the force within A·2·p_hys ≈ 0.1 N, and it moves
+    np.testing.assert_allclose(forces[1], forces[0], rtol=0, atol=0.1)
+    assert np.max(np.abs(forces[1] - forces[0])) > 1e-4
+    check_free(("d", "p_hys"), p, DEFAULT_BOUNDS, "quasi-static-valve", valve="hysteresis")
+    with pytest.raises(ValueError, match="p_hys does not affect this model"):
+        check_free(("d", "p_hys"), p, DEFAULT_BOUNDS, "quasi-static-valve")

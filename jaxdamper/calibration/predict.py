@@ -20,7 +20,8 @@ from jaxdamper.params import PARAM_FIELDS, VALVE_FIELDS, Params, params_from_map
 
 __all__ = ["load_fit", "predict", "force_metrics", "fitted_params", "required_params"]
 
-_OPTIONAL = ("d_reb", "l_reb", "f_crit", "k_f")  # k_f: read only with friction = "dahl"
+# k_f: read only with friction = "dahl"; p_hys only with valve = "hysteresis"
+_OPTIONAL = ("d_reb", "l_reb", "f_crit", "k_f", "p_hys")
 # Terms that are off unless given (docs/models.md §10: default None): a fit.json from before
 # they existed, or from a fit that left them off, need not name them.
 _OFF_BY_DEFAULT = tuple(f.name for f in dataclasses.fields(Params)
@@ -33,6 +34,8 @@ def required_params(fit: dict) -> list:
     names = [n for n in PARAM_FIELDS if n not in _OPTIONAL + _OFF_BY_DEFAULT]
     if fit.get("friction") == "dahl":
         names.append("k_f")
+    if fit.get("valve") == "hysteresis":
+        names.append("p_hys")
     if fit.get("separate_valves"):
         names += ["reb_" + n for n in VALVE_FIELDS]
     return names

@@ -23,7 +23,8 @@ from jaxdamper.models.terms import add_rig_force, at_oil_temperature, orifice_fl
 from jaxdamper.params import Params
 
 COMPLIANCE_LAWS = ("constant", "air")
-VALVE_LAWS = ("static", "lag")  # the valve at its static lift, or lagging it by tau = delta/k
+# the valve at its static lift, lagging it by tau = delta/k, or with opening/closing hysteresis
+VALVE_LAWS = ("static", "lag", "hysteresis")
 _X_SCALE = 1.0e-3  # m: the lagged lifts are states in mm
 P_ATM = 101_325.0  # Pa, the gauge pressures' zero
 P_REF = 1.0e6  # Pa absolute: where `beta` is the compressibility with compliance="air"
@@ -75,7 +76,15 @@ class QuasiStaticValveModel(AbstractPrescribedDamper):
     time constant τ = δ/k, dX/dt = (k/δ)·(X_s(z) − X). While the valve opens (X_s > X > 0)
     this is eq 22 with m_v = 0 exactly, δ·Ẋ = A_v·z − k·(X + X_c); closing, the lift decays
     towards the seat exponentially instead of reaching it in finite time. Free `delta` /
-    `reb_delta` then fit the lag. `valve="static"` (default): the model as before."""
+    `reb_delta` then fit the lag. `valve="static"` (default): the model as before.
+
+    `valve="hysteresis"` (issue 18, docs/calibration.md §15): a shim stack whose shims rub on
+    each other opens at a higher pressure than it recloses. The valves' static lift (eq 22
+    with m_v = δ = 0) is taken at z − P_h instead of z, P_h a state of Dahl's law in the
+    pressure domain, dP_h/dt = ż − |ż|·P_h/p_hys: P_h → +p_hys while z rises, −p_hys while it
+    falls (over a change of z of a few p_hys). The compression valve then cracks at
+    z_c + p_hys and recloses at z_c − p_hys; the rebound valve (driven by −z) likewise, with
+    one state for both (z falls through a rebound opening and rises through its closing)."""
 
     separate_valves: bool = eqx.field(static=True, default=False)
     friction: str = eqx.field(static=True, default="tanh")
@@ -103,7 +112,7 @@ class QuasiStaticValveModel(AbstractPrescribedDamper):
     def n_state(self) -> int:
         """[Z, (F_f/f with Dahl), (lifts/_X_SCALE with valve="lag"), W]."""
         return (2 + (self.friction == "dahl")
-                + (self.n_valves if self.valve == "lag" else 0))
+                + (self.n_valves if self.valve == "lag" else 0) + (self.valve == "hysteresis"))
 
     @property
     def _i_lift(self) -> int:
@@ -119,21 +128,28 @@ class QuasiStaticValveModel(AbstractPrescribedDamper):
     def initial_state(self, args):
         return jnp.zeros(self.n_state)
 
-    def lifts(self, z, p: Params):
-        """Static valve lifts [m] (eq 22 with m_v = δ = 0) for pressure difference z [Pa]."""
+    def lifts(self, z, p: Params, ph=0.0):
+        """Static valve lifts [m] (eq 22 with m_v = δ = 0) for pressure difference z [Pa],
+        taken at z − `ph` (the hysteresis state P_h of valve="hysteresis"; 0 otherwise)."""
+        zh = z - ph
         if self.separate_valves:
             vc, vr = p.valve, p.rebound_valve
-            xc = jnp.maximum(vc.A_v * z - vc.k * vc.x_pre, 0.0) / vc.k
-            xr = jnp.maximum(-vr.A_v * z - vr.k * vr.x_pre, 0.0) / vr.k
+            xc = jnp.maximum(vc.A_v * zh - vc.k * vc.x_pre, 0.0) / vc.k
+            xr = jnp.maximum(-vr.A_v * zh - vr.k * vr.x_pre, 0.0) / vr.k
             return (vc, xc), (vr, xr)
         v = p.valve
-        return ((v, jnp.maximum(v.A_v * jnp.abs(z) - v.k * v.x_pre, 0.0) / v.k),)
+        za = jnp.abs(z) - jnp.sign(z) * ph if self.valve == "hysteresis" else jnp.abs(z)
+        return ((v, jnp.maximum(v.A_v * za - v.k * v.x_pre, 0.0) / v.k),)
+
+    def _p_hys_state(self, sd, args):
+        """P_h [Pa] (valve="hysteresis"), else 0."""
+        return args.xi * sd[self._i_lift] if self.valve == "hysteresis" else 0.0
 
     def _flows(self, sd, args):
         p = args.p
         z = args.xi * sd[0]
         qo = orifice_flow_by_sign(z, args)
-        lifts = self.lifts(z, p)
+        lifts = self.lifts(z, p, self._p_hys_state(sd, args))
         if self.valve == "lag":  # the lifts are states (never below the seat)
             i = self._i_lift
             lifts = tuple((v, jnp.maximum(_X_SCALE * sd[i + j], 0.0))
@@ -160,6 +176,9 @@ class QuasiStaticValveModel(AbstractPrescribedDamper):
             out.append(dff / args.f_scale)
         if self.valve == "lag":
             out.extend(self._lift_rates(sd, z, p))
+        if self.valve == "hysteresis":  # Dahl in the pressure domain: P_h → ±p_hys
+            ph = self._p_hys_state(sd, args)
+            out.append((dz - jnp.abs(dz) * ph / p.p_hys) / args.xi)
         return jnp.stack(out)
 
     def damper_force(self, t, sd, args, kin):
@@ -176,7 +195,8 @@ class QuasiStaticValveModel(AbstractPrescribedDamper):
         if self.valve == "lag":
             return tuple(jnp.maximum(_X_SCALE * sd[self._i_lift + j], 0.0)
                          for j in range(self.n_valves))
-        return tuple(x for _, x in self.lifts(args.xi * sd[0], args.p))
+        return tuple(x for _, x in self.lifts(args.xi * sd[0], args.p,
+                                               self._p_hys_state(sd, args)))
 
     def rhs(self, t, s, args):
         return prescribed_rhs(self, t, s, args)
