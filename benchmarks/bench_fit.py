@@ -234,6 +234,11 @@ VARIANTS = {  # name -> (what it adds, extra fit-config lines)
                 "turbulent D2; L_eff = 17 mm fixed before)",
                 'friction = "dahl"\ncompliance = "air"\n'
                 + DAHL_FREE.replace('"k_f"]', '"k_f", "l", "l_reb"]')),
+    "air_lam_rod": ("as `air_lam`, with A_rod fixed at 4.08e-5 m² (the rod's section as "
+                    "measured)",
+                    'friction = "dahl"\ncompliance = "air"\nfree = ["d", "d_reb", "beta", '
+                    '"x_pre", "reb_x_pre", "d_v", "reb_d_v", "f_c", "k_f", "l", "l_reb"]\n'
+                    "[params]\nA_rod = 4.08e-5\n"),
     "air_hys": ("as `air`, and the valves' opening/closing hysteresis: crack p_hys above, "
                 "reclose p_hys below the static crack pressure (valve = \"hysteresis\", p_hys "
                 "free)",
@@ -330,9 +335,15 @@ def log_variant(name, out_json):
     if not only:
         joint = _log_fit(recs, entries, cfg, range(len(entries)), src["joint"] if src else None)
         out.update(joint=joint.as_json(), joint_wall=time.time() - t0, joint_cpu=_cpu() - c0)
+        with open(out_json + ".joint", "w") as fh:  # kept if a later step fails
+            json.dump(out, fh, indent=1)
         out["joint_regions"] = {}
         for i, e in enumerate(entries):
-            _, f = predict(out["joint"], recs[i], dict(p_gas=e.p_gas, **e.positions))
+            try:
+                _, f = predict(out["joint"], recs[i], dict(p_gas=e.p_gas, **e.positions))
+            except ValueError as err:  # a solver failure: said in the results, not fatal
+                out.setdefault("failed", []).append(f"joint, {e.file}: {err}")
+                continue
             out["joint_regions"][os.path.basename(e.file)] = loop_regions(recs[i], f)
     settings = list(dict.fromkeys(tuple(e.positions[n] for n in SETTING) for e in entries))
     if only:
@@ -350,7 +361,11 @@ def log_variant(name, out_json):
         for i, e in enumerate(entries):
             if i in keep:
                 continue
-            pr, f = predict(fit, recs[i], dict(p_gas=e.p_gas, **e.positions))
+            try:
+                pr, f = predict(fit, recs[i], dict(p_gas=e.p_gas, **e.positions))
+            except ValueError as err:
+                out.setdefault("failed", []).append(f"left out {key}, {e.file}: {err}")
+                continue
             out["loso"].append(dict(file=os.path.basename(e.file), setting=list(key),
                                     rms=pr["rms"], rms_relative=pr["rms_relative"],
                                     r2=pr["r2"], warnings=pr["warnings"], fit_cpu=cpu,
@@ -513,6 +528,121 @@ def round3_report(variants, results):
     print("\n".join(L))
 
 
+MARK4 = "<!-- issue 18, round 4: the orifice's laminar share, valve hysteresis (--round4) -->"
+
+
+def round4_full(out_json, old_fit=None):
+    """The full-data joint fit as a user runs it (`fit --recordings LOG --out DIR --plot`, the
+    defaults), timed (wall, CPU of the child, load), the 100-cycle `predict` timed, and each
+    run's residual by part of the loop (`loop_regions`) under this fit and under `old_fit` (an
+    earlier fit.json of the same log): `python bench_fit.py --round4-full OUT.json [OLD]`."""
+    import shutil
+
+    from jaxdamper.calibration.config import FitConfig, load_test_log, recording_config_for
+    from jaxdamper.calibration.predict import predict
+    from jaxdamper.calibration.recording import read_recording
+    from jaxdamper.calibration.report import loop_regions
+
+    tmp = tempfile.mkdtemp()
+    out = os.path.join(tmp, "joint")
+    load0 = os.getloadavg()[0]
+    wall, cpu, _ = _timed([sys.executable, "-m", "jaxdamper", "fit", "--recordings", LOG,
+                           "--out", out, "--plot", "--quiet"])
+    load1 = os.getloadavg()[0]
+    fit_json = os.path.join(out, "fit.json")
+    f100 = os.path.join(DYNO, "t1_3_3_18_18_s5_n100_50psi.csv")
+    pw, pc, pcp = _timed([sys.executable, "-m", "jaxdamper", "predict", f100, "--fit",
+                          fit_json, "--json"])
+    res = dict(wall=wall, cpu=cpu, load0=load0, load1=load1, predict_wall=pw, predict_cpu=pc,
+               predict=json.loads(pcp.stdout), load2=os.getloadavg()[0], regions={},
+               old_regions={})
+    with open(fit_json) as fh:
+        res["fit"] = json.load(fh)
+    old = None
+    if old_fit:
+        with open(old_fit) as fh:
+            old = json.load(fh)
+        res["old_fit"] = old
+    for e in load_test_log(LOG):
+        rec = read_recording(e.file, dict(recording_config_for(FitConfig(), e.file, False),
+                                          set={"p_gas": e.p_gas}))
+        for key, f in (("regions", res["fit"]), ("old_regions", old)):
+            if f is not None:
+                _, force = predict(f, rec, dict(p_gas=e.p_gas, **e.positions))
+                res[key][os.path.basename(e.file)] = loop_regions(rec, force)
+    png = os.path.join(ROOT, "docs", "figures", "fit_log_report.png")
+    shutil.copy(os.path.join(out, "fit_report.png"), png)
+    _small_png(png)
+    with open(out_json, "w") as fh:
+        json.dump(res, fh, indent=1)
+
+
+def round4_report(variants, results, full=None):
+    """fit.md's section of issue 18's fourth round (docs/calibration.md §15), after round 3:
+    the variant tables (3-cycle fits, refine 2, nested starts) and the full-data fit."""
+    res = _load_variants(variants, results)
+    L = [MARK4, "", "# Issue 18, round 4: the orifice's laminar share, valve hysteresis", "",
+         f"Produced by `python benchmarks/bench_fit.py --round4 ...` on {platform.machine()}, "
+         f"{os.cpu_count()} CPU cores shared with other agents' jobs. Variants as in round 3 "
+         "(`starts = 2, refine = 2, max_iter = 30, ftol = 1e-6`, `max_cycles = 3`, every RMS "
+         "over all samples); " + "; ".join(
+             f"`{v}` started at `{res[v]['start_from']}`'s optimum of the same runs"
+             for v in variants if res[v].get("start_from")) + " (`BENCH_START_FROM`: a nested "
+         "model starts where the smaller one ended, so its fit can only lower the cost).", ""]
+    fails = [f"`{v}`: {m}" for v in variants for m in res[v].get("failed", [])]
+    if fails:
+        L += ["Solver failures (the run is missing from its table): " + "; ".join(fails), ""]
+    L += _variant_tables(variants, res)
+    if full:
+        with open(full) as fh:
+            fr = json.load(fh)
+        fit, old = fr["fit"], fr.get("old_fit")
+        L += ["## The full-data joint fit (the command's defaults)", "",
+              "`jaxdamper fit --recordings recordings.toml --out DIR --plot` (defaults of a log "
+              f"fit, every sample fitted): wall **{fr['wall']:.0f} s**, CPU {fr['cpu']:.0f} s "
+              f"(user + sys of the command; load average {fr['load0']:.1f} at the start, "
+              f"{fr['load1']:.1f} at the end); converged {fit['converged']}, RMS "
+              f"{fit['rms']:.2f} N over {fit['n_samples']} samples"
+              + (f" (before: {old['rms']:.2f} N)" if old else "") + ". Target <= 10 min.", "",
+              "`jaxdamper predict t1_3_3_18_18_s5_n100_50psi.csv --fit fit.json`: wall "
+              f"**{fr['predict_wall']:.1f} s**, CPU {fr['predict_cpu']:.1f} s (load "
+              f"{fr['load2']:.1f}); RMS {fr['predict']['rms']:.2f} N. Target <= 30 s.", "",
+              _row("recording", "baseline", "before (§13 defaults)", "now", "target met now"),
+              _row(*["---"] * 5)]
+        for i, r in enumerate(fit["recordings"]):
+            thr = max(r["baseline_rms"], 0.02 * r["rms"] / r["rms_relative"])
+            b = old["recordings"][i] if old else None
+            L.append(_row(f"`{r['file']}`", f"{r['baseline_rms']:.2f} N",
+                          f"{b['rms']:.2f} N ({100 * b['rms_relative']:.2f} %)" if b else "–",
+                          f"{r['rms']:.2f} N ({100 * r['rms_relative']:.2f} %)",
+                          "met" if r["rms"] <= thr else "**not met**"))
+        L += ["", "Parameters now: " + ", ".join(
+            f"{n} = {fit['params'][n]:.4g}" for n in fit["free"] if n in fit["params"])
+            + ". Warnings: " + ("; ".join(fit["warnings"]) or "none") + ".", "",
+            "Residual by part of the loop (as above), before → now:", "",
+            _row("recording", "before", "now"), _row("---", "---", "---")]
+
+        def cell(reg):
+            parts = [f"{b} " + "/".join(f"{reg[f'{b}_{s}']['rms']:.0f}" if f"{b}_{s}" in reg
+                                        else "–" for s in ("comp", "reb"))
+                     for b in ("reversal", "low", "high")]
+            k = max(reg, key=lambda k: abs(reg[k]["mean"]))
+            return (", ".join(parts).replace("reversal", "rev")
+                    + f"; bias {k} {reg[k]['mean']:+.0f}")
+
+        for name, reg in fr["regions"].items():
+            L.append(_row(f"`{name}`", cell(fr["old_regions"][name])
+                          if name in fr["old_regions"] else "–", cell(reg)))
+        L.append("")
+    path = os.path.join(HERE, "results", "fit.md")
+    with open(path) as fh:
+        old_md = fh.read()
+    head = old_md.split(MARK4)[0].rstrip() + "\n\n"
+    with open(path, "w") as fh:
+        fh.write(head + "\n".join(L) + "\n")
+    print("\n".join(L))
+
+
 def log_report(variants, results, default_cfg: str, fit_json=None):
     """The command as a user runs it (wall, CPU; --plot for the report page) — or, with
     `fit_json`, the report page of that earlier fit (its command's time as measured then) —,
@@ -602,6 +732,14 @@ if __name__ == "__main__":
     if "--log-variant" in sys.argv:  # python bench_fit.py --log-variant NAME OUT.json
         i = sys.argv.index("--log-variant")
         log_variant(sys.argv[i + 1], sys.argv[i + 2])
+    elif "--round4-full" in sys.argv:  # python bench_fit.py --round4-full OUT.json [OLD.json]
+        i = sys.argv.index("--round4-full")
+        round4_full(sys.argv[i + 1], sys.argv[i + 2] if len(sys.argv) > i + 2 else None)
+    elif "--round4" in sys.argv:  # python bench_fit.py --round4 a=A.json,b=B.json [FULL.json]
+        i = sys.argv.index("--round4")
+        pairs = [p.split("=", 1) for p in sys.argv[i + 1].split(",")]
+        round4_report([a for a, _ in pairs], [b for _, b in pairs],
+                      sys.argv[i + 2] if len(sys.argv) > i + 2 else None)
     elif "--round3" in sys.argv:  # python bench_fit.py --round3 air=A.json,air_lag=B.json
         i = sys.argv.index("--round3")
         pairs = [p.split("=", 1) for p in sys.argv[i + 1].split(",")]

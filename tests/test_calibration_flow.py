@@ -182,3 +182,16 @@ def test_hysteresis_limits_and_checks():
     check_free(("d", "p_hys"), p, DEFAULT_BOUNDS, "quasi-static-valve", valve="hysteresis")
     with pytest.raises(ValueError, match="p_hys does not affect this model"):
         check_free(("d", "p_hys"), p, DEFAULT_BOUNDS, "quasi-static-valve")
+
+
+def test_hysteresis_config_key_and_predict_needs_p_hys(tmp_path):
+    from jaxdamper.calibration.config import load_fit_config
+    from jaxdamper.calibration.predict import required_params
+
+    good = tmp_path / "good.toml"
+    good.write_text('valve = "hysteresis"\n')
+    assert load_fit_config(str(good)).valve == "hysteresis"
+    assert "p_hys" in required_params({"valve": "hysteresis"})
+    assert "p_hys" not in required_params({"valve": "static"})
+    assert model_by_name("quasi-static-valve", True, friction="dahl",
+                         valve="hysteresis").n_state == 4

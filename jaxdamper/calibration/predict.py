@@ -16,6 +16,7 @@ from jaxdamper.calibration.adjusters import (
     extrapolation_warnings,
 )
 from jaxdamper.calibration.fit import FIT_MODELS, model_by_name, simulate_recording
+from jaxdamper.models.qs_valve import VALVE_LAWS
 from jaxdamper.params import PARAM_FIELDS, VALVE_FIELDS, Params, params_from_mapping
 
 __all__ = ["load_fit", "predict", "force_metrics", "fitted_params", "required_params"]
@@ -58,9 +59,9 @@ def load_fit(path: str) -> dict:
     if fit.get("compliance", "constant") not in ("constant", "air"):
         raise ValueError(f"fit file {path!r}: compliance {fit.get('compliance')!r} is not one "
                          "of constant, air")
-    if fit.get("valve", "static") not in ("static", "lag"):
+    if fit.get("valve", "static") not in VALVE_LAWS:
         raise ValueError(f"fit file {path!r}: valve {fit.get('valve')!r} is not one of "
-                         "static, lag")
+                         + ", ".join(VALVE_LAWS))
     if fit.get("model") not in FIT_MODELS:
         raise ValueError(f"fit file {path!r}: model {fit.get('model')!r} is not one of "
                          f"{', '.join(FIT_MODELS)}")
