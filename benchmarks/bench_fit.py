@@ -239,6 +239,11 @@ VARIANTS = {  # name -> (what it adds, extra fit-config lines)
                     'friction = "dahl"\ncompliance = "air"\nfree = ["d", "d_reb", "beta", '
                     '"x_pre", "reb_x_pre", "d_v", "reb_d_v", "f_c", "k_f", "l", "l_reb"]\n'
                     "[params]\nA_rod = 4.08e-5\n"),
+    "air_lam_eta": ("as `air_lam`, and η(T) following each run's oil temperature (eta_T = 1, "
+                    "E_eta 2140 K, T_ref 27 °C): the laminar share follows the oil",
+                    'friction = "dahl"\ncompliance = "air"\n'
+                    + DAHL_FREE.replace('"k_f"]', '"k_f", "l", "l_reb"]')
+                    + "[params]\neta_T = 1.0\nT_ref = 300.15\n"),
     "air_hys": ("as `air`, and the valves' opening/closing hysteresis: crack p_hys above, "
                 "reclose p_hys below the static crack pressure (valve = \"hysteresis\", p_hys "
                 "free)",

@@ -85,10 +85,8 @@ def run(args) -> int:
     # ... and an oil column with entrained air (β ∝ 1/p², docs/calibration.md §13)
     compliance = cfg.compliance or ("air" if args.log and model == "quasi-static-valve"
                                     else "constant")
-    # ... and the orifice's laminar share, its effective length per direction (eq 16, §15)
-    log_extra = (("l", "l_reb") if args.log and model == "quasi-static-valve" else ())
     free = tuple(s.strip() for s in args.free.split(",") if s.strip()) if args.free else (
-        cfg.free or DEFAULT_FREE[model] + (("k_f",) if friction == "dahl" else ()) + log_extra)
+        cfg.free or DEFAULT_FREE[model] + (("k_f",) if friction == "dahl" else ()))
     both = [n for n in free if n in cfg.measured]
     if both and args.free:
         raise UsageError(f"--free {both[0]}: the config gives {both[0]} as measured; leave it "
