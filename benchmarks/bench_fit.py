@@ -244,6 +244,10 @@ VARIANTS = {  # name -> (what it adds, extra fit-config lines)
                     'friction = "dahl"\ncompliance = "air"\n'
                     + DAHL_FREE.replace('"k_f"]', '"k_f", "l", "l_reb"]')
                     + "[params]\neta_T = 1.0\nT_ref = 300.15\n"),
+    "air_knee": ("as `air`, and a progressive crack: the valves start lifting p_knee below "
+                 "their crack pressure (valve = \"progressive\", p_knee free)",
+                 'friction = "dahl"\ncompliance = "air"\nvalve = "progressive"\n'
+                 + DAHL_FREE.replace('"k_f"]', '"k_f", "p_knee"]')),
     "air_hys": ("as `air`, and the valves' opening/closing hysteresis: crack p_hys above, "
                 "reclose p_hys below the static crack pressure (valve = \"hysteresis\", p_hys "
                 "free)",

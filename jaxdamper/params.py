@@ -58,6 +58,7 @@ _RULES = {
     "E_eta": "nonneg",
     "k_f": "pos",
     "p_hys": "pos",
+    "p_knee": "pos",
     # docs/models.md §10 (what the paper leaves for later; None / e_seat = 0 switch them off)
     "e_seat": "nonneg",
     "D_c": "pos",
@@ -128,7 +129,7 @@ PHYSICAL_RANGES = {
     "p_gas": (0.0, 1e9, "Pa"), "A_rod": (0.0, 1e2, "m^2"), "V_gas": (1e-12, 1e3, "m^3"),
     "n_gas": (0.1, 10.0, ""), "v_f": (1e-9, 1e3, "m/s"), "eta_T": (0.0, 1.0, ""),
     "T_ref": (1.0, 1e4, "K"), "E_eta": (0.0, 1e6, "K"), "k_f": (1e-3, 1e12, "N/m"),
-    "p_hys": (1e-3, 1e9, "Pa"),
+    "p_hys": (1e-3, 1e9, "Pa"), "p_knee": (1e-3, 1e9, "Pa"),
     # §8, quarter-car
     "m_s": (1e-6, 1e9, "kg"), "m_u": (1e-6, 1e9, "kg"), "k_s": (1e-6, 1e15, "N/m"),
     "k_t": (1e-6, 1e15, "N/m"), "c_t": (0.0, 1e12, "N s/m"), "r_m": (1e-3, 1e3, ""),
@@ -317,6 +318,9 @@ class Params(eqx.Module):
     # issue 18: half-width of the valves' opening/closing hysteresis (shim-stack friction) [Pa];
     # read only by the quasi-static-valve model built with valve = "hysteresis", else unused
     p_hys: Any = 5.0e4
+    # issue 18: half-width of a progressive crack [Pa] (the valve starts lifting p_knee below
+    # its crack pressure, at full rate p_knee above); read only with valve = "progressive"
+    p_knee: Any = 5.0e4
     # docs/models.md §10: the terms the paper leaves for later, every one off by default (None,
     # or e_seat = 0): valve-seat restitution, casing compliance, cavitation, self-heating.
     e_seat: Optional[Any] = None

@@ -195,3 +195,58 @@ def test_hysteresis_config_key_and_predict_needs_p_hys(tmp_path):
     assert "p_hys" not in required_params({"valve": "static"})
     assert model_by_name("quasi-static-valve", True, friction="dahl",
                          valve="hysteresis").n_state == 4
+
+
+# ---- valve = "progressive" (docs/calibration.md §15) ------------------------------------------
+def test_progressive_crack_is_the_c1_ramp():
+    """valve="progressive": k·X = r(u), u = A_v·z − k·X_c, r = 0 below −w, (u + w)²/(4w)
+    inside, u above (w = A_v·p_knee), written out by hand here; continuous with a continuous
+    slope at ±w (central differences), the rebound valve driven by −z, p_knee → 0 static."""
+    p = start_params(FitConfig()).replace(x_pre=5e-4, p_knee=1e5).with_rebound_valve().replace(
+        reb_x_pre=3e-4)
+    prog = model_by_name("quasi-static-valve", True, valve="progressive")
+    stat = model_by_name("quasi-static-valve", True)
+    vc, vr = p.valve, p.rebound_valve
+    w = vc.A_v * 1e5
+
+    def ramp(u, w):
+        return 0.0 if u <= -w else (u + w) ** 2 / (4 * w) if u < w else u
+
+    zc = vc.k * vc.x_pre / vc.A_v
+    for z in np.linspace(zc - 3e5, zc + 3e5, 13):
+        xc = float(prog.lifts(jnp.asarray(z), p)[0][1])
+        assert xc == pytest.approx(ramp(vc.A_v * z - vc.k * vc.x_pre, w) / vc.k, rel=1e-12,
+                                   abs=1e-18)
+    zr = -vr.k * vr.x_pre / vr.A_v
+    xr = float(prog.lifts(jnp.asarray(zr), p)[1][1])  # at the rebound crack: r(0) = w/4
+    assert xr == pytest.approx(vr.A_v * 1e5 / 4 / vr.k, rel=1e-12)
+
+    def lift(z):
+        return float(prog.lifts(jnp.asarray(z), p)[0][1])
+
+    h = 1.0
+    for edge in (zc - 1e5, zc + 1e5):  # C¹: one slope from both sides
+        left = (lift(edge - h) - lift(edge - 2 * h)) / h
+        right = (lift(edge + 2 * h) - lift(edge + h)) / h
+        assert left == pytest.approx(right, rel=0, abs=1e-4 * vc.A_v / vc.k)  # of full slope
+    g = jax.grad(lambda z: prog.lifts(z, p)[0][1])(jnp.asarray(zc))
+    assert float(g) == pytest.approx(vc.A_v / vc.k / 2, rel=1e-12)  # half the full rate
+    tiny = p.replace(p_knee=1e-3)
+    for z in (zc - 1e4, zc + 1e4, -3e5):
+        for a, b in zip(prog.lifts(jnp.asarray(z), tiny), stat.lifts(jnp.asarray(z), tiny)):
+            assert float(a[1]) == pytest.approx(float(b[1]), rel=1e-6, abs=1e-12)
+
+
+def test_p_knee_free_only_when_progressive(tmp_path):
+    from jaxdamper.calibration.config import load_fit_config
+    from jaxdamper.calibration.fit import DEFAULT_BOUNDS, check_free
+    from jaxdamper.calibration.predict import required_params
+
+    p = start_params(FitConfig())
+    check_free(("d", "p_knee"), p, DEFAULT_BOUNDS, "quasi-static-valve", valve="progressive")
+    with pytest.raises(ValueError, match="p_knee does not affect this model"):
+        check_free(("d", "p_knee"), p, DEFAULT_BOUNDS, "quasi-static-valve", valve="hysteresis")
+    cfg = tmp_path / "k.toml"
+    cfg.write_text('valve = "progressive"\n')
+    assert load_fit_config(str(cfg)).valve == "progressive"
+    assert "p_knee" in required_params({"valve": "progressive"})

@@ -73,7 +73,7 @@ class FitConfig:
     weighting: Optional[str] = None
     ftol: Optional[float] = None
     compliance: Optional[str] = None  # None: "constant"; "air": entrained air (docs §13)
-    valve: str = "static"  # "lag": lift lags by delta/k (§14); "hysteresis": ±p_hys (§15)
+    valve: str = "static"  # "lag": delta/k (§14); "hysteresis", "progressive" (§15)
     measured: tuple = ()  # parameters held at their [params] value, never fitted (docs §14)
     source: Optional[str] = None
 
@@ -143,10 +143,11 @@ def load_fit_config(path: Optional[str]) -> FitConfig:
                               "\"constant\", \"air\" (entrained air, beta ~ 1/p^2)")
         cfg.compliance = raw["compliance"]
     if "valve" in raw:
-        if raw["valve"] not in ("static", "lag", "hysteresis"):
+        if raw["valve"] not in ("static", "lag", "hysteresis", "progressive"):
             raise ConfigError(f"{path}: valve={raw['valve']!r}: allowed are \"static\" (the "
                               "valve at its static lift), \"lag\" (lift lags by delta/k), "
-                              "\"hysteresis\" (opens p_hys above, recloses p_hys below)")
+                              "\"hysteresis\" (opens p_hys above, recloses p_hys below), "
+                              "\"progressive\" (a knee 2 p_knee wide)")
         cfg.valve = raw["valve"]
     if "weighting" in raw:
         if raw["weighting"] not in ("samples", "recordings"):

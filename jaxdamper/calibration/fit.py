@@ -73,7 +73,7 @@ DEFAULT_BOUNDS = {
     "reb_delta": (1e-3, 1e5), "A_rod": (1e-7, 1e-2), "p_gas": (1e3, 1e8),
     "V_gas": (1e-7, 1e-1), "n_gas": (1.0, 1.67), "f_c": (1e-2, 1e5), "v_f": (1e-5, 1.0),
     "m": (1e-4, 100.0), "E_eta": (100.0, 1e4), "d_b": (1e-5, 0.05), "l_b": (1e-4, 1.0),
-    "k_f": (1e2, 1e9), "T_ref": (200.0, 500.0), "p_hys": (1e4, 1e7),
+    "k_f": (1e2, 1e9), "T_ref": (200.0, 500.0), "p_hys": (1e4, 1e7), "p_knee": (1e3, 1e7),
 }
 
 DEFAULT_RTOL = 1e-6
@@ -89,7 +89,8 @@ def model_by_name(name: str, separate_valves: bool = False, friction: str = "tan
     entrained air) or one of the paper's M5–M7 (`full`, `compressible`, `valve-flow`: tanh
     friction, constant compliance). `valve`: `"static"`, `"lag"` (the quasi-static valve's
     lift lagging its static value by τ = δ/k, docs/calibration.md §14) or `"hysteresis"`
-    (opening/closing crack pressures ±p_hys apart, §15)."""
+    (opening/closing crack pressures ±p_hys apart, §15) or `"progressive"` (a knee of width
+    2·p_knee, §15)."""
     import dataclasses as _dc
 
     from jaxdamper.models.qs_valve import VALVE_LAWS
@@ -565,6 +566,9 @@ def check_free(free: Sequence[str], base: Params, bounds: dict,
         if model is not None and n == "p_hys" and valve != "hysteresis":
             raise ValueError("free parameter 'p_hys': p_hys does not affect this model (its "
                              "valve has no hysteresis; valve = \"hysteresis\" reads it)")
+        if model is not None and n == "p_knee" and valve != "progressive":
+            raise ValueError("free parameter 'p_knee': p_knee does not affect this model (its "
+                             "valve cracks sharply; valve = \"progressive\" reads it)")
         if model is not None and n == "k_f" and friction != "dahl":
             raise ValueError("free parameter 'k_f': k_f does not affect this model (its seal "
                              "friction is tanh; friction = \"dahl\" reads it)")

@@ -22,7 +22,7 @@ from jaxdamper.params import PARAM_FIELDS, VALVE_FIELDS, Params, params_from_map
 __all__ = ["load_fit", "predict", "force_metrics", "fitted_params", "required_params"]
 
 # k_f: read only with friction = "dahl"; p_hys only with valve = "hysteresis"
-_OPTIONAL = ("d_reb", "l_reb", "f_crit", "k_f", "p_hys")
+_OPTIONAL = ("d_reb", "l_reb", "f_crit", "k_f", "p_hys", "p_knee")
 # Terms that are off unless given (docs/models.md §10: default None): a fit.json from before
 # they existed, or from a fit that left them off, need not name them.
 _OFF_BY_DEFAULT = tuple(f.name for f in dataclasses.fields(Params)
@@ -37,6 +37,8 @@ def required_params(fit: dict) -> list:
         names.append("k_f")
     if fit.get("valve") == "hysteresis":
         names.append("p_hys")
+    if fit.get("valve") == "progressive":
+        names.append("p_knee")
     if fit.get("separate_valves"):
         names += ["reb_" + n for n in VALVE_FIELDS]
     return names

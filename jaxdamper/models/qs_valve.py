@@ -24,7 +24,7 @@ from jaxdamper.params import Params
 
 COMPLIANCE_LAWS = ("constant", "air")
 # the valve at its static lift, lagging it by tau = delta/k, or with opening/closing hysteresis
-VALVE_LAWS = ("static", "lag", "hysteresis")
+VALVE_LAWS = ("static", "lag", "hysteresis", "progressive")
 _X_SCALE = 1.0e-3  # m: the lagged lifts are states in mm
 P_ATM = 101_325.0  # Pa, the gauge pressures' zero
 P_REF = 1.0e6  # Pa absolute: where `beta` is the compressibility with compliance="air"
@@ -84,7 +84,13 @@ class QuasiStaticValveModel(AbstractPrescribedDamper):
     pressure domain, dP_h/dt = ż − |ż|·P_h/p_hys: P_h → +p_hys while z rises, −p_hys while it
     falls (over a change of z of a few p_hys). The compression valve then cracks at
     z_c + p_hys and recloses at z_c − p_hys; the rebound valve (driven by −z) likewise, with
-    one state for both (z falls through a rebound opening and rises through its closing)."""
+    one state for both (z falls through a rebound opening and rises through its closing).
+
+    `valve="progressive"` (issue 18, §15): a knee of finite width. The static lift's
+    max(u, 0), u = A_v·z − k·X_c, becomes the C¹ ramp r(u) = 0 for u ≤ −w,
+    (u + w)²/(4w) for |u| < w, u for u ≥ w, w = A_v·p_knee: the valve starts lifting p_knee
+    below its crack pressure and lifts at eq 22's full rate p_knee above it (a stack whose shims
+    lift one after another); p_knee → 0 is the static valve."""
 
     separate_valves: bool = eqx.field(static=True, default=False)
     friction: str = eqx.field(static=True, default="tanh")
@@ -134,12 +140,20 @@ class QuasiStaticValveModel(AbstractPrescribedDamper):
         zh = z - ph
         if self.separate_valves:
             vc, vr = p.valve, p.rebound_valve
-            xc = jnp.maximum(vc.A_v * zh - vc.k * vc.x_pre, 0.0) / vc.k
-            xr = jnp.maximum(-vr.A_v * zh - vr.k * vr.x_pre, 0.0) / vr.k
+            xc = self._opening(vc.A_v * zh - vc.k * vc.x_pre, vc.A_v, p) / vc.k
+            xr = self._opening(-vr.A_v * zh - vr.k * vr.x_pre, vr.A_v, p) / vr.k
             return (vc, xc), (vr, xr)
         v = p.valve
         za = jnp.abs(z) - jnp.sign(z) * ph if self.valve == "hysteresis" else jnp.abs(z)
-        return ((v, jnp.maximum(v.A_v * za - v.k * v.x_pre, 0.0) / v.k),)
+        return ((v, self._opening(v.A_v * za - v.k * v.x_pre, v.A_v, p) / v.k),)
+
+    def _opening(self, u, A_v, p: Params):
+        """k·X of eq 22's static balance for the net opening force u = A_v·z − k·X_c [N]:
+        max(u, 0), or with valve="progressive" the C¹ ramp of width 2·A_v·p_knee."""
+        if self.valve != "progressive":
+            return jnp.maximum(u, 0.0)
+        w = A_v * p.p_knee
+        return jnp.where(u >= w, u, jnp.where(u > -w, (u + w) ** 2 / (4.0 * w), 0.0))
 
     def _p_hys_state(self, sd, args):
         """P_h [Pa] (valve="hysteresis"), else 0."""
