@@ -590,7 +590,8 @@ def round4_report(variants, results, full=None):
     """fit.md's section of issue 18's fourth round (docs/calibration.md §15), after round 3:
     the variant tables (3-cycle fits, refine 2, nested starts) and the full-data fit."""
     res = _load_variants(variants, results)
-    L = [MARK4, "", "# Issue 18, round 4: the orifice's laminar share, valve hysteresis", "",
+    L = [MARK4, "", "# Issue 18, round 4: the orifice's laminar share, valve hysteresis, a "
+         "progressive knee", "",
          f"Produced by `python benchmarks/bench_fit.py --round4 ...` on {platform.machine()}, "
          f"{os.cpu_count()} CPU cores shared with other agents' jobs. Variants as in round 3 "
          "(`starts = 2, refine = 2, max_iter = 30, ftol = 1e-6`, `max_cycles = 3`, every RMS "
@@ -598,6 +599,10 @@ def round4_report(variants, results, full=None):
              f"`{v}` started at `{res[v]['start_from']}`'s optimum of the same runs"
              for v in variants if res[v].get("start_from")) + " (`BENCH_START_FROM`: a nested "
          "model starts where the smaller one ended, so its fit can only lower the cost).", ""]
+    only = [f"`{v}`" for v in variants if not res[v]["loso"]]
+    if only:
+        L += ["Joint fit only (the leave-one-setting-out fits not run): " + ", ".join(only)
+              + ".", ""]
     fails = [f"`{v}`: {m}" for v in variants for m in res[v].get("failed", [])]
     if fails:
         L += ["Solver failures (the run is missing from its table): " + "; ".join(fails), ""]
@@ -643,6 +648,18 @@ def round4_report(variants, results, full=None):
             L.append(_row(f"`{name}`", cell(fr["old_regions"][name])
                           if name in fr["old_regions"] else "–", cell(reg)))
         L.append("")
+    summary = {v: dict(start_from=res[v].get("start_from"), max_cycles=res[v]["max_cycles"],
+                       joint_cpu=res[v].get("joint_cpu"),
+                       joint={k: res[v]["joint"][k] for k in ("rms", "free", "params",
+                                                               "adjusters", "warnings",
+                                                               "recordings")},
+                       joint_regions=res[v].get("joint_regions", {}),
+                       loso=[{k: q[k] for k in ("file", "setting", "rms", "rms_relative", "r2",
+                                                "warnings", "fit_cpu", "regions")}
+                             | {"params": q["fit"]["params"]} for q in res[v]["loso"]])
+               for v in variants}
+    with open(os.path.join(HERE, "results", "fit_round4.json"), "w") as fh:
+        json.dump(summary, fh, indent=1)
     path = os.path.join(HERE, "results", "fit.md")
     with open(path) as fh:
         old_md = fh.read()

@@ -137,7 +137,7 @@ class QuasiStaticValveModel(AbstractPrescribedDamper):
     def lifts(self, z, p: Params, ph=0.0):
         """Static valve lifts [m] (eq 22 with m_v = δ = 0) for pressure difference z [Pa],
         taken at z − `ph` (the hysteresis state P_h of valve="hysteresis"; 0 otherwise)."""
-        zh = z - ph
+        zh = z - ph if self.valve == "hysteresis" else z
         if self.separate_valves:
             vc, vr = p.valve, p.rebound_valve
             xc = self._opening(vc.A_v * zh - vc.k * vc.x_pre, vc.A_v, p) / vc.k
