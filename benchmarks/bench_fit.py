@@ -598,7 +598,8 @@ def round4_report(variants, results, full=None):
          "over all samples); " + "; ".join(
              f"`{v}` started at `{res[v]['start_from']}`'s optimum of the same runs"
              for v in variants if res[v].get("start_from")) + " (`BENCH_START_FROM`: a nested "
-         "model starts where the smaller one ended, its new parameters at their default starts).", ""]
+         "model starts where the smaller one ended, its new parameters at their default "
+         "starts).", ""]
     only = [f"`{v}`" for v in variants if not res[v]["loso"]]
     if only:
         L += ["Joint fit only (the leave-one-setting-out fits not run): " + ", ".join(only)
