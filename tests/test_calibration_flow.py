@@ -168,14 +168,15 @@ def test_hysteresis_limits_and_checks():
     import jaxdamper as jd
     from jaxdamper.calibration.fit import DEFAULT_BOUNDS, check_free
 
-    p = start_params(FitConfig()).replace(p_gas=0.0, A_rod=0.0, f_c=0.0, x_pre=5e-4)
+    p = start_params(FitConfig()).replace(p_gas=0.0, A_rod=0.0, f_c=0.0,
+                                          x_pre=5e-4).with_rebound_valve()
     drive = jd.Harmonic(a=jnp.array([-0.0185]), b=jnp.zeros(1), omega=2 * np.pi)
-    ts = jnp.linspace(0, 1.0, 101)
+    ts = jnp.asarray(np.linspace(0, 1.5, 451))  # the SciPy test's: its kernel is reused
     forces = []
     for valve, q in (("static", p), ("hysteresis", p.replace(p_hys=100.0))):
-        m = model_by_name("quasi-static-valve", valve=valve)
+        m = model_by_name("quasi-static-valve", True, valve=valve)
         forces.append(np.asarray(jd.solve_ode(m, m.make_args(q, drive), ts,
-                                              jd.solve.default_solver(), 1e-9, 1e-11)[1]["force"]))
+                                              jd.solve.default_solver(), 1e-10, 1e-12)[1]["force"]))
     # 100 Pa of a ~1 MPa crack pressure: the force within A·2·p_hys ≈ 0.1 N, and it moves
     np.testing.assert_allclose(forces[1], forces[0], rtol=0, atol=0.1)
     assert np.max(np.abs(forces[1] - forces[0])) > 1e-4
