@@ -253,9 +253,6 @@ VARIANTS = {  # name -> (what it adds, extra fit-config lines)
                 "free)",
                 'friction = "dahl"\ncompliance = "air"\nvalve = "hysteresis"\n'
                 + DAHL_FREE.replace('"k_f"]', '"k_f", "p_hys"]')),
-    "air_lam_hys": ("`air_lam` and `air_hys` together",
-                    'friction = "dahl"\ncompliance = "air"\nvalve = "hysteresis"\n'
-                    + DAHL_FREE.replace('"k_f"]', '"k_f", "l", "l_reb", "p_hys"]')),
     "dahl2": ("+ Dahl, and hsc/hsr also move the valve's flow gain d_v / reb_d_v (exp)",
               'friction = "dahl"\n' + DAHL_FREE + "[adjusters]\n"
               'hsc = [{parameter = "x_pre", law = "linear"}, {parameter = "d_v", law = "exp"}]\n'
@@ -437,6 +434,18 @@ def _setting(st):
     return f"{st['hsc']:g}/{st['hsr']:g}/{st['lsc']:g}/{st['lsr']:g}"
 
 
+def _region_cell(reg) -> str:
+    """One fit.md cell of `loop_regions`: RMS [N] c/r per band and the largest bias."""
+    if not reg:
+        return "–"
+    parts = [f"{b} " + "/".join(f"{reg[f'{b}_{s}']['rms']:.0f}" if f"{b}_{s}" in reg
+                                else "–" for s in ("comp", "reb"))
+             for b in ("reversal", "low", "high")]
+    k = max(reg, key=lambda k: abs(reg[k]["mean"]))
+    return (", ".join(parts).replace("reversal", "rev") + f"; bias {k} "
+            f"{reg[k]['mean']:+.0f}")
+
+
 def _variant_tables(variants, res) -> list:
     """fit.md's tables of `log_variant` results: the joint fit per variant, leave one setting
     out, and the residual by part of the loop."""
@@ -494,15 +503,7 @@ def _variant_tables(variants, res) -> list:
           row("recording", "fit", *[f"`{v}`" for v in variants]),
           row(*["---"] * (2 + len(variants)))]
 
-    def cell(reg):
-        if not reg:
-            return "–"
-        parts = [f"{b} " + "/".join(f"{reg[f'{b}_{s}']['rms']:.0f}" if f"{b}_{s}" in reg
-                                    else "–" for s in ("comp", "reb"))
-                 for b in ("reversal", "low", "high")]
-        k = max(reg, key=lambda k: abs(reg[k]["mean"]))
-        return (", ".join(parts).replace("reversal", "rev") + f"; bias {k} "
-                f"{reg[k]['mean']:+.0f}")
+    cell = _region_cell
 
     for i, r in enumerate(first):
         L.append(row(f"`{r['file']}`", "joint", *[cell(res[v].get("joint_regions", {}).get(
@@ -528,10 +529,15 @@ def round3_report(variants, results):
          "3`, every RMS over all samples; the fits in one process per variant (`--log-variant "
          "NAME`), CPU seconds per fit in the JSON (`joint_cpu`, `fit_cpu`).", ""]
     L += _variant_tables(variants, res)
+    _write_section(MARK3, L)
+
+
+def _write_section(mark, L):
+    """fit.md with everything from `mark` on replaced by the lines `L` (which start with it)."""
     path = os.path.join(HERE, "results", "fit.md")
     with open(path) as fh:
         old = fh.read()
-    head = old.split(MARK3)[0].rstrip() + "\n\n"
+    head = old.split(mark)[0].rstrip() + "\n\n"
     with open(path, "w") as fh:
         fh.write(head + "\n".join(L) + "\n")
     print("\n".join(L))
@@ -637,17 +643,9 @@ def round4_report(variants, results, full=None):
             "Residual by part of the loop (as above), before → now:", "",
             _row("recording", "before", "now"), _row("---", "---", "---")]
 
-        def cell(reg):
-            parts = [f"{b} " + "/".join(f"{reg[f'{b}_{s}']['rms']:.0f}" if f"{b}_{s}" in reg
-                                        else "–" for s in ("comp", "reb"))
-                     for b in ("reversal", "low", "high")]
-            k = max(reg, key=lambda k: abs(reg[k]["mean"]))
-            return (", ".join(parts).replace("reversal", "rev")
-                    + f"; bias {k} {reg[k]['mean']:+.0f}")
-
         for name, reg in fr["regions"].items():
-            L.append(_row(f"`{name}`", cell(fr["old_regions"][name])
-                          if name in fr["old_regions"] else "–", cell(reg)))
+            L.append(_row(f"`{name}`", _region_cell(fr["old_regions"].get(name)),
+                          _region_cell(reg)))
         L.append("")
     summary = {v: dict(start_from=res[v].get("start_from"), max_cycles=res[v]["max_cycles"],
                        joint_cpu=res[v].get("joint_cpu"),
@@ -661,13 +659,7 @@ def round4_report(variants, results, full=None):
                for v in variants}
     with open(os.path.join(HERE, "results", "fit_round4.json"), "w") as fh:
         json.dump(summary, fh, indent=1)
-    path = os.path.join(HERE, "results", "fit.md")
-    with open(path) as fh:
-        old_md = fh.read()
-    head = old_md.split(MARK4)[0].rstrip() + "\n\n"
-    with open(path, "w") as fh:
-        fh.write(head + "\n".join(L) + "\n")
-    print("\n".join(L))
+    _write_section(MARK4, L)
 
 
 def log_report(variants, results, default_cfg: str, fit_json=None):
