@@ -546,55 +546,9 @@ def _write_section(mark, L):
 MARK4 = "<!-- issue 18, round 4: the orifice's laminar share, valve hysteresis (--round4) -->"
 
 
-def round4_full(out_json, old_fit=None):
-    """The full-data joint fit as a user runs it (`fit --recordings LOG --out DIR --plot`, the
-    defaults), timed (wall, CPU of the child, load), the 100-cycle `predict` timed, and each
-    run's residual by part of the loop (`loop_regions`) under this fit and under `old_fit` (an
-    earlier fit.json of the same log): `python bench_fit.py --round4-full OUT.json [OLD]`."""
-    import shutil
-
-    from jaxdamper.calibration.config import FitConfig, load_test_log, recording_config_for
-    from jaxdamper.calibration.predict import predict
-    from jaxdamper.calibration.recording import read_recording
-    from jaxdamper.calibration.report import loop_regions
-
-    tmp = tempfile.mkdtemp()
-    out = os.path.join(tmp, "joint")
-    load0 = os.getloadavg()[0]
-    wall, cpu, _ = _timed([sys.executable, "-m", "jaxdamper", "fit", "--recordings", LOG,
-                           "--out", out, "--plot", "--quiet"])
-    load1 = os.getloadavg()[0]
-    fit_json = os.path.join(out, "fit.json")
-    f100 = os.path.join(DYNO, "t1_3_3_18_18_s5_n100_50psi.csv")
-    pw, pc, pcp = _timed([sys.executable, "-m", "jaxdamper", "predict", f100, "--fit",
-                          fit_json, "--json"])
-    res = dict(wall=wall, cpu=cpu, load0=load0, load1=load1, predict_wall=pw, predict_cpu=pc,
-               predict=json.loads(pcp.stdout), load2=os.getloadavg()[0], regions={},
-               old_regions={})
-    with open(fit_json) as fh:
-        res["fit"] = json.load(fh)
-    old = None
-    if old_fit:
-        with open(old_fit) as fh:
-            old = json.load(fh)
-        res["old_fit"] = old
-    for e in load_test_log(LOG):
-        rec = read_recording(e.file, dict(recording_config_for(FitConfig(), e.file, False),
-                                          set={"p_gas": e.p_gas}))
-        for key, f in (("regions", res["fit"]), ("old_regions", old)):
-            if f is not None:
-                _, force = predict(f, rec, dict(p_gas=e.p_gas, **e.positions))
-                res[key][os.path.basename(e.file)] = loop_regions(rec, force)
-    png = os.path.join(ROOT, "docs", "figures", "fit_log_report.png")
-    shutil.copy(os.path.join(out, "fit_report.png"), png)
-    _small_png(png)
-    with open(out_json, "w") as fh:
-        json.dump(res, fh, indent=1)
-
-
-def round4_report(variants, results, full=None):
+def round4_report(variants, results):
     """fit.md's section of issue 18's fourth round (docs/calibration.md §15), after round 3:
-    the variant tables (3-cycle fits, refine 2, nested starts) and the full-data fit."""
+    the variant tables (3-cycle fits, refine 2, nested starts)."""
     res = _load_variants(variants, results)
     L = [MARK4, "", "# Issue 18, round 4: the orifice's laminar share, valve hysteresis, a "
          "progressive knee", "",
@@ -614,39 +568,6 @@ def round4_report(variants, results, full=None):
     if fails:
         L += ["Solver failures (the run is missing from its table): " + "; ".join(fails), ""]
     L += _variant_tables(variants, res)
-    if full:
-        with open(full) as fh:
-            fr = json.load(fh)
-        fit, old = fr["fit"], fr.get("old_fit")
-        L += ["## The full-data joint fit (the command's defaults)", "",
-              "`jaxdamper fit --recordings recordings.toml --out DIR --plot` (defaults of a log "
-              f"fit, every sample fitted): wall **{fr['wall']:.0f} s**, CPU {fr['cpu']:.0f} s "
-              f"(user + sys of the command; load average {fr['load0']:.1f} at the start, "
-              f"{fr['load1']:.1f} at the end); converged {fit['converged']}, RMS "
-              f"{fit['rms']:.2f} N over {fit['n_samples']} samples"
-              + (f" (before: {old['rms']:.2f} N)" if old else "") + ". Target <= 10 min.", "",
-              "`jaxdamper predict t1_3_3_18_18_s5_n100_50psi.csv --fit fit.json`: wall "
-              f"**{fr['predict_wall']:.1f} s**, CPU {fr['predict_cpu']:.1f} s (load "
-              f"{fr['load2']:.1f}); RMS {fr['predict']['rms']:.2f} N. Target <= 30 s.", "",
-              _row("recording", "baseline", "before (§13 defaults)", "now", "target met now"),
-              _row(*["---"] * 5)]
-        for i, r in enumerate(fit["recordings"]):
-            thr = max(r["baseline_rms"], 0.02 * r["rms"] / r["rms_relative"])
-            b = old["recordings"][i] if old else None
-            L.append(_row(f"`{r['file']}`", f"{r['baseline_rms']:.2f} N",
-                          f"{b['rms']:.2f} N ({100 * b['rms_relative']:.2f} %)" if b else "–",
-                          f"{r['rms']:.2f} N ({100 * r['rms_relative']:.2f} %)",
-                          "met" if r["rms"] <= thr else "**not met**"))
-        L += ["", "Parameters now: " + ", ".join(
-            f"{n} = {fit['params'][n]:.4g}" for n in fit["free"] if n in fit["params"])
-            + ". Warnings: " + ("; ".join(fit["warnings"]) or "none") + ".", "",
-            "Residual by part of the loop (as above), before → now:", "",
-            _row("recording", "before", "now"), _row("---", "---", "---")]
-
-        for name, reg in fr["regions"].items():
-            L.append(_row(f"`{name}`", _region_cell(fr["old_regions"].get(name)),
-                          _region_cell(reg)))
-        L.append("")
     summary = {v: dict(start_from=res[v].get("start_from"), max_cycles=res[v]["max_cycles"],
                        joint_cpu=res[v].get("joint_cpu"),
                        joint={k: res[v]["joint"][k] for k in ("rms", "free", "params",
@@ -751,14 +672,10 @@ if __name__ == "__main__":
     if "--log-variant" in sys.argv:  # python bench_fit.py --log-variant NAME OUT.json
         i = sys.argv.index("--log-variant")
         log_variant(sys.argv[i + 1], sys.argv[i + 2])
-    elif "--round4-full" in sys.argv:  # python bench_fit.py --round4-full OUT.json [OLD.json]
-        i = sys.argv.index("--round4-full")
-        round4_full(sys.argv[i + 1], sys.argv[i + 2] if len(sys.argv) > i + 2 else None)
-    elif "--round4" in sys.argv:  # python bench_fit.py --round4 a=A.json,b=B.json [FULL.json]
+    elif "--round4" in sys.argv:  # python bench_fit.py --round4 a=A.json,b=B.json
         i = sys.argv.index("--round4")
         pairs = [p.split("=", 1) for p in sys.argv[i + 1].split(",")]
-        round4_report([a for a, _ in pairs], [b for _, b in pairs],
-                      sys.argv[i + 2] if len(sys.argv) > i + 2 else None)
+        round4_report([a for a, _ in pairs], [b for _, b in pairs])
     elif "--round3" in sys.argv:  # python bench_fit.py --round3 air=A.json,air_lag=B.json
         i = sys.argv.index("--round3")
         pairs = [p.split("=", 1) for p in sys.argv[i + 1].split(",")]
