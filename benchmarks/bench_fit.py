@@ -229,6 +229,30 @@ VARIANTS = {  # name -> (what it adds, extra fit-config lines)
                   "lift-dependent flow coefficient, gamma·X/(1 + gamma·X))",
                   'friction = "dahl"\ncompliance = "air"\n'
                   + DAHL_FREE.replace('"k_f"]', '"k_f", "gamma", "reb_gamma"]')),
+    "air_lam": ("as `air`, and the orifice's laminar share free: its effective length L_eff "
+                "per direction (`l`, `l_reb`: D1 = 128·η·L_eff/(π·d⁴) of eq 16, beside eq 17's "
+                "turbulent D2; L_eff = 17 mm fixed before)",
+                'friction = "dahl"\ncompliance = "air"\n'
+                + DAHL_FREE.replace('"k_f"]', '"k_f", "l", "l_reb"]')),
+    "air_lam_rod": ("as `air_lam`, with A_rod fixed at 4.08e-5 m² (the rod's section as "
+                    "measured)",
+                    'friction = "dahl"\ncompliance = "air"\nfree = ["d", "d_reb", "beta", '
+                    '"x_pre", "reb_x_pre", "d_v", "reb_d_v", "f_c", "k_f", "l", "l_reb"]\n'
+                    "[params]\nA_rod = 4.08e-5\n"),
+    "air_lam_eta": ("as `air_lam`, and η(T) following each run's oil temperature (eta_T = 1, "
+                    "E_eta 2140 K, T_ref 27 °C): the laminar share follows the oil",
+                    'friction = "dahl"\ncompliance = "air"\n'
+                    + DAHL_FREE.replace('"k_f"]', '"k_f", "l", "l_reb"]')
+                    + "[params]\neta_T = 1.0\nT_ref = 300.15\n"),
+    "air_knee": ("as `air`, and a progressive crack: the valves start lifting p_knee below "
+                 "their crack pressure (valve = \"progressive\", p_knee free)",
+                 'friction = "dahl"\ncompliance = "air"\nvalve = "progressive"\n'
+                 + DAHL_FREE.replace('"k_f"]', '"k_f", "p_knee"]')),
+    "air_hys": ("as `air`, and the valves' opening/closing hysteresis: crack p_hys above, "
+                "reclose p_hys below the static crack pressure (valve = \"hysteresis\", p_hys "
+                "free)",
+                'friction = "dahl"\ncompliance = "air"\nvalve = "hysteresis"\n'
+                + DAHL_FREE.replace('"k_f"]', '"k_f", "p_hys"]')),
     "dahl2": ("+ Dahl, and hsc/hsr also move the valve's flow gain d_v / reb_d_v (exp)",
               'friction = "dahl"\n' + DAHL_FREE + "[adjusters]\n"
               'hsc = [{parameter = "x_pre", law = "linear"}, {parameter = "d_v", law = "exp"}]\n'
@@ -258,14 +282,23 @@ def _cpu():
     return t.user + t.system
 
 
-def _log_fit(recs, entries, cfg, keep):
+def _log_fit(recs, entries, cfg, keep, start=None):
+    """The log fit of runs `keep`; `start`: another fit.json of the same runs to start from (its
+    free values and adjuster coefficients; a nested model then starts at the smaller model's
+    optimum and can only improve on it)."""
     from jaxdamper.calibration.adjusters import adjuster_model_for_log
     from jaxdamper.calibration.config import start_params
-    from jaxdamper.calibration.fit import fit_model
+    from jaxdamper.calibration.fit import DEFAULT_FREE, fit_model
 
     es = [entries[i] for i in keep]
     am, pos, _ = adjuster_model_for_log(es, cfg.adjusters)
-    return fit_model([recs[i] for i in keep], model=cfg.model, base=start_params(cfg),
+    base, coef_start = start_params(cfg), None
+    if start is not None:
+        free = cfg.free or DEFAULT_FREE[cfg.model]
+        base = base.with_rebound_valve().replace(
+            **{n: start["params"][n] for n in free if n in start["params"]})
+        coef_start = dict(zip(am.coef_names(), am.coefficients_from_json(start["adjusters"])))
+    return fit_model([recs[i] for i in keep], model=cfg.model, base=base, coef_start=coef_start,
                      free=cfg.free, bounds=cfg.bounds,
                      starts=cfg.starts, refine=cfg.refine, seed=cfg.seed,
                      max_iter=cfg.max_iter, separate_valves=True, adjusters=am, positions=pos,
@@ -296,15 +329,27 @@ def log_variant(name, out_json):
     cfg = load_fit_config(cfg_path)
     recs = [read_recording(e.file, dict(recording_config_for(cfg, e.file, False),
                                         set={"p_gas": e.p_gas})) for e in entries]
+    # BENCH_START_FROM=V.json: every fit starts at the same fit of variant V's result (nested)
+    src = os.environ.get("BENCH_START_FROM")
+    if src:
+        with open(src) as fh:
+            src = json.load(fh)
     c0 = _cpu()
     t0 = time.time()
-    out = dict(name=name, loso=[], max_cycles=cfg.max_cycles)
+    out = dict(name=name, loso=[], max_cycles=cfg.max_cycles,
+               start_from=src["name"] if src else None)
     if not only:
-        joint = _log_fit(recs, entries, cfg, range(len(entries)))
+        joint = _log_fit(recs, entries, cfg, range(len(entries)), src["joint"] if src else None)
         out.update(joint=joint.as_json(), joint_wall=time.time() - t0, joint_cpu=_cpu() - c0)
+        with open(out_json + ".joint", "w") as fh:  # kept if a later step fails
+            json.dump(out, fh, indent=1)
         out["joint_regions"] = {}
         for i, e in enumerate(entries):
-            _, f = predict(out["joint"], recs[i], dict(p_gas=e.p_gas, **e.positions))
+            try:
+                _, f = predict(out["joint"], recs[i], dict(p_gas=e.p_gas, **e.positions))
+            except ValueError as err:  # a solver failure: said in the results, not fatal
+                out.setdefault("failed", []).append(f"joint, {e.file}: {err}")
+                continue
             out["joint_regions"][os.path.basename(e.file)] = loop_regions(recs[i], f)
     settings = list(dict.fromkeys(tuple(e.positions[n] for n in SETTING) for e in entries))
     if only:
@@ -315,12 +360,18 @@ def log_variant(name, out_json):
     for key in settings:
         keep = [i for i, e in enumerate(entries) if tuple(e.positions[n] for n in SETTING) != key]
         c0 = _cpu()
-        fit = _log_fit(recs, entries, cfg, keep).as_json()
+        st = next((q["fit"] for q in src["loso"] if q["setting"] == list(key)), None) if src \
+            else None
+        fit = _log_fit(recs, entries, cfg, keep, st).as_json()
         cpu = _cpu() - c0
         for i, e in enumerate(entries):
             if i in keep:
                 continue
-            pr, f = predict(fit, recs[i], dict(p_gas=e.p_gas, **e.positions))
+            try:
+                pr, f = predict(fit, recs[i], dict(p_gas=e.p_gas, **e.positions))
+            except ValueError as err:
+                out.setdefault("failed", []).append(f"left out {key}, {e.file}: {err}")
+                continue
             out["loso"].append(dict(file=os.path.basename(e.file), setting=list(key),
                                     rms=pr["rms"], rms_relative=pr["rms_relative"],
                                     r2=pr["r2"], warnings=pr["warnings"], fit_cpu=cpu,
@@ -383,6 +434,18 @@ def _setting(st):
     return f"{st['hsc']:g}/{st['hsr']:g}/{st['lsc']:g}/{st['lsr']:g}"
 
 
+def _region_cell(reg) -> str:
+    """One fit.md cell of `loop_regions`: RMS [N] c/r per band and the largest bias."""
+    if not reg:
+        return "–"
+    parts = [f"{b} " + "/".join(f"{reg[f'{b}_{s}']['rms']:.0f}" if f"{b}_{s}" in reg
+                                else "–" for s in ("comp", "reb"))
+             for b in ("reversal", "low", "high")]
+    k = max(reg, key=lambda k: abs(reg[k]["mean"]))
+    return (", ".join(parts).replace("reversal", "rev") + f"; bias {k} "
+            f"{reg[k]['mean']:+.0f}")
+
+
 def _variant_tables(variants, res) -> list:
     """fit.md's tables of `log_variant` results: the joint fit per variant, leave one setting
     out, and the residual by part of the loop."""
@@ -440,15 +503,7 @@ def _variant_tables(variants, res) -> list:
           row("recording", "fit", *[f"`{v}`" for v in variants]),
           row(*["---"] * (2 + len(variants)))]
 
-    def cell(reg):
-        if not reg:
-            return "–"
-        parts = [f"{b} " + "/".join(f"{reg[f'{b}_{s}']['rms']:.0f}" if f"{b}_{s}" in reg
-                                    else "–" for s in ("comp", "reb"))
-                 for b in ("reversal", "low", "high")]
-        k = max(reg, key=lambda k: abs(reg[k]["mean"]))
-        return (", ".join(parts).replace("reversal", "rev") + f"; bias {k} "
-                f"{reg[k]['mean']:+.0f}")
+    cell = _region_cell
 
     for i, r in enumerate(first):
         L.append(row(f"`{r['file']}`", "joint", *[cell(res[v].get("joint_regions", {}).get(
@@ -474,13 +529,58 @@ def round3_report(variants, results):
          "3`, every RMS over all samples; the fits in one process per variant (`--log-variant "
          "NAME`), CPU seconds per fit in the JSON (`joint_cpu`, `fit_cpu`).", ""]
     L += _variant_tables(variants, res)
+    _write_section(MARK3, L)
+
+
+def _write_section(mark, L):
+    """fit.md with everything from `mark` on replaced by the lines `L` (which start with it)."""
     path = os.path.join(HERE, "results", "fit.md")
     with open(path) as fh:
         old = fh.read()
-    head = old.split(MARK3)[0].rstrip() + "\n\n"
+    head = old.split(mark)[0].rstrip() + "\n\n"
     with open(path, "w") as fh:
         fh.write(head + "\n".join(L) + "\n")
     print("\n".join(L))
+
+
+MARK4 = "<!-- issue 18, round 4: the orifice's laminar share, valve hysteresis (--round4) -->"
+
+
+def round4_report(variants, results):
+    """fit.md's section of issue 18's fourth round (docs/calibration.md §15), after round 3:
+    the variant tables (3-cycle fits, refine 2, nested starts)."""
+    res = _load_variants(variants, results)
+    L = [MARK4, "", "# Issue 18, round 4: the orifice's laminar share, valve hysteresis, a "
+         "progressive knee", "",
+         f"Produced by `python benchmarks/bench_fit.py --round4 ...` on {platform.machine()}, "
+         f"{os.cpu_count()} CPU cores shared with other agents' jobs. Variants as in round 3 "
+         "(`starts = 2, refine = 2, max_iter = 30, ftol = 1e-6`, `max_cycles = 3`, every RMS "
+         "over all samples); " + "; ".join(
+             f"`{v}` started at `{res[v]['start_from']}`'s optimum of the same runs"
+             for v in variants if res[v].get("start_from")) + " (`BENCH_START_FROM`: a nested "
+         "model starts where the smaller one ended, its new parameters at their default "
+         "starts).", ""]
+    only = [f"`{v}`" for v in variants if not res[v]["loso"]]
+    if only:
+        L += ["Joint fit only (the leave-one-setting-out fits not run): " + ", ".join(only)
+              + ".", ""]
+    fails = [f"`{v}`: {m}" for v in variants for m in res[v].get("failed", [])]
+    if fails:
+        L += ["Solver failures (the run is missing from its table): " + "; ".join(fails), ""]
+    L += _variant_tables(variants, res)
+    summary = {v: dict(start_from=res[v].get("start_from"), max_cycles=res[v]["max_cycles"],
+                       joint_cpu=res[v].get("joint_cpu"),
+                       joint={k: res[v]["joint"][k] for k in ("rms", "free", "params",
+                                                               "adjusters", "warnings",
+                                                               "recordings")},
+                       joint_regions=res[v].get("joint_regions", {}),
+                       loso=[{k: q[k] for k in ("file", "setting", "rms", "rms_relative", "r2",
+                                                "warnings", "fit_cpu", "regions")}
+                             | {"params": q["fit"]["params"]} for q in res[v]["loso"]])
+               for v in variants}
+    with open(os.path.join(HERE, "results", "fit_round4.json"), "w") as fh:
+        json.dump(summary, fh, indent=1)
+    _write_section(MARK4, L)
 
 
 def log_report(variants, results, default_cfg: str, fit_json=None):
@@ -572,6 +672,10 @@ if __name__ == "__main__":
     if "--log-variant" in sys.argv:  # python bench_fit.py --log-variant NAME OUT.json
         i = sys.argv.index("--log-variant")
         log_variant(sys.argv[i + 1], sys.argv[i + 2])
+    elif "--round4" in sys.argv:  # python bench_fit.py --round4 a=A.json,b=B.json
+        i = sys.argv.index("--round4")
+        pairs = [p.split("=", 1) for p in sys.argv[i + 1].split(",")]
+        round4_report([a for a, _ in pairs], [b for _, b in pairs])
     elif "--round3" in sys.argv:  # python bench_fit.py --round3 air=A.json,air_lag=B.json
         i = sys.argv.index("--round3")
         pairs = [p.split("=", 1) for p in sys.argv[i + 1].split(",")]

@@ -16,11 +16,13 @@ from jaxdamper.calibration.adjusters import (
     extrapolation_warnings,
 )
 from jaxdamper.calibration.fit import FIT_MODELS, model_by_name, simulate_recording
+from jaxdamper.models.qs_valve import VALVE_LAWS
 from jaxdamper.params import PARAM_FIELDS, VALVE_FIELDS, Params, params_from_mapping
 
 __all__ = ["load_fit", "predict", "force_metrics", "fitted_params", "required_params"]
 
-_OPTIONAL = ("d_reb", "l_reb", "f_crit", "k_f")  # k_f: read only with friction = "dahl"
+# k_f: read only with friction = "dahl"; p_hys only with valve = "hysteresis"
+_OPTIONAL = ("d_reb", "l_reb", "f_crit", "k_f", "p_hys", "p_knee")
 # Terms that are off unless given (docs/models.md §10: default None): a fit.json from before
 # they existed, or from a fit that left them off, need not name them.
 _OFF_BY_DEFAULT = tuple(f.name for f in dataclasses.fields(Params)
@@ -33,6 +35,10 @@ def required_params(fit: dict) -> list:
     names = [n for n in PARAM_FIELDS if n not in _OPTIONAL + _OFF_BY_DEFAULT]
     if fit.get("friction") == "dahl":
         names.append("k_f")
+    if fit.get("valve") == "hysteresis":
+        names.append("p_hys")
+    if fit.get("valve") == "progressive":
+        names.append("p_knee")
     if fit.get("separate_valves"):
         names += ["reb_" + n for n in VALVE_FIELDS]
     return names
@@ -55,9 +61,9 @@ def load_fit(path: str) -> dict:
     if fit.get("compliance", "constant") not in ("constant", "air"):
         raise ValueError(f"fit file {path!r}: compliance {fit.get('compliance')!r} is not one "
                          "of constant, air")
-    if fit.get("valve", "static") not in ("static", "lag"):
+    if fit.get("valve", "static") not in VALVE_LAWS:
         raise ValueError(f"fit file {path!r}: valve {fit.get('valve')!r} is not one of "
-                         "static, lag")
+                         + ", ".join(VALVE_LAWS))
     if fit.get("model") not in FIT_MODELS:
         raise ValueError(f"fit file {path!r}: model {fit.get('model')!r} is not one of "
                          f"{', '.join(FIT_MODELS)}")
