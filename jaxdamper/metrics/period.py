@@ -36,6 +36,7 @@ differentiate like `jnp.max`; `energy`, `temperature_end` and `temperature_rise`
 
 from __future__ import annotations
 
+import os
 import warnings
 from typing import Any, Optional
 
@@ -53,8 +54,9 @@ from jaxdamper.solve import (
     as_traced,
     step_controller,
 )
-from jaxdamper.solver import SeatedSolver
+from jaxdamper.solver import SeatedSolver, Tsit5Unrolled
 from jaxdamper.solver.choice import default_solver, solver_for_adjoint
+from jaxdamper.solver.lean import lean_solve
 from jaxdamper.solver.status import status_code
 
 METRICS = ("energy", "force_max", "force_min", "valve_open_fraction", "valve_openings",
@@ -99,43 +101,56 @@ def solve_period(model, args, t_s, t_end, solver, rtol, atol,
                          not (isinstance(t_s, (int, float)) and t_s == 0))
 
 
+def use_lean(solver, adjoint) -> bool:
+    """Whether `_solve_period` runs `jaxdamper.solver.lean` (one lean while loop) instead of
+    `diffrax.diffeqsolve`: for `Tsit5Unrolled` (with `lean` left on) without reverse mode
+    (adjoint None or `diffrax.ForwardMode`), unless the environment says `JAXDAMPER_LEAN=0`
+    (read at trace time: the diffrax path stays testable and benchmarkable side by side)."""
+    return (isinstance(solver, Tsit5Unrolled) and solver.lean
+            and (adjoint is None or isinstance(adjoint, diffrax.ForwardMode))
+            and os.environ.get("JAXDAMPER_LEAN", "1") != "0")
+
+
 @eqx.filter_jit
 def _solve_period(model, args, t_s, t_end, solver, rtol, atol, max_steps, adjoint,
                   samples, transient: bool = True):
     controller = step_controller(model, rtol, atol)
+    lean = use_lean(solver, adjoint)
     solver, adjoint = solver_for_adjoint(solver, adjoint)
     term = diffrax.ODETerm(model.rhs)
     y0 = model.initial_state(args)
+
+    def solve(solver, t0, t1, y0, with_state):
+        if lean:
+            y1, state, n_acc, n_rej, code = lean_solve(term, solver, controller, t0, t1, y0,
+                                                       args, max_steps)
+            return y1, state, n_acc, n_rej, code
+        sol = diffrax.diffeqsolve(
+            term, solver, t0=t0, t1=t1, dt0=None, y0=y0, args=args,
+            saveat=diffrax.SaveAt(t1=True, solver_state=with_state),
+            stepsize_controller=controller, max_steps=max_steps, throw=False, adjoint=adjoint,
+        )
+        return (sol.ys[-1], sol.solver_state, sol.stats["num_accepted_steps"],
+                sol.stats["num_rejected_steps"], status_code(sol.result))
+
     n_steps = n_rejected = 0
     result = jnp.zeros((), jnp.int32)
     if transient:
         first = SeatedSolver(solver, seats=model.seats) if model.seats else solver
-        sol = diffrax.diffeqsolve(
-            term, first, t0=jnp.zeros_like(t_end), t1=t_s, dt0=None, y0=y0, args=args,
-            saveat=diffrax.SaveAt(t1=True), stepsize_controller=controller,
-            max_steps=max_steps, throw=False, adjoint=adjoint,
-        )
-        y0 = sol.ys[-1]
-        n_steps, n_rejected = sol.stats["num_accepted_steps"], sol.stats["num_rejected_steps"]
-        result = status_code(sol.result)
+        y0, _, n_steps, n_rejected, result = solve(first, jnp.zeros_like(t_end), t_s, y0,
+                                                   False)
     # each valve's lift at the solver's resolution (atol on its scaled travel)
     tol_state = jnp.zeros_like(y0[:-1])
     for xi, _ in model.seats:
         tol_state = tol_state.at[xi].set(atol)
     lift_thr = tuple(model.valve_lifts(tol_state, args)) if model.seats else ()
     monitor = PeriodMonitor(model, lift_thr, samples)
-    sol = diffrax.diffeqsolve(
-        term, SeatedSolver(solver, seats=model.seats, monitor=monitor), t0=t_s, t1=t_end,
-        dt0=None, y0=y0, args=args, saveat=diffrax.SaveAt(t1=True, solver_state=True),
-        stepsize_controller=controller, max_steps=max_steps, throw=False, adjoint=adjoint,
-    )
-    _, values = sol.solver_state
+    y1, (_, values), n_acc, n_rej, code = solve(
+        SeatedSolver(solver, seats=model.seats, monitor=monitor), t_s, t_end, y0, True)
     values = dict(values, w_start=y0[-1], y_start=y0)
-    code = status_code(sol.result)
-    stats = dict(n_steps=n_steps + sol.stats["num_accepted_steps"],
-                 n_rejected=n_rejected + sol.stats["num_rejected_steps"],
+    stats = dict(n_steps=n_steps + n_acc, n_rejected=n_rejected + n_rej,
                  result=jnp.where(result != 0, result, code))
-    return sol.ys[-1], values, stats
+    return y1, values, stats
 
 
 class PeriodMetrics(MappingResult, eqx.Module):

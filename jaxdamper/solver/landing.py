@@ -75,16 +75,30 @@ class LandingController(diffrax.AbstractAdaptiveStepSizeController):
             t0, t1, y0, y1_candidate, args, y_error, error_order, controller_state)
         if y_error is None or not self.seats:
             return keep, next_t0, next_t1, jump, state, result
-        h = t1 - t0
-        h_next = next_t1 - next_t0
         # the PID's proposal from the truncation error alone (overshoots cleared): a retry
         # aimed at the landing must still satisfy it
-        n = y_error.shape[-1]
-        coded = jnp.asarray(onehot(n, *[xi for xi, _ in self.seats])) & (y_error < 0.0)
         _, t0_trunc, t1_trunc, _, _, _ = self.controller.adapt_step_size(
-            t0, t1, y0, y1_candidate, args, jnp.where(coded, 0.0, y_error), error_order,
-            controller_state)
-        h_trunc = t1_trunc - t0_trunc
+            t0, t1, y0, y1_candidate, args, jnp.where(self.coded(y_error), 0.0, y_error),
+            error_order, controller_state)
+        keep, next_t0, next_t1 = self.aim(t0, t1, y0, y1_candidate, y_error, keep, next_t0,
+                                          next_t1, t1_trunc - t0_trunc)
+        return keep, next_t0, next_t1, jump, state, result
+
+    def coded(self, y_error):
+        """Where `y_error` carries a seat's coded overshoot (`SeatedSolver`: a negative error
+        on a valve's travel)."""
+        n = y_error.shape[-1]
+        return jnp.asarray(onehot(n, *[xi for xi, _ in self.seats])) & (y_error < 0.0)
+
+    def aim(self, t0, t1, y0, y1_candidate, y_error, keep, next_t0, next_t1, h_trunc):
+        """The PID's decision (`keep`, next step [next_t0, next_t1]) with the landings aimed
+        (class docstring): the secant retry of a rejected landing, bounded by `h_trunc` (the
+        PID's proposal with the overshoots cleared), the landing predicted after an accepted
+        step, the resolution of t. Returns (keep, next_t0, next_t1). Shared by
+        `adapt_step_size` and `jaxdamper.solver.lean` (which forms the two PID proposals from
+        one scaled error)."""
+        h = t1 - t0
+        h_next = next_t1 - next_t0
         # the resolution of t: no step is proposed below it, and a landing tried at it is
         # taken (located to within ~100 ulps of t: at tight tolerances a fast valve that is
         # within atol of its seat lands in less than one ulp)
@@ -123,4 +137,4 @@ class LandingController(diffrax.AbstractAdaptiveStepSizeController):
         next_t0 = jnp.where(forced, t1, next_t0)
         h_next = jnp.maximum(jnp.where(forced, h_trunc, h_next), res)
         h_next = jax.lax.stop_gradient(h_next)
-        return keep, next_t0, next_t0 + h_next, jump, state, result
+        return keep, next_t0, next_t0 + h_next

@@ -18,6 +18,7 @@ other structure falls back to diffrax's own step.
 from __future__ import annotations
 
 import diffrax
+import equinox as eqx
 import equinox.internal as eqxi
 import jax
 import jax.numpy as jnp
@@ -31,7 +32,13 @@ _B_ERR = tuple(float(b) for b in _TAB.b_error)
 
 
 class Tsit5Unrolled(diffrax.Tsit5):
-    """`diffrax.Tsit5` with the stage loop unrolled (see module docstring)."""
+    """`diffrax.Tsit5` with the stage loop unrolled (see module docstring).
+
+    `lean` (default True): `jaxdamper.metrics.period` runs it in `jaxdamper.solver.lean`'s
+    loop instead of `diffrax.diffeqsolve` where it can (no reverse mode); `lean=False` keeps
+    diffrax's loop (the same step sequence, for comparison)."""
+
+    lean: bool = eqx.field(static=True, default=True)
 
     def step(self, terms, t0, t1, y0, args, solver_state, made_jump):
         if isinstance(terms, diffrax.MultiTerm) or not isinstance(y0, jax.Array):
