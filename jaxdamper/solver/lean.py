@@ -69,7 +69,7 @@ def _rms(e):
 def pid_step(pid: diffrax.PIDController, t0, t1, scaled_error, error_order, state):
     """diffrax's `PIDController.adapt_step_size` from the norm of the scaled error: keep?,
     next (t0, t1), new PID state. The same formula, coefficient for coefficient (pcoeff,
-    icoeff, dcoeff, factormin/max, safety; no dtmin, dtmax applied)."""
+    icoeff, dcoeff, factormin/max, safety, dtmax; `lean_solve` refuses a dtmin)."""
     prev_inv, prev_prev_inv, at_dtmin = state
     keep = scaled_error < 1
     inv = jax.lax.stop_gradient(1 / jnp.asarray(scaled_error))
@@ -131,6 +131,11 @@ def lean_solve(term, solver, controller, t0, t1, y0, args, max_steps: int,
     # integration (`WrapTerm`, here forwards); `_select_initial_step` then takes its fixed
     # 0.01 s first guess (it estimates a step only for a bare `ODETerm`): the same here
     term = WrapTerm(term, jnp.asarray(1))
+    pid = controller.controller if isinstance(controller, LandingController) else controller
+    if not isinstance(pid, diffrax.PIDController) or pid.dtmin is not None:
+        raise ValueError(f"lean_solve: controller {type(pid).__name__} is not supported: "
+                         "allowed are diffrax.PIDController without dtmin, or a "
+                         "LandingController around one")
     error_order = solver.error_order(term)
     tnext, cstate = controller.init(term, t0, t1, y0, None, args, solver.func, error_order)
     tnext = jnp.minimum(tnext, t1)

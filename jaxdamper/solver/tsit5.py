@@ -13,6 +13,14 @@ Results agree with `diffrax.Tsit5` to rounding (tests/test_metrics_exact.py).
 
 It applies to a single term over an array state, which is what every jaxdamper model is; any
 other structure falls back to diffrax's own step.
+
+**Component by component.** For a 1-D state the stage sums yᵢ = y0 + Σⱼ aᵢⱼ·kⱼ are formed per
+state component and stacked only where the right-hand side takes its argument (it slices it
+again, which XLA folds away). Under `vmap` this keeps every fused loop a [lanes] array: formed
+on the stacked [lanes, n_state] arrays, each stage's fused loop wrote the right-hand side's
+components interleaved (the `concatenate` of its outputs along the last axis), a loop XLA
+could not vectorise along the lanes (benchmarks/results/step_parts.md, issue 21: 0.40 against
+0.62 µs a lane-step on BD-10k's median chunk, the same arithmetic in the same order).
 """
 
 from __future__ import annotations
@@ -51,15 +59,34 @@ class Tsit5Unrolled(diffrax.Tsit5):
         # diffrax does (`unvmap_any` keeps the branch a real branch under vmap).
         fresh = eqxi.unvmap_any(first_step | made_jump)
         f0 = jax.lax.cond(fresh, lambda: terms.vf(t0, y0, args), lambda: f0)
+        if y0.ndim != 1:
+            return self._step_arrays(terms, t0, h, control, y0, args, first_step, f0)
+        # component by component (module docstring: the stage sums as [lanes] arrays, not
+        # [lanes, n_state] ones, so that XLA's fused loops run along the lanes)
+        n = y0.shape[0]
+        y0c = [y0[j] for j in range(n)]
+        ks = [[control * f0[j] for j in range(n)]]
+        for row, c in zip(_A, _C):
+            yic = [y0c[j] + sum(a * k[j] for a, k in zip(row, ks) if a != 0.0)
+                   for j in range(n)]
+            fi = terms.vf(t0 + c * h, jnp.stack(yic), args)
+            ks.append([control * fi[j] for j in range(n)])
+        # the last row of A is the solution weights: y1 is the 7th stage's input
+        y1 = jnp.stack(yic)
+        y_error = jnp.stack([sum(b * k[j] for b, k in zip(_B_ERR, ks) if b != 0.0)
+                             for j in range(n)])
+        dense_info = dict(y0=y0, y1=y1, k=jnp.stack([jnp.stack(k) for k in ks]))
+        return y1, y_error, dense_info, (jnp.zeros_like(first_step), fi), \
+            diffrax.RESULTS.successful
+
+    def _step_arrays(self, terms, t0, h, control, y0, args, first_step, f0):
+        # a state of more than one dimension: the same stages on whole arrays
         ks = [terms.prod(f0, control)]
-        y1 = y0
         for row, c in zip(_A, _C):
             yi = y0 + sum(a * k for a, k in zip(row, ks) if a != 0.0)
             fi = terms.vf(t0 + c * h, yi, args)
             ks.append(terms.prod(fi, control))
-            y1 = yi
-        # the last row of A is the solution weights: y1 is the 7th stage's input
         y_error = sum(b * k for b, k in zip(_B_ERR, ks) if b != 0.0)
-        dense_info = dict(y0=y0, y1=y1, k=jnp.stack(ks))
-        return y1, y_error, dense_info, (jnp.zeros_like(first_step), fi), \
+        dense_info = dict(y0=y0, y1=yi, k=jnp.stack(ks))
+        return yi, y_error, dense_info, (jnp.zeros_like(first_step), fi), \
             diffrax.RESULTS.successful
