@@ -3,6 +3,7 @@ persistent compilation cache save? (issue 21 item 1)
 
     python benchmarks/bench_compile.py                  # all parts (~3 min on 2 cores)
     python benchmarks/bench_compile.py --parts stages
+    python benchmarks/bench_compile.py --parts lean     # diffrax's loop against the lean loop
 
 Every measurement is a fresh process (`--child`), so nothing is cached in memory:
 
@@ -107,9 +108,9 @@ def child(args) -> dict:
     return out
 
 
-def run_child(cache: str, extra_base: str = "", stored: bool = False) -> dict:
+def run_child(cache: str, extra_base: str = "", stored: bool = False, env=None) -> dict:
     r = run_process([sys.executable, os.path.abspath(__file__), "--child", "--cache", cache,
-                     "--extra-base", extra_base] + (["--stored"] if stored else []))
+                     "--extra-base", extra_base] + (["--stored"] if stored else []), env=env)
     return json.loads(r["stdout"].strip().splitlines()[-1])
 
 
@@ -201,6 +202,38 @@ def part_pool(res):
                "cache entries after", "chunks"], rows)
 
 
+def part_lean(res):
+    """The kernel traced and compiled with diffrax's loop (`JAXDAMPER_LEAN=0`) and with the lean
+    loop (`jaxdamper.solver.lean`), cold (an empty cache each), A B A B in fresh processes."""
+    rows, raw = [], {}
+    with tempfile.TemporaryDirectory(prefix="bench_compile_lean_") as tmp:
+        for rep in range(2):
+            for label, lean in (("diffrax loop (JAXDAMPER_LEAN=0)", "0"), ("lean loop", "1")):
+                cache = os.path.join(tmp, f"cache{rep}{lean}")
+                r = run_child(cache, env={"JAXDAMPER_LEAN": lean})
+                raw.setdefault(label, []).append(r)
+                rows.append([label, rep + 1] + [r[f"{s}_cpu_s"] for s in
+                            ("trace", "lower", "compile", "first_chunk")]
+                            + [r["hlo_in"]["instructions"], r["hlo_opt"].get("instructions"),
+                               r["steps_max"]])
+                print(rows[-1], flush=True)
+    res.table("The BD-10k kernel with diffrax's loop and with the lean loop (cold, fresh "
+              "processes, A B A B)",
+              ["loop", "run", "trace CPU [s]", "lower CPU [s]", "XLA compile CPU [s]",
+               "first chunk CPU [s]", "HLO ops lowered", "HLO instructions optimised",
+               "slowest point's steps"], rows)
+    best = {k: min(x["compile_cpu_s"] for x in v) for k, v in raw.items()}
+    start = {k: min(x["trace_cpu_s"] + x["lower_cpu_s"] + x["compile_cpu_s"] for x in v)
+             for k, v in raw.items()}
+    d, n = "diffrax loop (JAXDAMPER_LEAN=0)", "lean loop"
+    res.value("lean_compile_cpu_s", best[n],
+              f"XLA compile of the BD-10k kernel: {best[d]:.1f} CPU-s with diffrax's loop, "
+              f"{best[n]:.1f} with the lean loop; trace + lower + compile {start[d]:.1f} → "
+              f"{start[n]:.1f} CPU-s (issue 21 target ≤ 3 s per kernel: "
+              f"{'met' if start[n] <= 3 else 'not met'} for a cold start; best of two runs).")
+    res.raw["lean"] = raw
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--parts", default="stages,store,pool")
@@ -212,10 +245,12 @@ def main():
     if args.child:
         print(json.dumps(child(args)))
         return
-    res = Result("compile", "How long does a worker take to compile the sweep kernel, stage by "
+    # the lean A/B alone is written apart (compile_lean.json) so the other parts' tables stay
+    name = "compile_lean" if args.parts == "lean" else "compile"
+    res = Result(name, "How long does a worker take to compile the sweep kernel, stage by "
                  "stage, and what does the persistent compilation cache save?", __file__)
     for part in args.parts.split(","):
-        dict(stages=part_stages, store=part_store, pool=part_pool)[part](res)
+        dict(stages=part_stages, store=part_store, pool=part_pool, lean=part_lean)[part](res)
     res.save()
 
 

@@ -43,7 +43,7 @@ LEVEL = {name: i for i, layer in enumerate(LAYERS) for name in layer}
 # local pool (runs chunks, writes the store) → Dask (the same chunks; the pool's progress bar)
 # → the heatmaps.
 SUBLAYERS = {
-    "solver": ["status", "tsit5", "seated", "landing", "choice"],
+    "solver": ["status", "tsit5", "seated", "landing", "lean", "choice"],
     "metrics": ["monitor", "period"],
     "sweep": ["cost", "config", "chunk", "storage", "pool", "distributed", "plots"],
 }
