@@ -34,6 +34,8 @@ Forward mode (`jax.jvp`/`jacfwd`) passes through `lax.while_loop`; the step size
 
 from __future__ import annotations
 
+import functools
+
 import diffrax
 import equinox.internal as eqxi
 import jax
@@ -53,17 +55,22 @@ def _clip_to_end(tprev, tnext, t1, t1_clip_floor, keep):
 
 
 def _scaled_error(controller, y0, y1, y_error):
-    # diffrax's `PIDController.adapt_step_size._scale`: the error over atol + rtol·max(|y0|, |y1|)
-    # (a NaN candidate falls back to y0)
-    y1 = jnp.where(jnp.isnan(y1).any(), y0, y1)
-    y = jnp.maximum(jnp.abs(y0), jnp.abs(y1))
-    return y_error / (controller.atol + y * controller.rtol)
+    """diffrax's `PIDController.adapt_step_size._scale`: the error over
+    atol + rtol·max(|y0|, |y1|) (a NaN candidate falls back to y0), as a list of the state's
+    components (each a [lanes] array under vmap, like `Tsit5Unrolled`'s stages)."""
+    n = y0.shape[-1]
+    nan = functools.reduce(jnp.logical_or, [jnp.isnan(y1[j]) for j in range(n)])
+    out = []
+    for j in range(n):
+        y = jnp.maximum(jnp.abs(y0[j]), jnp.abs(jnp.where(nan, y0[j], y1[j])))
+        out.append(y_error[j] / (controller.atol + y * controller.rtol))
+    return out
 
 
 def _rms(e):
-    # optimistix/lineax `rms_norm` on one array: sqrt(Σ e²)/sqrt(n)
-    n = e.shape[-1]
-    return jnp.sqrt(jnp.sum(e * e)) / (n ** 0.5) if n > 1 else jnp.abs(e[0])
+    # optimistix/lineax `rms_norm` of the components `e`: sqrt(Σ e²)/sqrt(n)
+    n = len(e)
+    return jnp.sqrt(sum(x * x for x in e)) / (n ** 0.5) if n > 1 else jnp.abs(e[0])
 
 
 def pid_step(pid: diffrax.PIDController, t0, t1, scaled_error, error_order, state):
@@ -109,7 +116,9 @@ def _decide(controller, t0, t1, y0, y1, y_error, error_order, state, one_norm):
         return keep, nt0, nt1, new_state
     # the PID's proposal with the seats' coded overshoots cleared (the same scaled error,
     # those components zeroed: 0/x = 0, as `LandingController` zeroes them before scaling)
-    e_trunc = jnp.where(controller.coded(y_error), 0.0, e)
+    seat_x = {xi for xi, _ in controller.seats}
+    e_trunc = [jnp.where(y_error[j] < 0.0, 0.0, x) if j in seat_x else x
+               for j, x in enumerate(e)]
     _, t0_trunc, t1_trunc, _ = pid_step(pid, t0, t1, _rms(e_trunc), order, state)
     keep, nt0, nt1 = controller.aim(t0, t1, y0, y1, y_error, keep, nt0, nt1,
                                     t1_trunc - t0_trunc)
