@@ -13,6 +13,8 @@ one vmapped batch per model and path:
   state (diffrax against itself, vmapped or not, differs by a few steps: see the report of
   issue 21), so the two paths agree to the solver's tolerance, not to rounding: checked at that
   level (energy 1e-6 relative, steps 2 %);
+* the valve-flow model (M6 without compressibility) bounces from the start: its step sequence
+  follows the last bit already in the first period, checked at the tolerance level as well;
 * a point that runs out of `max_steps` ends with the same status code;
 * forward mode through the lean loop against central differences of the lean loop, and
   against diffrax's `ForwardMode` through its own loop (the same discretisation: 1e-8).
@@ -178,6 +180,16 @@ def test_other_models_and_terms(case):
         params = [jd.Params().replace(**v) for v in points]
     lean = _batch(model, params, LEAN, **kw)
     ref = _batch(model, params, DIFFRAX, **kw)
+    if case == "valve-flow":
+        # M6 without the compressible chambers: its valve bounces from the first period on and
+        # the step sequence follows the last bit of the state (measured: 3,105 against 3,106
+        # steps at the reference set, one bounce more or less), so the paths agree to the
+        # solver's tolerance, not to rounding
+        assert (lean["status"] == 0).all() and (ref["status"] == 0).all()
+        np.testing.assert_allclose(lean["energy"], ref["energy"], rtol=1e-6)
+        np.testing.assert_allclose(lean["force_min"], ref["force_min"], rtol=1e-6)
+        np.testing.assert_allclose(lean["n_steps"], ref["n_steps"], rtol=0.02)
+        return
     _assert_same(lean, ref, ("reference", "chatter"))
     if case == "heating":
         assert "temperature_max" in lean
