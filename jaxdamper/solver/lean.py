@@ -152,7 +152,7 @@ def lean_solve(term, solver, controller, t0, t1, y0, args, max_steps: int,
     floor = t1
     for _ in range(100):
         floor = eqxi.prevbefore(floor)
-    zero = jnp.zeros((), jnp.int32)
+    zero = jnp.zeros((), int)  # int64 under x64, as diffrax counts its steps
 
     def cond(c):
         tprev, _, _, _, _, n_acc, n_rej = c

@@ -19,8 +19,9 @@ state component and stacked only where the right-hand side takes its argument (i
 again, which XLA folds away). Under `vmap` this keeps every fused loop a [lanes] array: formed
 on the stacked [lanes, n_state] arrays, each stage's fused loop wrote the right-hand side's
 components interleaved (the `concatenate` of its outputs along the last axis), a loop XLA
-could not vectorise along the lanes (benchmarks/results/step_parts.md, issue 21: 0.40 against
-0.62 µs a lane-step on BD-10k's median chunk, the same arithmetic in the same order).
+could not vectorise along the lanes (docs/benchmarks.md "The lean loop", issue 21: 0.34
+against 0.59 µs a lane-step of the lean loop on BD-10k's median chunk, measured side by side;
+the same arithmetic in the same order).
 """
 
 from __future__ import annotations
