@@ -61,7 +61,7 @@ def kernels(config, chunk):
     def point(kind, vals):
         p = as_traced(replace_params(base, vals))
         if kind in ("metrics", "lean-metrics"):
-            solver = Tsit5Unrolled(lean=kind == "lean-metrics")
+            solver = Tsit5Unrolled(lean=kind == "lean-metrics", by_component=True)
             r = period_metrics(model, p, drive, periods=config.periods, solver=solver,
                                rtol=rtol, atol=atol, max_steps=config.max_steps)
             return r["energy"], r["n_steps"]
@@ -71,8 +71,8 @@ def kernels(config, chunk):
             y = jax.lax.fori_loop(0, n_rhs, lambda i, y: y + 1e-9 * model.rhs(i * 1e-5, y, args),
                                   y0)
             return y[0], jnp.asarray(n_rhs)
-        solver = SeatedSolver(Tsit5Unrolled(), seats=model.seats) if "seated" in kind \
-            else Tsit5Unrolled()
+        t5 = Tsit5Unrolled(by_component=True)  # as period_metrics runs it
+        solver = SeatedSolver(t5, seats=model.seats) if "seated" in kind else t5
         controller = step_controller(model, rtol, atol)
         if kind.startswith("lean"):
             y1, _, n_acc, n_rej, _ = lean_solve(diffrax.ODETerm(model.rhs), solver, controller,

@@ -1,7 +1,8 @@
 """The lean integration loop (`jaxdamper.solver.lean`, issue 21) against diffrax's loop.
 
-`period_metrics` runs the lean loop for `Tsit5Unrolled()` without reverse mode and diffrax's
-`diffeqsolve` for `Tsit5Unrolled(lean=False)`: the same solver, the same seat and monitor, the
+`period_metrics` runs the lean loop for `Tsit5Unrolled(lean=True)` (or `JAXDAMPER_LEAN=1`)
+without reverse mode and diffrax's `diffeqsolve` for `Tsit5Unrolled(lean=False)` (here with
+the same stages by component): the same solver, the same seat and monitor, the
 same step-size control, so the two must take the same steps. Compared here on the same points,
 one vmapped batch per model and path:
 
@@ -38,7 +39,9 @@ from jaxdamper.metrics import period_metrics
 from jaxdamper.solve import ode_model
 from jaxdamper.solver import Status, Tsit5Unrolled
 
-LEAN, DIFFRAX = Tsit5Unrolled(), Tsit5Unrolled(lean=False)
+# the lean path with its stages by component, and diffrax's loop with the same stages
+LEAN = Tsit5Unrolled(lean=True)
+DIFFRAX = Tsit5Unrolled(lean=False, by_component=True)
 VALUES = ("energy", "force_max", "force_min", "valve_open_fraction", "valve_travel_max",
           "valve_impact_velocity_max")
 COUNTS = ("valve_openings", "valve_impacts", "n_steps", "status")

@@ -36,6 +36,7 @@ differentiate like `jnp.max`; `energy`, `temperature_end` and `temperature_rise`
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import warnings
 from typing import Any, Optional
@@ -102,13 +103,15 @@ def solve_period(model, args, t_s, t_end, solver, rtol, atol,
 
 
 def use_lean(solver, adjoint) -> bool:
-    """Whether `_solve_period` runs `jaxdamper.solver.lean` (one lean while loop) instead of
-    `diffrax.diffeqsolve`: for `Tsit5Unrolled` (with `lean` left on) without reverse mode
-    (adjoint None or `diffrax.ForwardMode`), unless the environment says `JAXDAMPER_LEAN=0`
-    (read at trace time: the diffrax path stays testable and benchmarkable side by side)."""
-    return (isinstance(solver, Tsit5Unrolled) and solver.lean
-            and (adjoint is None or isinstance(adjoint, diffrax.ForwardMode))
-            and os.environ.get("JAXDAMPER_LEAN", "1") != "0")
+    """Whether `_solve_period` runs `jaxdamper.solver.lean` (one lean while loop, the stages
+    component by component) instead of `diffrax.diffeqsolve`: for `Tsit5Unrolled(lean=True)`,
+    or a `Tsit5Unrolled()` when the environment says `JAXDAMPER_LEAN=1` (read at trace time),
+    without reverse mode (adjoint None or `diffrax.ForwardMode`). Off by default in this
+    version (`Tsit5Unrolled`'s docstring says why)."""
+    if not isinstance(solver, Tsit5Unrolled):
+        return False
+    on = solver.lean if solver.lean is not None else os.environ.get("JAXDAMPER_LEAN") == "1"
+    return on and (adjoint is None or isinstance(adjoint, diffrax.ForwardMode))
 
 
 @eqx.filter_jit
@@ -116,6 +119,9 @@ def _solve_period(model, args, t_s, t_end, solver, rtol, atol, max_steps, adjoin
                   samples, transient: bool = True):
     controller = step_controller(model, rtol, atol)
     lean = use_lean(solver, adjoint)
+    if lean:
+        # the stages as [lanes] arrays under vmap (`Tsit5Unrolled.by_component`)
+        solver = dataclasses.replace(solver, by_component=True)
     solver, adjoint = solver_for_adjoint(solver, adjoint)
     term = diffrax.ODETerm(model.rhs)
     y0 = model.initial_state(args)

@@ -14,17 +14,19 @@ Results agree with `diffrax.Tsit5` to rounding (tests/test_metrics_exact.py).
 It applies to a single term over an array state, which is what every jaxdamper model is; any
 other structure falls back to diffrax's own step.
 
-**Component by component.** For a 1-D state the stage sums yᵢ = y0 + Σⱼ aᵢⱼ·kⱼ are formed per
-state component and stacked only where the right-hand side takes its argument (it slices it
-again, which XLA folds away). Under `vmap` this keeps every fused loop a [lanes] array: formed
-on the stacked [lanes, n_state] arrays, each stage's fused loop wrote the right-hand side's
-components interleaved (the `concatenate` of its outputs along the last axis), a loop XLA
-could not vectorise along the lanes (docs/benchmarks.md "The lean loop", issue 21: 0.34
-against 0.59 µs a lane-step of the lean loop on BD-10k's median chunk, measured side by side;
-the same arithmetic in the same order).
+**Component by component** (`by_component=True`). For a 1-D state the stage sums
+yᵢ = y0 + Σⱼ aᵢⱼ·kⱼ are formed per state component and stacked only where the right-hand
+side takes its argument (it slices it again, which XLA folds away). Under `vmap` this keeps
+every fused loop a [lanes] array. Formed on the stacked [lanes, n_state] arrays, each stage's
+fused loop wrote the right-hand side's components interleaved (the `concatenate` of its
+outputs along the last axis), a loop XLA could not vectorise along the lanes
+(docs/benchmarks.md "The lean loop", issue 21: 0.34 against 0.59 µs a lane-step of the lean
+loop on BD-10k's median chunk, measured side by side; the same arithmetic in the same order).
 """
 
 from __future__ import annotations
+
+from typing import Optional
 
 import diffrax
 import equinox as eqx
@@ -43,11 +45,21 @@ _B_ERR = tuple(float(b) for b in _TAB.b_error)
 class Tsit5Unrolled(diffrax.Tsit5):
     """`diffrax.Tsit5` with the stage loop unrolled (see module docstring).
 
-    `lean` (default True): `jaxdamper.metrics.period` runs it in `jaxdamper.solver.lean`'s
-    loop instead of `diffrax.diffeqsolve` where it can (no reverse mode); `lean=False` keeps
-    diffrax's loop (the same step sequence, for comparison)."""
+    `lean` (default None: off unless the environment says `JAXDAMPER_LEAN=1`, read at trace
+    time): `jaxdamper.metrics.period` runs it in `jaxdamper.solver.lean`'s loop instead of
+    `diffrax.diffeqsolve` where it can (no reverse mode), with the stages component by
+    component (`by_component`); `lean=False` keeps diffrax's loop and the whole-array stages.
+    Off by default in this version: a change of rounding moves the bounce count at one
+    tight-tolerance restitution point (tests/test_physics.py, against SciPy's 18 impacts):
+    diffrax's loop with the whole-array stages counts 18, the lean loop (either stages) and
+    diffrax's loop with the stages by component count 20 (docs/benchmarks.md "The lean loop").
 
-    lean: bool = eqx.field(static=True, default=True)
+    `by_component` (default False): the stage sums component by component (module docstring).
+    Off, the stages are the whole-array sums of before.
+    """
+
+    lean: Optional[bool] = eqx.field(static=True, default=None)
+    by_component: bool = eqx.field(static=True, default=False)
 
     def step(self, terms, t0, t1, y0, args, solver_state, made_jump):
         if isinstance(terms, diffrax.MultiTerm) or not isinstance(y0, jax.Array):
@@ -60,7 +72,7 @@ class Tsit5Unrolled(diffrax.Tsit5):
         # diffrax does (`unvmap_any` keeps the branch a real branch under vmap).
         fresh = eqxi.unvmap_any(first_step | made_jump)
         f0 = jax.lax.cond(fresh, lambda: terms.vf(t0, y0, args), lambda: f0)
-        if y0.ndim != 1:
+        if y0.ndim != 1 or not self.by_component:
             return self._step_arrays(terms, t0, h, control, y0, args, first_step, f0)
         # component by component (module docstring: the stage sums as [lanes] arrays, not
         # [lanes, n_state] ones, so that XLA's fused loops run along the lanes)
@@ -81,7 +93,7 @@ class Tsit5Unrolled(diffrax.Tsit5):
             diffrax.RESULTS.successful
 
     def _step_arrays(self, terms, t0, h, control, y0, args, first_step, f0):
-        # a state of more than one dimension: the same stages on whole arrays
+        # the same stages on whole arrays
         ks = [terms.prod(f0, control)]
         for row, c in zip(_A, _C):
             yi = y0 + sum(a * k for a, k in zip(row, ks) if a != 0.0)
