@@ -41,7 +41,7 @@ def main():
     ap.add_argument("--lanes", default="1,8,64,128,256,512,1024,2048")
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--tag", default="", help="write results/step_cost_TAG.json (e.g. a run "
-                    "with JAXDAMPER_LEAN=0 JAXDAMPER_KERNEL_STORE=0: diffrax's loop)")
+                    "with JAXDAMPER_LEAN=1 JAXDAMPER_KERNEL_STORE=0: the lean loop)")
     args = ap.parse_args()
     res = Result("step_cost" + (f"_{args.tag}" if args.tag else ""),
                  "What does one solver step cost: the fixed cost of a loop "
