@@ -78,6 +78,8 @@ def _environment() -> str:
 
     return repr((jax.__version__, jaxlib.__version__, diffrax.__version__, equinox.__version__,
                  bool(jax.config.jax_enable_x64), os.environ.get("EQX_ON_ERROR", ""),
+                 # which integration loop a period solve traces (jaxdamper.solver.lean)
+                 os.environ.get("JAXDAMPER_LEAN", ""),
                  jax.default_backend(), source_digest()))
 
 
