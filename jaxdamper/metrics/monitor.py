@@ -17,6 +17,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxdamper.models.coupling import damper_temperature
+from jaxdamper.solver.seated import BOUNCE_MIN, seat_restitution
 
 
 def refined_max(f):
@@ -146,8 +147,17 @@ class PeriodMonitor(eqx.Module):
             # rounding blip at a pressure grazing the preload: no landing)
             was_off = functools.reduce(jnp.logical_or, [x > 0.0 for x in xs[:-1]])
             new_landed.append(jnp.where(was_off, landed[i], zero))
-            # every landing counts, bounces included (valve_impacts), with its closing speed
-            impacts = impacts + new_landed[-1]
+            # every landing counts, bounces included (valve_impacts), with its closing speed;
+            # with restitution, a contact slower than the seat's BOUNCE_MIN (which it ends as a
+            # rest, not a bounce) is no impact: such contacts come after a bounce train's last
+            # landing, when the valve resting under a pressure at its preload leaves the seat
+            # by less than the solver resolves, and their number follows the last bit of the
+            # state (tests/test_physics.py: 18 impacts as the event-located reference, either
+            # integration loop, every window; 20 or 21 with them counted)
+            counted = new_landed[-1]
+            if impact is not None and seat_restitution(args) is not None:
+                counted = jnp.where(impact[i] >= BOUNCE_MIN, counted, zero)
+            impacts = impacts + counted
             if impact is not None:
                 v_impact = jnp.maximum(v_impact, jnp.where(new_landed[-1] > 0.0,
                                                            impact[i] * scales[i], zero))

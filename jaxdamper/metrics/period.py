@@ -105,12 +105,12 @@ def solve_period(model, args, t_s, t_end, solver, rtol, atol,
 def use_lean(solver, adjoint) -> bool:
     """Whether `_solve_period` runs `jaxdamper.solver.lean` (one lean while loop, the stages
     component by component) instead of `diffrax.diffeqsolve`: for `Tsit5Unrolled(lean=True)`,
-    or a `Tsit5Unrolled()` when the environment says `JAXDAMPER_LEAN=1` (read at trace time),
-    without reverse mode (adjoint None or `diffrax.ForwardMode`). Off by default in this
-    version (`Tsit5Unrolled`'s docstring says why)."""
+    or a `Tsit5Unrolled()` unless the environment says `JAXDAMPER_LEAN=0` (read at trace
+    time), without reverse mode (adjoint None or `diffrax.ForwardMode`): the default path of
+    the sweep's kernel and of `period_metrics`."""
     if not isinstance(solver, Tsit5Unrolled):
         return False
-    on = solver.lean if solver.lean is not None else os.environ.get("JAXDAMPER_LEAN") == "1"
+    on = solver.lean if solver.lean is not None else os.environ.get("JAXDAMPER_LEAN") != "0"
     return on and (adjoint is None or isinstance(adjoint, diffrax.ForwardMode))
 
 

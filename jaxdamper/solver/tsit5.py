@@ -45,14 +45,14 @@ _B_ERR = tuple(float(b) for b in _TAB.b_error)
 class Tsit5Unrolled(diffrax.Tsit5):
     """`diffrax.Tsit5` with the stage loop unrolled (see module docstring).
 
-    `lean` (default None: off unless the environment says `JAXDAMPER_LEAN=1`, read at trace
+    `lean` (default None: on unless the environment says `JAXDAMPER_LEAN=0`, read at trace
     time): `jaxdamper.metrics.period` runs it in `jaxdamper.solver.lean`'s loop instead of
     `diffrax.diffeqsolve` where it can (no reverse mode), with the stages component by
     component (`by_component`); `lean=False` keeps diffrax's loop and the whole-array stages.
-    Off by default in this version: a change of rounding moves the bounce count at one
-    tight-tolerance restitution point (tests/test_physics.py, against SciPy's 18 impacts):
-    diffrax's loop with the whole-array stages counts 18, the lean loop (either stages) and
-    diffrax's loop with the stages by component count 20 (docs/benchmarks.md "The lean loop").
+    (It was off in the version that introduced it: a change of rounding moved the count of
+    sub-resolution contacts after a bounce train's last landing, 18 → 20 against SciPy's 18;
+    the monitor no longer counts contacts slower than the seat's `BOUNCE_MIN` as impacts, and
+    both loops give the reference's 18 in every window, docs/benchmarks.md "The lean loop".)
 
     `by_component` (default False): the stage sums component by component (module docstring).
     Off, the stages are the whole-array sums of before.
