@@ -165,9 +165,15 @@ def test_monitor_equals_dense_sampling_of_the_same_solve():
     and t_s → t_end, takes the same steps; its saves come from the same interpolant): the
     monitor misses nothing the solver resolved. Inside a step the monitor sees the ends and
     one (`samples=1`) or three interior points and a parabola through them: the peak force
-    within 5e-4 (1 sample) and 5e-5 (3 samples) of the dense maximum."""
+    within 5e-4 (1 sample) and 5e-5 (3 samples) of the dense maximum.
+
+    The period solves run diffrax's loop (`Tsit5Unrolled(lean=False)`), as `solve_ode` does:
+    the same arithmetic, so the same steps at this chatter point, whose step sequence follows
+    the last bit of the state. The lean loop's monitor is the same code on the same steps
+    (tests/test_lean_loop.py: equal step counts and metrics to 1e-9)."""
     from jaxdamper.metrics import solve_period
     from jaxdamper.solve import default_solver, solve_ode
+    from jaxdamper.solver import Tsit5Unrolled
 
     p = jd.Params(beta=3e-10, d=4e-4)
     model, drive = jd.FullModel(), jd.eq41()
@@ -177,7 +183,8 @@ def test_monitor_equals_dense_sampling_of_the_same_solve():
     # the one period_metrics(samples=1) below uses, and the two solve_ode calls share one (the
     # same save-grid shape, an explicit start state): three compiles instead of five
     rtol, atol = jnp.asarray(RTOL), jnp.asarray(ATOL)
-    _, values, _ = solve_period(model, args, P, 2 * P, default_solver(), rtol, atol)
+    diffrax_loop = Tsit5Unrolled(lean=False)
+    _, values, _ = solve_period(model, args, P, 2 * P, diffrax_loop, rtol, atol)
     ts = jnp.linspace(P, 2 * P, 200_001)
     _, out, st = solve_ode(model, args, ts, default_solver(), rtol, atol, y0=values["y_start"])
     _, _, st1 = solve_ode(model, args, ts - P, default_solver(), rtol, atol,
@@ -185,7 +192,8 @@ def test_monitor_equals_dense_sampling_of_the_same_solve():
     f, x, w = (np.asarray(out[k]) for k in ("force", "x", "work"))
     for samples, tol in ((1, 5e-4), (3, 5e-5)):
         r = {k: float(v) for k, v in period_metrics(model, p, drive, rtol=RTOL, atol=ATOL,
-                                                     samples=samples).items()}
+                                                     samples=samples,
+                                                     solver=diffrax_loop).items()}
         assert int(st1["n_steps"]) + int(st["n_steps"]) == r["n_steps"]  # the same steps
         assert f.max() * (1 - tol) <= r["force_max"] <= f.max() * (1 + tol)
         assert abs(r["force_min"] / f.min() - 1) <= tol
