@@ -1,6 +1,7 @@
 """The lean integration loop (`jaxdamper.solver.lean`, issue 21) against diffrax's loop.
 
-`period_metrics` runs the lean loop for `Tsit5Unrolled(lean=True)` and, by default, `Tsit5Unrolled()` (`JAXDAMPER_LEAN=0` turns it off)
+`period_metrics` runs the lean loop for `Tsit5Unrolled(lean=True)` and, by default,
+`Tsit5Unrolled()` (`JAXDAMPER_LEAN=0` turns it off)
 without reverse mode and diffrax's `diffeqsolve` for `Tsit5Unrolled(lean=False)` (here with
 the same stages by component): the same solver, the same seat and monitor, the
 same step-size control, so the two must take the same steps. Compared here on the same points,
@@ -93,7 +94,19 @@ def full_batches():
 def test_full_model_same_steps_and_metrics(full_batches):
     lean, ref = full_batches
     names = tuple(FULL_POINTS)
-    _assert_same(lean, ref, names)
+    exact = [i for i, n in enumerate(names) if n != "chatter"]
+    _assert_same({k: v[exact] for k, v in lean.items()}, {k: v[exact] for k, v in ref.items()},
+                 [names[i] for i in exact])
+    # the chatter point's ~190 landings a period: with the declared floors' XLA (jax 0.8) the
+    # two loops' rounding differs and one grazing landing of 187 comes and goes (CI, round 4),
+    # after which the step sequence follows its own last bits; compared at the tolerance level
+    c = names.index("chatter")
+    for k in ("energy", "force_max", "force_min"):
+        assert lean[k][c] == pytest.approx(ref[k][c], rel=1e-6), k
+    assert abs(lean["valve_impacts"][c] - ref["valve_impacts"][c]) <= 1
+    assert abs(lean["valve_openings"][c] - ref["valve_openings"][c]) <= 1
+    assert lean["n_steps"][c] == pytest.approx(ref["n_steps"][c], rel=0.02)
+    assert lean["status"][c] == ref["status"][c] == 0
     # the points are what they claim to be (the comparison covers chatter and a closed valve)
     i = names.index("chatter")
     assert ref["valve_openings"][i] >= 10
