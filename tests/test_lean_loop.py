@@ -92,21 +92,25 @@ def full_batches():
 
 
 def test_full_model_same_steps_and_metrics(full_batches):
+    """Exact (same steps, metrics to 1e-9) where no landing decides the step sequence (the
+    closed valve); at the tolerance level where one can: the two loops' XLA fusions round
+    differently, and a grazing landing then comes and goes (with the declared floors' XLA,
+    jax 0.8, one of the chatter point's ~190 landings a period did: CI round 4, 187 vs 188),
+    after which each loop's step sequence follows its own last bits. Measured on this
+    project's machine with the newest versions, every point took the same steps
+    (docs/benchmarks.md "The lean loop")."""
     lean, ref = full_batches
     names = tuple(FULL_POINTS)
-    exact = [i for i, n in enumerate(names) if n != "chatter"]
-    _assert_same({k: v[exact] for k, v in lean.items()}, {k: v[exact] for k, v in ref.items()},
-                 [names[i] for i in exact])
-    # the chatter point's ~190 landings a period: with the declared floors' XLA (jax 0.8) the
-    # two loops' rounding differs and one grazing landing of 187 comes and goes (CI, round 4),
-    # after which the step sequence follows its own last bits; compared at the tolerance level
-    c = names.index("chatter")
-    for k in ("energy", "force_max", "force_min"):
-        assert lean[k][c] == pytest.approx(ref[k][c], rel=1e-6), k
-    assert abs(lean["valve_impacts"][c] - ref["valve_impacts"][c]) <= 1
-    assert abs(lean["valve_openings"][c] - ref["valve_openings"][c]) <= 1
-    assert lean["n_steps"][c] == pytest.approx(ref["n_steps"][c], rel=0.02)
-    assert lean["status"][c] == ref["status"][c] == 0
+    c = names.index("closed")
+    _assert_same({k: v[[c]] for k, v in lean.items()}, {k: v[[c]] for k, v in ref.items()},
+                 ["closed"])
+    for i, name in enumerate(names):
+        for k in ("energy", "force_max", "force_min"):
+            assert lean[k][i] == pytest.approx(ref[k][i], rel=1e-6), (name, k)
+        for k in ("valve_impacts", "valve_openings"):
+            assert abs(lean[k][i] - ref[k][i]) <= 1, (name, k)
+        assert lean["n_steps"][i] == pytest.approx(ref["n_steps"][i], rel=0.02), name
+        assert lean["status"][i] == ref["status"][i] == 0, name
     # the points are what they claim to be (the comparison covers chatter and a closed valve)
     i = names.index("chatter")
     assert ref["valve_openings"][i] >= 10
