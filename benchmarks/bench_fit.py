@@ -253,6 +253,16 @@ VARIANTS = {  # name -> (what it adds, extra fit-config lines)
                 "free)",
                 'friction = "dahl"\ncompliance = "air"\nvalve = "hysteresis"\n'
                 + DAHL_FREE.replace('"k_f"]', '"k_f", "p_hys"]')),
+    "air_seal": ("as `air`, and a pressure-loaded rod seal: Dahl's level f_c·(1 + "
+                 "mu_p·p_seal/1 MPa), p_seal = p_gas − z the rod-side chamber's pressure, "
+                 "f_c_reb in rebound (friction = \"dahl_p\", mu_p and f_c_reb free)",
+                 'friction = "dahl_p"\ncompliance = "air"\n'
+                 + DAHL_FREE.replace('"k_f"]', '"k_f", "mu_p", "f_c_reb"]')
+                 + "[params]\nmu_p = 0.01\n"),
+    "air_m": ("as `air`, and the entrained air's exponent free: beta ~ p_abs^-m_air "
+              "(compliance = \"air_m\", m_air free from 2 = `air`)",
+              'friction = "dahl"\ncompliance = "air_m"\n'
+              + DAHL_FREE.replace('"k_f"]', '"k_f", "m_air"]')),
     "dahl2": ("+ Dahl, and hsc/hsr also move the valve's flow gain d_v / reb_d_v (exp)",
               'friction = "dahl"\n' + DAHL_FREE + "[adjusters]\n"
               'hsc = [{parameter = "x_pre", law = "linear"}, {parameter = "d_v", law = "exp"}]\n'
@@ -546,13 +556,18 @@ def _write_section(mark, L):
 MARK4 = "<!-- issue 18, round 4: the orifice's laminar share, valve hysteresis (--round4) -->"
 
 
-def round4_report(variants, results):
+MARK5 = "<!-- issue 18, round 5: pressure-loaded seal, the air's exponent (--round5) -->"
+
+
+def round4_report(variants, results, mark=MARK4, round_no=4,
+                  title="the orifice's laminar share, valve hysteresis, a progressive knee"):
     """fit.md's section of issue 18's fourth round (docs/calibration.md §15), after round 3:
-    the variant tables (3-cycle fits, refine 2, nested starts)."""
+    the variant tables (3-cycle fits, refine 2, nested starts); with `mark`, `round_no`,
+    `title` another round's (round 5, §16: `--round5`), after the rounds before it."""
     res = _load_variants(variants, results)
-    L = [MARK4, "", "# Issue 18, round 4: the orifice's laminar share, valve hysteresis, a "
-         "progressive knee", "",
-         f"Produced by `python benchmarks/bench_fit.py --round4 ...` on {platform.machine()}, "
+    L = [mark, "", f"# Issue 18, round {round_no}: {title}", "",
+         f"Produced by `python benchmarks/bench_fit.py --round{round_no} ...` on "
+         f"{platform.machine()}, "
          f"{os.cpu_count()} CPU cores shared with other agents' jobs. Variants as in round 3 "
          "(`starts = 2, refine = 2, max_iter = 30, ftol = 1e-6`, `max_cycles = 3`, every RMS "
          "over all samples); " + "; ".join(
@@ -578,9 +593,9 @@ def round4_report(variants, results):
                                                 "warnings", "fit_cpu", "regions")}
                              | {"params": q["fit"]["params"]} for q in res[v]["loso"]])
                for v in variants}
-    with open(os.path.join(HERE, "results", "fit_round4.json"), "w") as fh:
+    with open(os.path.join(HERE, "results", f"fit_round{round_no}.json"), "w") as fh:
         json.dump(summary, fh, indent=1)
-    _write_section(MARK4, L)
+    _write_section(mark, L)
 
 
 def log_report(variants, results, default_cfg: str, fit_json=None):
@@ -672,6 +687,11 @@ if __name__ == "__main__":
     if "--log-variant" in sys.argv:  # python bench_fit.py --log-variant NAME OUT.json
         i = sys.argv.index("--log-variant")
         log_variant(sys.argv[i + 1], sys.argv[i + 2])
+    elif "--round5" in sys.argv:  # python bench_fit.py --round5 air=A.json,air_seal=B.json
+        i = sys.argv.index("--round5")
+        pairs = [p.split("=", 1) for p in sys.argv[i + 1].split(",")]
+        round4_report([a for a, _ in pairs], [b for _, b in pairs], MARK5, 5,
+                      "a pressure-loaded rod seal, the entrained air's exponent")
     elif "--round4" in sys.argv:  # python bench_fit.py --round4 a=A.json,b=B.json
         i = sys.argv.index("--round4")
         pairs = [p.split("=", 1) for p in sys.argv[i + 1].split(",")]

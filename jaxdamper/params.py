@@ -58,6 +58,9 @@ _RULES = {
     "E_eta": "nonneg",
     "k_f": "pos",
     "p_hys": "pos",
+    "mu_p": "nonneg",
+    "f_c_reb": "nonneg",
+    "m_air": "nonneg",
     "p_knee": "pos",
     # docs/models.md §10 (what the paper leaves for later; None / e_seat = 0 switch them off)
     "e_seat": "nonneg",
@@ -130,6 +133,7 @@ PHYSICAL_RANGES = {
     "n_gas": (0.1, 10.0, ""), "v_f": (1e-9, 1e3, "m/s"), "eta_T": (0.0, 1.0, ""),
     "T_ref": (1.0, 1e4, "K"), "E_eta": (0.0, 1e6, "K"), "k_f": (1e-3, 1e12, "N/m"),
     "p_hys": (1e-3, 1e9, "Pa"), "p_knee": (1e-3, 1e9, "Pa"),
+    "mu_p": (0.0, 1e3, ""), "f_c_reb": (0.0, 1e12, "N"), "m_air": (0.0, 20.0, ""),
     # §8, quarter-car
     "m_s": (1e-6, 1e9, "kg"), "m_u": (1e-6, 1e9, "kg"), "k_s": (1e-6, 1e15, "N/m"),
     "k_t": (1e-6, 1e15, "N/m"), "c_t": (0.0, 1e12, "N s/m"), "r_m": (1e-3, 1e3, ""),
@@ -321,6 +325,12 @@ class Params(eqx.Module):
     # issue 18: half-width of a progressive crack [Pa] (the valve starts lifting p_knee below
     # its crack pressure, at full rate p_knee above); read only with valve = "progressive"
     p_knee: Any = 5.0e4
+    # issue 18, §16: a rod seal whose lip load grows with the pressure it holds (friction =
+    # "dahl_p"): level f_c·(1 + mu_p·p_seal/1 MPa), f_c_reb in rebound (None = f_c); and the
+    # entrained air's exponent (compliance = "air_m": β ∝ p_abs^−m_air; 2 = "air")
+    mu_p: Any = 0.0
+    f_c_reb: Optional[Any] = None
+    m_air: Any = 2.0
     # docs/models.md §10: the terms the paper leaves for later, every one off by default (None,
     # or e_seat = 0): valve-seat restitution, casing compliance, cavitation, self-heating.
     e_seat: Optional[Any] = None

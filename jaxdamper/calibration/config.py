@@ -29,7 +29,8 @@ import re
 from typing import Optional
 
 from jaxdamper.calibration.recording import check_recording_config
-from jaxdamper.models.registry import COMPLIANCE_LAWS, FRICTION_LAWS
+from jaxdamper.models.qs_valve import COMPLIANCE_LAWS
+from jaxdamper.models.qs_valve import QS_FRICTION_LAWS as FRICTION_LAWS
 from jaxdamper.params import Params
 from jaxdamper.toml_io import ConfigError, read_toml, reject_unknown
 
@@ -135,12 +136,14 @@ def load_fit_config(path: Optional[str]) -> FitConfig:
     if "friction" in raw:
         if raw["friction"] not in FRICTION_LAWS:
             raise ConfigError(f"{path}: friction={raw['friction']!r}: allowed are \"tanh\" "
-                              "(smoothed sign), \"dahl\" (presliding)")
+                              "(smoothed sign), \"dahl\" (presliding), \"dahl_p\" (presliding, "
+                              "pressure-loaded seal)")
         cfg.friction = raw["friction"]
     if "compliance" in raw:
         if raw["compliance"] not in COMPLIANCE_LAWS:
             raise ConfigError(f"{path}: compliance={raw['compliance']!r}: allowed are "
-                              "\"constant\", \"air\" (entrained air, beta ~ 1/p^2)")
+                              "\"constant\", \"air\" (entrained air, beta ~ 1/p^2), "
+                              "\"air_m\" (beta ~ 1/p^m_air)")
         cfg.compliance = raw["compliance"]
     if "valve" in raw:
         if raw["valve"] not in ("static", "lag", "hysteresis", "progressive"):

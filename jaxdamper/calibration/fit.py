@@ -74,6 +74,7 @@ DEFAULT_BOUNDS = {
     "V_gas": (1e-7, 1e-1), "n_gas": (1.0, 1.67), "f_c": (1e-2, 1e5), "v_f": (1e-5, 1.0),
     "m": (1e-4, 100.0), "E_eta": (100.0, 1e4), "d_b": (1e-5, 0.05), "l_b": (1e-4, 1.0),
     "k_f": (1e2, 1e9), "T_ref": (200.0, 500.0), "p_hys": (1e4, 1e7), "p_knee": (1e3, 1e7),
+    "mu_p": (1e-4, 1e2), "f_c_reb": (1e-2, 1e5), "m_air": (0.1, 8.0),
 }
 
 DEFAULT_RTOL = 1e-6
@@ -85,8 +86,9 @@ def model_by_name(name: str, separate_valves: bool = False, friction: str = "tan
                   compliance: str = "constant", valve: str = "static"):
     """The ODE model a fit uses (`FIT_MODELS`), from the one registry
     (`jaxdamper.models.registry`): the quasi-static-valve model (calibration default; seal
-    friction `"tanh"` or Dahl's presliding `"dahl"`; `compliance` `"constant"` or `"air"`,
-    entrained air) or one of the paper's M5–M7 (`full`, `compressible`, `valve-flow`: tanh
+    friction `"tanh"`, Dahl's presliding `"dahl"` or `"dahl_p"`, Dahl with a pressure-loaded
+    rod seal, §16; `compliance` `"constant"`, `"air"`, entrained air, or `"air_m"`, its
+    exponent free, §16) or one of the paper's M5–M7 (`full`, `compressible`, `valve-flow`: tanh
     friction, constant compliance). `valve`: `"static"`, `"lag"` (the quasi-static valve's
     lift lagging its static value by τ = δ/k, docs/calibration.md §14) or `"hysteresis"`
     (opening/closing crack pressures ±p_hys apart, §15) or `"progressive"` (a knee of width
@@ -103,8 +105,19 @@ def model_by_name(name: str, separate_valves: bool = False, friction: str = "tan
     if valve != "static" and name != "quasi-static-valve":
         raise ValueError(f"valve {valve!r} is available for the quasi-static-valve model only, "
                          f"not {name}")
-    mdl = damper_model(name, separate_valves=separate_valves, friction=friction,
+    from jaxdamper.models.qs_valve import QS_FRICTION_LAWS
+
+    if friction not in QS_FRICTION_LAWS:
+        raise ValueError(f"friction {friction!r}: allowed are {', '.join(QS_FRICTION_LAWS)}")
+    if friction == "dahl_p" and name != "quasi-static-valve":
+        raise ValueError(f"friction {friction!r} is available for the quasi-static-valve model "
+                         f"only, not {name}")
+    # "dahl_p" (§16) is the quasi-static valve's own law: built from "dahl", then set
+    mdl = damper_model(name, separate_valves=separate_valves,
+                       friction="dahl" if friction == "dahl_p" else friction,
                        compliance=compliance)
+    if friction == "dahl_p":
+        mdl = _dc.replace(mdl, friction=friction)
     return _dc.replace(mdl, valve=valve) if valve != "static" else mdl
 
 
@@ -548,7 +561,7 @@ def check_fit_options(starts: int, sample_every: int = 1, max_cycles=None) -> No
 
 def check_free(free: Sequence[str], base: Params, bounds: dict,
                model: Optional[str] = None, friction: str = "tanh",
-               valve: str = "static") -> None:
+               valve: str = "static", compliance: Optional[str] = None) -> None:
     """Refuse unknown, unused (by `model`) or non-positive free parameters before any
     solve."""
     if not free:
@@ -569,9 +582,16 @@ def check_free(free: Sequence[str], base: Params, bounds: dict,
         if model is not None and n == "p_knee" and valve != "progressive":
             raise ValueError("free parameter 'p_knee': p_knee does not affect this model (its "
                              "valve cracks sharply; valve = \"progressive\" reads it)")
-        if model is not None and n == "k_f" and friction != "dahl":
+        if model is not None and n == "k_f" and friction not in ("dahl", "dahl_p"):
             raise ValueError("free parameter 'k_f': k_f does not affect this model (its seal "
                              "friction is tanh; friction = \"dahl\" reads it)")
+        if model is not None and n in ("mu_p", "f_c_reb") and friction != "dahl_p":
+            raise ValueError(f"free parameter {n!r}: {n} does not affect this model (its seal "
+                             "level is fixed; friction = \"dahl_p\" reads it)")
+        if model is not None and n == "m_air" and compliance not in (None, "air_m"):
+            raise ValueError("free parameter 'm_air': m_air does not affect this model (its "
+                             "compressibility law has no free exponent; compliance = "
+                             "\"air_m\" reads it)")
         seen.add(n)
         if n not in bounds:
             raise ValueError(f"free parameter {n!r} has no bounds: give [bounds] {n} = [lo, hi] "
@@ -603,7 +623,7 @@ def _value(p: Params, name: str) -> float:
     if name.startswith("reb_"):
         return float(getattr(p.rebound_valve, name[4:]))
     v = getattr(p, name)
-    if v is None and name in ("d_reb", "l_reb"):  # unset rebound orifice = the main one
+    if v is None and name in ("d_reb", "l_reb", "f_c_reb"):  # unset rebound = the main one
         v = getattr(p, name[:-4])
     if v is None and name == "f_crit":
         v = p.critical_force
@@ -652,7 +672,7 @@ def fit_model(recordings, *, model: str = "quasi-static-valve", base: Optional[P
     if separate_valves:
         base = base.with_rebound_valve()
     bounds = inside_piston_bounds(dict(DEFAULT_BOUNDS, **(bounds or {})), base, free)
-    check_free(free, base, bounds, model, friction, valve)
+    check_free(free, base, bounds, model, friction, valve, compliance)
     if not separate_valves and any(n.startswith("reb_") for n in free):
         raise ValueError("free rebound-valve parameters (reb_*) need separate_valves = true")
     check_fit_options(starts, sample_every, max_cycles)

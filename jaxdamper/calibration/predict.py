@@ -16,13 +16,14 @@ from jaxdamper.calibration.adjusters import (
     extrapolation_warnings,
 )
 from jaxdamper.calibration.fit import FIT_MODELS, model_by_name, simulate_recording
-from jaxdamper.models.qs_valve import VALVE_LAWS
+from jaxdamper.models.qs_valve import COMPLIANCE_LAWS, QS_FRICTION_LAWS, VALVE_LAWS
 from jaxdamper.params import PARAM_FIELDS, VALVE_FIELDS, Params, params_from_mapping
 
 __all__ = ["load_fit", "predict", "force_metrics", "fitted_params", "required_params"]
 
 # k_f: read only with friction = "dahl"; p_hys only with valve = "hysteresis"
-_OPTIONAL = ("d_reb", "l_reb", "f_crit", "k_f", "p_hys", "p_knee")
+# mu_p, f_c_reb only with friction = "dahl_p"; m_air only with compliance = "air_m" (§16)
+_OPTIONAL = ("d_reb", "l_reb", "f_crit", "k_f", "p_hys", "p_knee", "mu_p", "f_c_reb", "m_air")
 # Terms that are off unless given (docs/models.md §10: default None): a fit.json from before
 # they existed, or from a fit that left them off, need not name them.
 _OFF_BY_DEFAULT = tuple(f.name for f in dataclasses.fields(Params)
@@ -33,8 +34,12 @@ def required_params(fit: dict) -> list:
     """Names a fit.json's `"params"` must hold (all, SI: fit writes every one) for `predict`
     to run the damper that was fitted rather than fall back to the paper's reference set."""
     names = [n for n in PARAM_FIELDS if n not in _OPTIONAL + _OFF_BY_DEFAULT]
-    if fit.get("friction") == "dahl":
+    if fit.get("friction") in ("dahl", "dahl_p"):
         names.append("k_f")
+    if fit.get("friction") == "dahl_p":
+        names.append("mu_p")
+    if fit.get("compliance") == "air_m":
+        names.append("m_air")
     if fit.get("valve") == "hysteresis":
         names.append("p_hys")
     if fit.get("valve") == "progressive":
@@ -55,12 +60,12 @@ def load_fit(path: str) -> dict:
         raise ValueError(f"fit file {path!r} is not a readable fit.json: {e}") from None
     if not isinstance(fit, dict) or not isinstance(fit.get("params"), dict):
         raise ValueError(f"fit file {path!r} has no \"params\" table: write it with jaxdamper fit")
-    if fit.get("friction", "tanh") not in ("tanh", "dahl"):
+    if fit.get("friction", "tanh") not in QS_FRICTION_LAWS:
         raise ValueError(f"fit file {path!r}: friction {fit.get('friction')!r} is not one of "
-                         "tanh, dahl")
-    if fit.get("compliance", "constant") not in ("constant", "air"):
+                         + ", ".join(QS_FRICTION_LAWS))
+    if fit.get("compliance", "constant") not in COMPLIANCE_LAWS:
         raise ValueError(f"fit file {path!r}: compliance {fit.get('compliance')!r} is not one "
-                         "of constant, air")
+                         "of " + ", ".join(COMPLIANCE_LAWS))
     if fit.get("valve", "static") not in VALVE_LAWS:
         raise ValueError(f"fit file {path!r}: valve {fit.get('valve')!r} is not one of "
                          + ", ".join(VALVE_LAWS))

@@ -22,7 +22,9 @@ from jaxdamper.models.flow import valve_flow, valve_R
 from jaxdamper.models.terms import add_rig_force, at_oil_temperature, orifice_flow_by_sign
 from jaxdamper.params import Params
 
-COMPLIANCE_LAWS = ("constant", "air")
+COMPLIANCE_LAWS = ("constant", "air", "air_m")
+# the seal friction: tanh (smoothed sign), Dahl presliding, Dahl with a pressure-loaded lip
+QS_FRICTION_LAWS = ("tanh", "dahl", "dahl_p")
 # the valve at its static lift, lagging it by tau = delta/k, or with opening/closing hysteresis
 VALVE_LAWS = ("static", "lag", "hysteresis", "progressive")
 _X_SCALE = 1.0e-3  # m: the lagged lifts are states in mm
@@ -32,11 +34,32 @@ P_REF = 1.0e6  # Pa absolute: where `beta` is the compressibility with complianc
 
 def compressibility(z, p: Params, law: str = "constant"):
     """β [1/Pa] of the oil column at pressure difference z [Pa]: `p.beta`, or with entrained
-    air (`law="air"`) p.beta·(P_REF/(p_atm + p_gas + |z|))² (docs/calibration.md §13)."""
+    air (`law="air"`) p.beta·(P_REF/(p_atm + p_gas + |z|))² (docs/calibration.md §13), or
+    with the exponent free (`law="air_m"`, §16) p.beta·(P_REF/(p_atm + p_gas + |z|))^m_air."""
     if law == "constant":
         return p.beta
     p_atm = P_ATM if p.p_atm is None else p.p_atm  # the §10 term when given
+    if law == "air_m":
+        return p.beta * (P_REF / (p_atm + p.p_gas + jnp.abs(z))) ** p.m_air
     return p.beta * (P_REF / (p_atm + p.p_gas + jnp.abs(z))) ** 2
+
+
+def seal_pressure(z, p: Params):
+    """Gauge pressure [Pa] the rod seal holds (friction="dahl_p", docs/calibration.md §16):
+    the rod-side (rebound) chamber's, p_gas − z (the reservoir feeds the compression chamber;
+    z > 0 in compression draws the rod side down, z < 0 in rebound loads it), never below
+    vacuum (−p_atm)."""
+    p_atm = P_ATM if p.p_atm is None else p.p_atm
+    return jnp.maximum(p.p_gas - z, -p_atm)
+
+
+def seal_level(S, z, p: Params):
+    """The pressure-loaded lip's Coulomb level [N] for Dahl state S (sign = direction):
+    f_c (S ≥ 0, compression) or f_c_reb (S < 0; None = f_c) times
+    1 + mu_p·p_seal/P_REF (the lip's contact load grows with the pressure behind it)."""
+    f_reb = p.f_c if p.f_c_reb is None else p.f_c_reb
+    level = jnp.where(S >= 0.0, p.f_c, f_reb)
+    return level * (1.0 + p.mu_p * seal_pressure(z, p) / P_REF)
 
 
 class QSArgs(eqx.Module):
@@ -90,7 +113,18 @@ class QuasiStaticValveModel(AbstractPrescribedDamper):
     max(u, 0), u = A_v·z − k·X_c, becomes the C¹ ramp r(u) = 0 for u ≤ −w,
     (u + w)²/(4w) for |u| < w, u for u ≥ w, w = A_v·p_knee: the valve starts lifting p_knee
     below its crack pressure and lifts at eq 22's full rate p_knee above it (a stack whose shims
-    lift one after another); p_knee → 0 is the static valve."""
+    lift one after another); p_knee → 0 is the static valve.
+
+    `friction="dahl_p"` (issue 18, docs/calibration.md §16): Dahl's law with a rod seal whose
+    lip load grows with the pressure it holds. The state is Dahl's normalised presliding
+    S = F_f/f_c, dS/dt = (k_f/f_c)·(ẏ − |ẏ|·S) (exactly friction="dahl" for a constant level),
+    and the force F_f = L(S)·(1 + mu_p·p_seal/P_REF)·S, L = f_c in compression (S ≥ 0),
+    f_c_reb in rebound (None: f_c), p_seal = p_gas − z the rod-side chamber's gauge pressure
+    (`seal_pressure`): mu_p = 0 and f_c_reb = f_c are friction="dahl".
+
+    `compliance="air_m"` (§16): the entrained-air law with its exponent free,
+    β(z) = β·(P_REF/(p_atm + p_gas + |z|))^m_air (m_air = 2: "air"; 1 + 1/n for a polytropic
+    bubble of exponent n; m_air = 0: "constant")."""
 
     separate_valves: bool = eqx.field(static=True, default=False)
     friction: str = eqx.field(static=True, default="tanh")
@@ -101,8 +135,9 @@ class QuasiStaticValveModel(AbstractPrescribedDamper):
     columns = ("t", "y", "ydot", "force", "z", "x", "q_orifice", "q_valve")
 
     def __check_init__(self):
-        if self.friction not in ("tanh", "dahl"):
-            raise ValueError(f"friction={self.friction!r}: allowed are \"tanh\", \"dahl\"")
+        if self.friction not in QS_FRICTION_LAWS:
+            raise ValueError(f"friction={self.friction!r}: allowed are "
+                             + ", ".join(f'"{c}"' for c in QS_FRICTION_LAWS))
         if self.valve not in VALVE_LAWS:
             raise ValueError(f"valve={self.valve!r}: allowed are "
                              + ", ".join(f'"{c}"' for c in VALVE_LAWS))
@@ -117,12 +152,12 @@ class QuasiStaticValveModel(AbstractPrescribedDamper):
     @property
     def n_state(self) -> int:
         """[Z, (F_f/f with Dahl), (lifts/_X_SCALE with valve="lag"), W]."""
-        return (2 + (self.friction == "dahl")
+        return (2 + (self.friction != "tanh")
                 + (self.n_valves if self.valve == "lag" else 0) + (self.valve == "hysteresis"))
 
     @property
     def _i_lift(self) -> int:
-        return 2 if self.friction == "dahl" else 1
+        return 2 if self.friction != "tanh" else 1
 
     def make_args(self, p: Params, drive):
         s = scales(p)
@@ -188,6 +223,8 @@ class QuasiStaticValveModel(AbstractPrescribedDamper):
             ff = args.f_scale * sd[1]
             dff = p.k_f * (kin[1] - jnp.abs(kin[1]) * ff / p.f_c)
             out.append(dff / args.f_scale)
+        if self.friction == "dahl_p":  # normalised Dahl: dS/dt = (k_f/f_c)(ẏ − |ẏ| S)
+            out.append(p.k_f / p.f_c * (kin[1] - jnp.abs(kin[1]) * sd[1]))
         if self.valve == "lag":
             out.extend(self._lift_rates(sd, z, p))
         if self.valve == "hysteresis":  # Dahl in the pressure domain: P_h → ±p_hys
@@ -203,6 +240,9 @@ class QuasiStaticValveModel(AbstractPrescribedDamper):
         if self.friction == "dahl":
             gas = p.rig_force(kin[0], kin[1]) - p.f_c * jnp.tanh(kin[1] / p.v_f)
             return f + gas + args.f_scale * sd[1]
+        if self.friction == "dahl_p":  # F_f = L(S)·(1 + mu_p·p_seal/P_REF)·S
+            gas = p.rig_force(kin[0], kin[1]) - p.f_c * jnp.tanh(kin[1] / p.v_f)
+            return f + gas + seal_level(sd[1], args.xi * sd[0], p) * sd[1]
         return add_rig_force(f, args, kin)
 
     def valve_lifts(self, sd, args):
