@@ -259,6 +259,11 @@ VARIANTS = {  # name -> (what it adds, extra fit-config lines)
                  'friction = "dahl_p"\ncompliance = "air"\n'
                  + DAHL_FREE.replace('"k_f"]', '"k_f", "mu_p", "f_c_reb"]')
                  + "[params]\nmu_p = 0.01\n"),
+    "air_seal_rod": ("as `air_seal`, with A_rod fixed at 4.08e-5 m² (as `air_rod`: the "
+                     "seal's direction asymmetry and the gas force A_rod·p_gas trade)",
+                     'friction = "dahl_p"\ncompliance = "air"\nfree = ["d", "d_reb", "beta", '
+                     '"x_pre", "reb_x_pre", "d_v", "reb_d_v", "f_c", "k_f", "mu_p", "f_c_reb"]\n'
+                     "[params]\nA_rod = 4.08e-5\nmu_p = 0.01\n"),
     "air_m": ("as `air`, and the entrained air's exponent free: beta ~ p_abs^-m_air "
               "(compliance = \"air_m\", m_air free from 2 = `air`)",
               'friction = "dahl"\ncompliance = "air_m"\n'
@@ -559,8 +564,34 @@ MARK4 = "<!-- issue 18, round 4: the orifice's laminar share, valve hysteresis (
 MARK5 = "<!-- issue 18, round 5: pressure-loaded seal, the air's exponent (--round5) -->"
 
 
+def _full_fit_lines(fit_json, timing):
+    """fit.md lines of a full-data `fit --recordings` (its fit.json; `timing` "wall,cpu,load0,
+    load1" of the command as measured with /usr/bin/time -v)."""
+    with open(fit_json) as fh:
+        fit = json.load(fh)
+    wall, cpu, l0, l1 = (float(x) for x in timing.split(","))
+    L = ["## The full-data joint fit with this round's defaults", "",
+         f"`jaxdamper fit --recordings recordings.toml --out DIR --plot` (friction "
+         f"`{fit['friction']}`, compliance `{fit['compliance']}`, valve `{fit['valve']}`; "
+         f"starts 4, refine 2, max_iter 40, every sample fitted): wall **{wall:.0f} s**, CPU "
+         f"{cpu:.0f} s (`/usr/bin/time -v`, load average {l0:.1f} at the start, {l1:.1f} at "
+         f"the end, shared machine); converged {fit['converged']}, RMS {fit['rms']:.2f} N over "
+         f"{fit['n_samples']} samples. Target <= 10 min.", "",
+         "| recording | baseline | RMS (% p-p) | met |", "| --- | --- | --- | --- |"]
+    for r in fit["recordings"]:
+        thr = max(r["baseline_rms"], 0.02 * r["rms"] / r["rms_relative"])
+        L.append(f"| `{r['file']}` | {r['baseline_rms']:.2f} N | {r['rms']:.2f} N "
+                 f"({100 * r['rms_relative']:.2f} %) | "
+                 + ("met" if r["rms"] <= thr else "**not met**") + " |")
+    L += ["", "Parameters at the reference: " + ", ".join(
+        f"{n} = {fit['params'][n]:.4g}" for n in fit["free"] if n in fit["params"])
+        + ". Warnings: " + ("; ".join(fit["warnings"]) or "none") + ".", ""]
+    return L
+
+
 def round4_report(variants, results, mark=MARK4, round_no=4,
-                  title="the orifice's laminar share, valve hysteresis, a progressive knee"):
+                  title="the orifice's laminar share, valve hysteresis, a progressive knee",
+                  full_fit=None):
     """fit.md's section of issue 18's fourth round (docs/calibration.md §15), after round 3:
     the variant tables (3-cycle fits, refine 2, nested starts); with `mark`, `round_no`,
     `title` another round's (round 5, §16: `--round5`), after the rounds before it."""
@@ -582,6 +613,8 @@ def round4_report(variants, results, mark=MARK4, round_no=4,
     fails = [f"`{v}`: {m}" for v in variants for m in res[v].get("failed", [])]
     if fails:
         L += ["Solver failures (the run is missing from its table): " + "; ".join(fails), ""]
+    if full_fit:
+        L += _full_fit_lines(full_fit, os.environ["BENCH_FIT_TIME"])
     L += _variant_tables(variants, res)
     summary = {v: dict(start_from=res[v].get("start_from"), max_cycles=res[v]["max_cycles"],
                        joint_cpu=res[v].get("joint_cpu"),
@@ -690,8 +723,10 @@ if __name__ == "__main__":
     elif "--round5" in sys.argv:  # python bench_fit.py --round5 air=A.json,air_seal=B.json
         i = sys.argv.index("--round5")
         pairs = [p.split("=", 1) for p in sys.argv[i + 1].split(",")]
+        fj = [a.split("=", 1)[1] for a in sys.argv if a.startswith("--fit=")]
         round4_report([a for a, _ in pairs], [b for _, b in pairs], MARK5, 5,
-                      "a pressure-loaded rod seal, the entrained air's exponent")
+                      "a pressure-loaded rod seal, the entrained air's exponent",
+                      fj[0] if fj else None)
     elif "--round4" in sys.argv:  # python bench_fit.py --round4 a=A.json,b=B.json
         i = sys.argv.index("--round4")
         pairs = [p.split("=", 1) for p in sys.argv[i + 1].split(",")]

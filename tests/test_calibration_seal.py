@@ -80,6 +80,7 @@ def test_pressure_loaded_seal_closed_form_at_constant_velocity(v):
     np.testing.assert_allclose(fric, L * S, rtol=1e-6, atol=1e-6 * L)
 
 
+@pytest.mark.slow  # two models compiled (~40 s on the shared 2 cores)
 def test_pressure_loaded_seal_is_dahl_in_its_limit():
     """mu_p = 0 and f_c_reb unset: the same force history as friction="dahl" (to the
     solver's tolerance: the state is scaled differently), and finite gradients through S = 0."""
@@ -182,6 +183,7 @@ def test_air_exponent_limits():
     assert float(gm) == pytest.approx(5e-8 * (P_REF / pa) ** 2 * math.log(P_REF / pa), rel=1e-12)
 
 
+@pytest.mark.slow  # two models compiled (~40 s on the shared 2 cores)
 def test_air_exponent_in_the_model_against_air():
     """The model with compliance="air_m", m_air = 2 runs the same force history as "air"."""
     amp, w = 0.0185, 2 * np.pi
@@ -196,3 +198,45 @@ def test_air_exponent_in_the_model_against_air():
     _, c = _solve(model_by_name("quasi-static-valve", friction="dahl", compliance="air_m"),
                   p.replace(m_air=1.0), drive, ts)
     assert np.max(np.abs(c["force"] - b["force"])) > 1.0  # the exponent does something
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("law", ["friction", "compliance"])
+def test_predict_rebuilds_the_seal_and_the_exponent(tmp_path, law):
+    """A fit.json with "friction": "dahl_p" (or "compliance": "air_m") predicts with that law:
+    a recording made by it is matched to the CSV's rounding; the same params under the
+    round-4 law ("dahl" / "air") are not."""
+    from jaxdamper.calibration.predict import predict
+    from jaxdamper.calibration.recording import read_recording
+    from jaxdamper.calibration.synthetic import synthetic_samples, write_rig_csv
+
+    if law == "friction":
+        new, old = dict(friction="dahl_p", compliance="constant"), dict(friction="dahl")
+        p = P.replace(p_gas=P_GAS, mu_p=1.0, f_c_reb=15.0)
+    else:
+        new, old = dict(friction="dahl", compliance="air_m"), dict(compliance="air")
+        p = P.replace(p_gas=P_GAS, m_air=1.2)
+    mdl = model_by_name("quasi-static-valve", **new)
+    t, y, F, Fm, ym, T = synthetic_samples(mdl, p, cycles=1, freq=1.0)
+    path = str(tmp_path / "syn.csv")
+    write_rig_csv(path, t, y, Fm, T, force_sign=1.0)
+    rec = read_recording(path, {"smoothing": "none"})
+    fit = dict({"model": "quasi-static-valve", "params": jd.params_as_dict(p), "rtol": 1e-10,
+                "atol": 1e-12}, **new)
+    right, _ = predict(fit, rec)
+    wrong, _ = predict(dict(fit, **old), rec)
+    assert right["rms"] < 0.02 * wrong["rms"] and wrong["rms"] > 1.0
+
+
+def test_jacobian_outliers_are_named():
+    """A Jacobian column 1e10 times the others (a tangent that blew up in the solve, §16) is
+    named; an ordinary spread of column scales (1e-3 … 1e3) is not."""
+    from jaxdamper.calibration.fit import jacobian_outliers
+
+    rng = np.random.default_rng(0)
+    J = rng.standard_normal((50, 5)) * np.array([1e-3, 1.0, 10.0, 1e3, 1.0])
+    assert jacobian_outliers(J, list("abcde")) == []
+    J[:, 2] *= 1e10
+    assert jacobian_outliers(J, list("abcde")) == ["c"]
+    J[0, 4] = np.nan
+    assert jacobian_outliers(J, list("abcde")) == ["c", "e"]

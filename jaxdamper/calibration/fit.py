@@ -407,6 +407,18 @@ def integrated_autocorrelation(r: np.ndarray, max_lag: int = 2000) -> float:
     return float(max(tau, 1.0))
 
 
+def jacobian_outliers(J, names, ratio: float = 1e6) -> list:
+    """Names whose Jacobian column norm exceeds `ratio` × the median column norm: a derivative
+    of that size is no physics but a tangent that blew up in the solve (seen with friction =
+    "dahl_p" on one run: 4e12 against 3e2 by central differences, §16)."""
+    if J is None or J.size == 0:
+        return []
+    c = np.linalg.norm(np.asarray(J), axis=0)
+    ok = np.isfinite(c)
+    med = float(np.median(c[ok])) if ok.any() else 0.0
+    return [n for n, v in zip(names, c) if not np.isfinite(v) or (med > 0 and v > ratio * med)]
+
+
 def fit_statistics(r, J, values, n_params: int, segments=None, is_log=None) -> dict:
     """Gauss–Newton covariance, standard errors, correlation, τ-corrected errors (module doc).
     `is_log[i]` False: θᵢ is the value itself (an adjuster coefficient), its error is sd."""
@@ -602,6 +614,9 @@ def check_free(free: Sequence[str], base: Params, bounds: dict,
 
 
 _INSIDE = ("d", "d_reb", "d_b", "d_v", "reb_d_v")
+# where a free parameter whose value 0 switches its term off starts its log-scale fit (§16):
+# close to the smaller model, mu_p = 0.01 is a 0.7 % heavier seal at 100 psi
+_ZERO_START = {"mu_p": 0.01}
 
 
 def inside_piston_bounds(bounds: dict, base: Params, free) -> dict:
@@ -714,7 +729,7 @@ def fit_model(recordings, *, model: str = "quasi-static-valve", base: Optional[P
     cb = adjusters.coef_bounds() if adjusters is not None else []
     lo = np.concatenate([np.log([bounds[n][0] for n in free]), [c[0] for c in cb]])
     hi = np.concatenate([np.log([bounds[n][1] for n in free]), [c[1] for c in cb]])
-    theta0 = np.log([_value(base, n) for n in free])
+    theta0 = np.log([_value(base, n) or _ZERO_START.get(n, 0.0) for n in free])
     if np.any(theta0 < lo[:len(free)]) or np.any(theta0 > hi[:len(free)]):
         i = int(np.argmax((theta0 < lo[:len(free)]) | (theta0 > hi[:len(free)])))
         raise ValueError(f"start value {free[i]}={math.exp(theta0[i])!r} is outside its bounds "
@@ -773,9 +788,15 @@ def fit_model(recordings, *, model: str = "quasi-static-valve", base: Optional[P
     values = np.where(is_log, np.exp(best.theta), best.theta)
     st = fit_statistics(best.r, best.J, values, len(names_all), _segments(prob), is_log)
     warnings = []
+    wild = jacobian_outliers(best.J, names_all)
+    if wild:
+        warnings.append(f"the Jacobian's column of {', '.join(wild)} is > 1e6 times the median "
+                        "column: the standard errors and correlations are not meaningful (a "
+                        "forward-mode derivative through the solve that central differences do "
+                        "not confirm, docs/calibration.md §16); the fitted values are")
     for a in range(len(names_all)):
         for b in range(a + 1, len(names_all)):
-            if abs(st["correlation"][a, b]) > 0.95:
+            if abs(st["correlation"][a, b]) > 0.95 and not wild:
                 warnings.append(f"{names_all[a]} and {names_all[b]} are correlated (rho = "
                                 f"{st['correlation'][a, b]:+.3f}): the data cannot separate them")
     at_bound = [n for n, th, l, h in zip(names_all, best.theta, lo, hi)
