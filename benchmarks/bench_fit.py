@@ -570,9 +570,11 @@ def _full_fit_lines(fit_json, timing):
     with open(fit_json) as fh:
         fit = json.load(fh)
     wall, cpu, l0, l1 = (float(x) for x in timing.split(","))
-    L = ["## The full-data joint fit with this round's defaults", "",
+    L = [f"## The full-data joint fit with friction `{fit['friction']}` (the candidate "
+         "default, from the default starts)", "",
          f"`jaxdamper fit --recordings recordings.toml --out DIR --plot` (friction "
-         f"`{fit['friction']}`, compliance `{fit['compliance']}`, valve `{fit['valve']}`; "
+         f"`{fit['friction']}`, compliance `{fit['compliance']}`, valve "
+         f"`{fit.get('valve', 'static')}`; "
          f"starts 4, refine 2, max_iter 40, every sample fitted): wall **{wall:.0f} s**, CPU "
          f"{cpu:.0f} s (`/usr/bin/time -v`, load average {l0:.1f} at the start, {l1:.1f} at "
          f"the end, shared machine); converged {fit['converged']}, RMS {fit['rms']:.2f} N over "
@@ -585,7 +587,10 @@ def _full_fit_lines(fit_json, timing):
                  + ("met" if r["rms"] <= thr else "**not met**") + " |")
     L += ["", "Parameters at the reference: " + ", ".join(
         f"{n} = {fit['params'][n]:.4g}" for n in fit["free"] if n in fit["params"])
-        + ". Warnings: " + ("; ".join(fit["warnings"]) or "none") + ".", ""]
+        + f". Warnings ({len(fit['warnings'])}): " + ("; ".join(
+            [w for w in fit["warnings"] if "correlated" not in w][:6]
+            + [f"{sum('correlated' in w for w in fit['warnings'])} pairs of |rho| > 0.95"])
+            if fit["warnings"] else "none") + ".", ""]
     return L
 
 
