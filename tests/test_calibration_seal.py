@@ -74,7 +74,8 @@ def test_pressure_loaded_seal_closed_form_at_constant_velocity(v):
     st, out = _solve(SEAL, p, drive, ts, 1e-11, 1e-13)
     x = v * np.sin(ts)
     S = np.sign(v) * (1 - np.exp(-5e4 * np.abs(x) / 30.0))
-    np.testing.assert_allclose(st[:, 1], S, rtol=1e-7, atol=1e-10)
+    scale = float(SEAL.make_args(p, drive).f_scale)  # the state is Dahl's F_d / f (§16)
+    np.testing.assert_allclose(st[:, 1] * scale / 30.0, S, rtol=1e-7, atol=1e-10)
     L = (30.0 if v > 0 else 20.0) * (1 + 0.5 * P_GAS / P_REF)
     fric = out["force"] - p.A * out["z"]
     np.testing.assert_allclose(fric, L * S, rtol=1e-6, atol=1e-6 * L)
@@ -82,8 +83,8 @@ def test_pressure_loaded_seal_closed_form_at_constant_velocity(v):
 
 @pytest.mark.slow  # two models compiled (~40 s on the shared 2 cores)
 def test_pressure_loaded_seal_is_dahl_in_its_limit():
-    """mu_p = 0 and f_c_reb unset: the same force history as friction="dahl" (to the
-    solver's tolerance: the state is scaled differently), and finite gradients through S = 0."""
+    """mu_p = 0 and f_c_reb unset: the same force history as friction="dahl" (the same state
+    and ODE; the force through S = F_d/f_c), and finite gradients through S = 0."""
     amp, w = 0.0185, 2 * np.pi
     drive = jd.Harmonic(a=jnp.array([-amp]), b=jnp.zeros(1), omega=w)
     ts = np.linspace(0, 1.0, 201)

@@ -80,13 +80,16 @@ def run(args) -> int:
     if cfg.compliance not in (None, "constant") and model != "quasi-static-valve":
         raise UsageError(f"compliance = {cfg.compliance!r} is available for the "
                          f"quasi-static-valve model only, not {model}")
-    # a test log fits seal friction with presliding by default (docs/calibration.md §10)
-    friction = cfg.friction or ("dahl" if args.log and model == "quasi-static-valve" else "tanh")
+    # a test log fits seal friction with presliding by default (docs/calibration.md §10), the
+    # rod seal loaded by the pressure it holds and its level per direction (§16)
+    friction = cfg.friction or ("dahl_p" if args.log and model == "quasi-static-valve"
+                                else "tanh")
     # ... and an oil column with entrained air (β ∝ 1/p², docs/calibration.md §13)
     compliance = cfg.compliance or ("air" if args.log and model == "quasi-static-valve"
                                     else "constant")
     free = tuple(s.strip() for s in args.free.split(",") if s.strip()) if args.free else (
-        cfg.free or DEFAULT_FREE[model] + (("k_f",) if friction == "dahl" else ()))
+        cfg.free or DEFAULT_FREE[model] + {"dahl": ("k_f",), "dahl_p": (
+            "k_f", "mu_p", "f_c_reb")}.get(friction, ()))
     both = [n for n in free if n in cfg.measured]
     if both and args.free:
         raise UsageError(f"--free {both[0]}: the config gives {both[0]} as measured; leave it "

@@ -116,9 +116,9 @@ class QuasiStaticValveModel(AbstractPrescribedDamper):
     lift one after another); p_knee → 0 is the static valve.
 
     `friction="dahl_p"` (issue 18, docs/calibration.md §16): Dahl's law with a rod seal whose
-    lip load grows with the pressure it holds. The state is Dahl's normalised presliding
-    S = F_f/f_c, dS/dt = (k_f/f_c)·(ẏ − |ẏ|·S) (exactly friction="dahl" for a constant level),
-    and the force F_f = L(S)·(1 + mu_p·p_seal/P_REF)·S, L = f_c in compression (S ≥ 0),
+    lip load grows with the pressure it holds. The state is friction="dahl"'s, bit for bit
+    (F_d, dF_d/dt = k_f·(ẏ − |ẏ|·F_d/f_c)); its normalised presliding S = F_d/f_c sets the
+    force F_f = L(S)·(1 + mu_p·p_seal/P_REF)·S, L = f_c in compression (S ≥ 0),
     f_c_reb in rebound (None: f_c), p_seal = p_gas − z the rod-side chamber's gauge pressure
     (`seal_pressure`): mu_p = 0 and f_c_reb = f_c are friction="dahl".
 
@@ -219,12 +219,10 @@ class QuasiStaticValveModel(AbstractPrescribedDamper):
         beta = compressibility(z, p, self.compliance)
         dz = (1.0 + p.zeta) / (beta * p.V) * (p.A * kin[1] - qo - qv)
         out = [dz / args.xi]
-        if self.friction == "dahl":  # Dahl: dF_f/dt = k_f (ẏ − |ẏ| F_f / f_c), F_f = f·S
+        if self.friction != "tanh":  # Dahl: dF_f/dt = k_f (ẏ − |ẏ| F_f / f_c), F_f = f·S
             ff = args.f_scale * sd[1]
             dff = p.k_f * (kin[1] - jnp.abs(kin[1]) * ff / p.f_c)
             out.append(dff / args.f_scale)
-        if self.friction == "dahl_p":  # normalised Dahl: dS/dt = (k_f/f_c)(ẏ − |ẏ| S)
-            out.append(p.k_f / p.f_c * (kin[1] - jnp.abs(kin[1]) * sd[1]))
         if self.valve == "lag":
             out.extend(self._lift_rates(sd, z, p))
         if self.valve == "hysteresis":  # Dahl in the pressure domain: P_h → ±p_hys
@@ -240,9 +238,10 @@ class QuasiStaticValveModel(AbstractPrescribedDamper):
         if self.friction == "dahl":
             gas = p.rig_force(kin[0], kin[1]) - p.f_c * jnp.tanh(kin[1] / p.v_f)
             return f + gas + args.f_scale * sd[1]
-        if self.friction == "dahl_p":  # F_f = L(S)·(1 + mu_p·p_seal/P_REF)·S
+        if self.friction == "dahl_p":  # F_f = L(S)·(1 + mu_p·p_seal/P_REF)·S, S = F_dahl/f_c
             gas = p.rig_force(kin[0], kin[1]) - p.f_c * jnp.tanh(kin[1] / p.v_f)
-            return f + gas + seal_level(sd[1], args.xi * sd[0], p) * sd[1]
+            s_dahl = args.f_scale * sd[1] / p.f_c
+            return f + gas + seal_level(s_dahl, args.xi * sd[0], p) * s_dahl
         return add_rig_force(f, args, kin)
 
     def valve_lifts(self, sd, args):
