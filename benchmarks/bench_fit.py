@@ -259,8 +259,14 @@ VARIANTS = {  # name -> (what it adds, extra fit-config lines)
                  'friction = "dahl_p"\ncompliance = "air"\n'
                  + DAHL_FREE.replace('"k_f"]', '"k_f", "mu_p", "f_c_reb"]')
                  + "[params]\nmu_p = 0.01\n"),
+    "air_seal_v1": ("`air_seal`'s first version (its own normalised state S = F_f/f_c, whose "
+                    "forward tangent could blow up, docs/calibration.md §16; superseded)",
+                    'friction = "dahl_p"\ncompliance = "air"\n'
+                    + DAHL_FREE.replace('"k_f"]', '"k_f", "mu_p", "f_c_reb"]')
+                    + "[params]\nmu_p = 0.01\n"),
     "air_seal_rod": ("as `air_seal`, with A_rod fixed at 4.08e-5 m² (as `air_rod`: the "
-                     "seal's direction asymmetry and the gas force A_rod·p_gas trade)",
+                     "seal's direction asymmetry and the gas force A_rod·p_gas trade; run with "
+                     "`air_seal_v1`'s code)",
                      'friction = "dahl_p"\ncompliance = "air"\nfree = ["d", "d_reb", "beta", '
                      '"x_pre", "reb_x_pre", "d_v", "reb_d_v", "f_c", "k_f", "mu_p", "f_c_reb"]\n'
                      "[params]\nA_rod = 4.08e-5\nmu_p = 0.01\n"),
@@ -570,8 +576,8 @@ def _full_fit_lines(fit_json, timing):
     with open(fit_json) as fh:
         fit = json.load(fh)
     wall, cpu, l0, l1 = (float(x) for x in timing.split(","))
-    L = [f"## The full-data joint fit with friction `{fit['friction']}` (the candidate "
-         "default, from the default starts)", "",
+    L = [f"## The full-data joint fit with friction `{fit['friction']}` (this round's "
+         "default of a log fit, from the default starts)", "",
          f"`jaxdamper fit --recordings recordings.toml --out DIR --plot` (friction "
          f"`{fit['friction']}`, compliance `{fit['compliance']}`, valve "
          f"`{fit.get('valve', 'static')}`; "
