@@ -177,22 +177,24 @@ def test_worker_processes_give_identical_values(tmp_path):
 
 
 def test_failing_point_is_flagged_and_neighbours_intact():
-    # at rtol 1e-8 beta = 1e-10 needs ~40k steps, beta = 1e-8 ~3k: with max_steps 10000 only
-    # the first fails
-    c = cfg(grid={"beta": {"values": [1e-10, 1e-8]}, "d": {"values": [5e-4, 1e-3]}},
-            max_steps=10_000)
+    """A point that runs out of steps is flagged (status 1, NaN metrics) and the other points
+    of its chunk are those of single runs. The module's config (2 x 2 = one chunk of 4, its
+    max_steps 200 000): the kernel `full_store` compiled; at rtol 1e-8 beta = 1e-14 runs out
+    of steps (1e-12 takes ~100 000 in all, 1e-13 fails too), beta = 1e-8 takes ~3000."""
+    c = cfg(grid={"beta": {"values": [1e-14, 1e-8]}, "d": {"values": [5e-4, 1e-3]}})
+    assert c.chunk_size == BASE["chunk_size"] and c.max_steps == 200_000
     vals = {}
     for i in range(c.n_chunks):
         r = run_chunk(c, i)
         for j, flat in enumerate(c.chunk_points(i)):
             vals[int(flat)] = {k: v[j] for k, v in r.items()}
-    for flat, (b, d) in enumerate([(1e-10, 5e-4), (1e-10, 1e-3), (1e-8, 5e-4), (1e-8, 1e-3)]):
+    for flat, (b, d) in enumerate([(1e-14, 5e-4), (1e-14, 1e-3), (1e-8, 5e-4), (1e-8, 1e-3)]):
         v = vals[flat]
-        if b == 1e-10:
+        if b == 1e-14:
             assert v["status"] == 1  # diffrax: max steps reached
             assert np.isnan(v["energy"]) and np.isnan(v["force_max"])
         else:
-            ref = single_run(b, d, 1e-8, 1e-10, max_steps=10_000)
+            ref = single_run(b, d, 1e-8, 1e-10)  # the reference kernel of the tests above
             assert v["status"] == 0 and ref["status"] == 0
             np.testing.assert_allclose(v["energy"], ref["energy"], rtol=1e-7)
             np.testing.assert_allclose(v["force_max"], ref["force_max"], rtol=1e-7)
