@@ -68,7 +68,7 @@ def test_penalty_method_also_reaches_the_active_constraint():
 
 CONFIG = """
 [design]
-periods = 2
+periods = {periods}
 [design.variables]
 x_pre = {{ low = 4.0e-4, high = 2.5e-3 }}
 [design.constraints]
@@ -87,7 +87,7 @@ def test_cli_optimize_damper_known_answer(tmp_path, capsys):
     is where force_max(x_pre) = limit. The reference is found by brentq on plain re-solves."""
     limit = 17000.0
     cfg = tmp_path / "d.toml"
-    cfg.write_text(CONFIG.format(limit=limit, steps=150))
+    cfg.write_text(CONFIG.format(limit=limit, steps=150, periods=2))
     out = tmp_path / "out"
     assert main(["optimize", str(cfg), "--out", str(out), "--json", "--quiet"]) == 0
     res = json.loads(capsys.readouterr().out)
@@ -106,8 +106,11 @@ def test_cli_optimize_damper_known_answer(tmp_path, capsys):
 
 
 def test_cli_optimize_writes_history_and_json(tmp_path, capsys):
+    """The command's files and JSON. One period from rest (the measured period is the first):
+    half the design kernel of two periods, whose compile is most of this test's CPU (the
+    known-answer test above, `-m slow`, runs two)."""
     cfg = tmp_path / "d.toml"
-    cfg.write_text(CONFIG.format(limit=17000.0, steps=6))
+    cfg.write_text(CONFIG.format(limit=17000.0, steps=6, periods=1))
     out = tmp_path / "out"
     assert main(["optimize", str(cfg), "--out", str(out), "--json", "--quiet", "--no-check",
                  "--starts", "2"]) == 0
