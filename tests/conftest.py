@@ -87,6 +87,13 @@ def pytest_configure(config):
     given = any(a == "--dist" or a.startswith("--dist=") for a in args)
     if not given and getattr(config.option, "dist", None) == "load":
         config.option.dist = "loadgroup"
+    # xdist >= 3.6 re-sorts the groups by their number of tests (`--loadscope-reorder`, on by
+    # default), which threw COST_ORDER away: the modules of many cheap tests went first and
+    # the costliest groups last, one worker idle at the end. Keep the order of COST_ORDER
+    # unless the reordering is asked for by name.
+    if getattr(config.option, "dist", None) == "loadgroup" and "--loadscope-reorder" not in args \
+            and hasattr(config.option, "loadscopereorder"):
+        config.option.loadscopereorder = False
 
 
 @pytest.hookimpl(optionalhook=True)  # an xdist hook: absent under -p no:xdist

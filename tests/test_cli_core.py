@@ -205,16 +205,24 @@ def test_simulate_dimensionless_columns(tmp_path, capsys):
     np.testing.assert_array_equal(data[:, 3], data[:, 4])  # G = Z
 
 
-def test_simulate_csv_input_matches_the_sine_it_samples(tmp_path, capsys):
-    t = np.linspace(0.0, 2 * 2 * math.pi / 30, 2001)
+def test_simulate_csv_input_matches_the_input_it_samples(tmp_path, capsys):
+    """A CSV of eq 41 (2001 samples of two periods, from its coefficients here) against the
+    command's default input, eq 41 itself: the kernel test_simulate_csv_json_and_plot
+    compiled (before: a sine input of its own, one more compile)."""
+    from jaxdamper.inputs import EQ41_COS_MM, EQ41_OMEGA, EQ41_SIN_MM
+
+    t = np.linspace(0.0, 2 * 2 * math.pi / EQ41_OMEGA, 2001)
+    n = np.arange(1, len(EQ41_COS_MM) + 1)[:, None]
+    y = 1e-3 * (np.asarray(EQ41_COS_MM)[:, None] * np.cos(n * EQ41_OMEGA * t)
+                + np.asarray(EQ41_SIN_MM)[:, None] * np.sin(n * EQ41_OMEGA * t)).sum(axis=0)
     path = write(tmp_path, "in.csv", "t,y\n" + "\n".join(
-        f"{a:.17g},{b:.17g}" for a, b in zip(t, 0.004 * np.sin(30 * t))) + "\n")
+        f"{a:.17g},{b:.17g}" for a, b in zip(t, y)) + "\n")
     rc, out_csv, err = run_cli(["simulate", "--input", f"csv:{path}", "--n-save", N_SAVE,
                                 "--json"], capsys)
     assert rc == 0, err
-    rc2, out_sine, _ = run_cli(["simulate", "--input", "sine:0.004:30", "--n-save", N_SAVE,
-                                "--json"], capsys)
-    a, b = json.loads(out_csv), json.loads(out_sine)
+    rc2, out_eq41, _ = run_cli(["simulate", "--n-save", N_SAVE, "--json"], capsys)
+    assert rc2 == 0
+    a, b = json.loads(out_csv), json.loads(out_eq41)
     assert a["force_max"] == pytest.approx(b["force_max"], rel=1e-4)
     assert a["force_min"] == pytest.approx(b["force_min"], rel=1e-4)
 
