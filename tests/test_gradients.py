@@ -19,11 +19,20 @@ from jaxdamper.derivatives.sensitivity import (
     sensitivity,
     sensitivity_batch,
 )
+from jaxdamper.inputs import Harmonic
 from jaxdamper.metrics import period_metrics
 
 NAMES = ("beta", "d", "delta", "k")
 TIGHT = SolveOptions(rtol=1e-10, atol=1e-12)
 H = 1e-4  # central-difference step in ln p
+
+def _padded(drive, n=len(eq41().a)):
+    """The same input as a Harmonic of eq 41's length (zero higher harmonics): the kernels of
+    eq 41's points serve it (a 1-harmonic input is an array shape of its own, two compiles)."""
+    pad = jnp.zeros(n - drive.a.shape[0])
+    return Harmonic(a=jnp.concatenate([drive.a, pad]), b=jnp.concatenate([drive.b, pad]),
+                    omega=drive.omega)
+
 
 # (label, drive, overrides): regular blow-off (reference), just past blow-off onset (one
 # opening, travel 8 µm = 1 % of the reference's), no blow-off, and a sine at higher β.
@@ -31,7 +40,7 @@ POINTS = [
     ("reference", eq41(), {}),
     ("onset", eq41(0.03), {}),
     ("closed", eq41(0.02), {}),
-    ("sine", sine(4e-3, 30.0), {"beta": 4e-9, "x_pre": 8e-4}),
+    ("sine", _padded(sine(4e-3, 30.0)), {"beta": 4e-9, "x_pre": 8e-4}),
 ]
 
 

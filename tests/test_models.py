@@ -203,6 +203,9 @@ def test_m7_energy_balance_over_a_cycle():
 
 
 # ---- jit / vmap ---------------------------------------------------------------------------
+@pytest.mark.slow  # 40 CPU-s of two kernels; covered by default tests (benchmarks/results/tests.md
+# round 5): test_sweep.py::test_sweep_equals_single_runs (the sweep's vmapped period_metrics
+# against single runs) and test_gradients.py::test_vmap_of_gradient_equals_per_point
 def test_vmapped_period_metrics_equal_per_point():
     betas = jnp.array([1.9e-9, 4e-9, 10e-9])
     model, drive = jd.FullModel(), jd.eq41()
