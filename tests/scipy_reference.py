@@ -283,3 +283,24 @@ def m7_period_metrics(change, periods=2, rtol=1e-10, n_samples=200_001):
     out["valve_open_fraction"] = float(np.mean(s[:-1, 1] > 0.0))
     out["valve_travel_max"] = float(np.max(s[:, 1]))
     return out
+
+
+# ---- the quasi-static-valve fit model at the fit's start point (docs/calibration.md §2) ---------
+# FitConfig's start parameters restated as numbers: piston area A, half-column volume V, oil
+# compressibility beta; the orifice's laminar and turbulent coefficients (eq 16, 17); the valve's
+# spring k, preload X_c, area A_v, diameter d_v and opening-shape gain gamma (eq 14, 22).
+QS_START = SimpleNamespace(A=4.9e-4, V=2.5e-5, beta=5e-8,
+                           D1=128 * 0.016 * 0.017 / (np.pi * 0.9e-3**4),
+                           D2=0.5 * 870 / (2 * (np.pi * 0.9e-3**2 / 4) ** 2),
+                           k=2e4, xc=2e-3, Av=4.9e-5, dv=5e-3, g=4e3)
+
+
+def qs_valve_flow(z: float) -> float:
+    """Oil flow [m³/s] past the piston at the pressure difference z [Pa], the quasi-static-valve
+    model at QS_START: the orifice's eq 15-17 inverted without cancellation (eq 33) plus the
+    valve at its static lift (eq 22 with m_v = delta = 0) through eq 14's opening."""
+    s = QS_START
+    qo = np.sign(z) * 2 * abs(z) / (s.D1 + np.sqrt(s.D1**2 + 4 * s.D2 * abs(z)))
+    X = max(s.Av * abs(z) - s.k * s.xc, 0.0) / s.k
+    R = 0.7 * (s.g * X / (1 + s.g * X)) * X * np.pi * s.dv * np.sin(np.pi / 4) * np.sqrt(2 / 870)
+    return qo + np.sign(z) * R * np.sqrt(abs(z))

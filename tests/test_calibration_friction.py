@@ -12,6 +12,7 @@ import pytest
 import jaxdamper as jd
 from jaxdamper.calibration.config import FitConfig, start_params
 from jaxdamper.calibration.fit import model_by_name
+from tests.scipy_reference import QS_START, qs_valve_flow
 
 P = start_params(FitConfig()).replace(p_gas=0.0, A_rod=0.0, f_c=30.0, k_f=5e4)
 DAHL = model_by_name("quasi-static-valve", friction="dahl")
@@ -31,20 +32,13 @@ def test_dahl_friction_against_scipy(compliance):
     p = P.replace(p_gas=P_GAS_AIR) if compliance == "air" else P
     out = jd.solve_ode(mdl, mdl.make_args(p, drive), jnp.asarray(ts),
                        jd.solve.default_solver(), 1e-10, 1e-12)[1]
-    A, V, beta = 4.9e-4, 2.5e-5, 5e-8
-    D1 = 128 * 0.016 * 0.017 / (np.pi * 0.9e-3**4)
-    D2 = 0.5 * 870 / (2 * (np.pi * 0.9e-3**2 / 4) ** 2)
-    k, xc, Av, dv, g = 2e4, 2e-3, 4.9e-5, 5e-3, 4e3
+    A, V, beta = QS_START.A, QS_START.V, QS_START.beta
 
     def f(t, s):
         z, ff = s
         v = amp * w * np.sin(w * t)
-        qo = np.sign(z) * 2 * abs(z) / (D1 + np.sqrt(D1**2 + 4 * D2 * abs(z)))
-        X = max(Av * abs(z) - k * xc, 0.0) / k
-        R = 0.7 * (g * X / (1 + g * X)) * X * np.pi * dv * np.sin(np.pi / 4) * np.sqrt(2 / 870)
-        qv = np.sign(z) * R * np.sqrt(abs(z))
         b = beta if compliance == "constant" else beta * (1e6 / (101325 + P_GAS_AIR + abs(z)))**2
-        return [2.0 / (b * V) * (A * v - qo - qv), 5e4 * (v - abs(v) * ff / 30.0)]
+        return [2.0 / (b * V) * (A * v - qs_valve_flow(z)), 5e4 * (v - abs(v) * ff / 30.0)]
 
     ref = solve_ivp(f, (0, 1.0), [0.0, 0.0], t_eval=ts, rtol=1e-10, atol=[1e-6, 1e-9],
                     method="LSODA")
