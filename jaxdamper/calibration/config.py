@@ -29,8 +29,7 @@ import re
 from typing import Optional
 
 from jaxdamper.calibration.recording import check_recording_config
-from jaxdamper.models.qs_valve import COMPLIANCE_LAWS
-from jaxdamper.models.qs_valve import QS_FRICTION_LAWS as FRICTION_LAWS
+from jaxdamper.models.registry import COMPLIANCE_LAWS, FRICTION_LAWS
 from jaxdamper.params import Params
 from jaxdamper.toml_io import ConfigError, read_toml, reject_unknown
 

@@ -105,19 +105,8 @@ def model_by_name(name: str, separate_valves: bool = False, friction: str = "tan
     if valve != "static" and name != "quasi-static-valve":
         raise ValueError(f"valve {valve!r} is available for the quasi-static-valve model only, "
                          f"not {name}")
-    from jaxdamper.models.qs_valve import QS_FRICTION_LAWS
-
-    if friction not in QS_FRICTION_LAWS:
-        raise ValueError(f"friction {friction!r}: allowed are {', '.join(QS_FRICTION_LAWS)}")
-    if friction == "dahl_p" and name != "quasi-static-valve":
-        raise ValueError(f"friction {friction!r} is available for the quasi-static-valve model "
-                         f"only, not {name}")
-    # "dahl_p" (§16) is the quasi-static valve's own law: built from "dahl", then set
-    mdl = damper_model(name, separate_valves=separate_valves,
-                       friction="dahl" if friction == "dahl_p" else friction,
+    mdl = damper_model(name, separate_valves=separate_valves, friction=friction,
                        compliance=compliance)
-    if friction == "dahl_p":
-        mdl = _dc.replace(mdl, friction=friction)
     return _dc.replace(mdl, valve=valve) if valve != "static" else mdl
 
 

@@ -39,9 +39,8 @@ def compressibility(z, p: Params, law: str = "constant"):
     if law == "constant":
         return p.beta
     p_atm = P_ATM if p.p_atm is None else p.p_atm  # the §10 term when given
-    if law == "air_m":
-        return p.beta * (P_REF / (p_atm + p.p_gas + jnp.abs(z))) ** p.m_air
-    return p.beta * (P_REF / (p_atm + p.p_gas + jnp.abs(z))) ** 2
+    m = p.m_air if law == "air_m" else 2
+    return p.beta * (P_REF / (p_atm + p.p_gas + jnp.abs(z))) ** m
 
 
 def seal_pressure(z, p: Params):

@@ -16,6 +16,7 @@ from jaxdamper.models.algebraic import AlgebraicDamper, BacklashDamper
 from jaxdamper.models.compressible import CompressibleModel
 from jaxdamper.models.full import FullModel
 from jaxdamper.models.qs_valve import COMPLIANCE_LAWS, QuasiStaticValveModel
+from jaxdamper.models.qs_valve import QS_FRICTION_LAWS as FRICTION_LAWS
 from jaxdamper.models.valve_flow import ValveFlowModel
 
 ODE_MODELS = ("full", "compressible", "valve-flow", "quasi-static-valve")
@@ -23,7 +24,7 @@ ALGEBRAIC_MODELS = ("algebraic", "constant-pressure", "equivalent-velocity", "ba
 DAMPER_MODELS = ODE_MODELS + ALGEBRAIC_MODELS
 # models with a separate rebound valve when `Params.rebound` is set
 SEPARATE_VALVE_MODELS = ("full", "quasi-static-valve")
-FRICTION_LAWS = ("tanh", "dahl")  # the quasi-static valve's seal friction (issue 18)
+# FRICTION_LAWS: the quasi-static valve's seal friction (issue 18), its own list
 
 _FACTORIES = {  # name -> (separate_valves, friction, compliance) -> model
     "full": lambda sep, *_: FullModel(separate_valves=sep),
@@ -42,8 +43,9 @@ assert tuple(_FACTORIES) == DAMPER_MODELS
 def damper_model(name: str, separate_valves: bool = False, friction: str = "tanh",
                  compliance: str = "constant"):
     """The damper model object for `name` (`DAMPER_MODELS`); `separate_valves` for the
-    models in `SEPARATE_VALVE_MODELS`, `friction` (`tanh`, `dahl`) and `compliance`
-    (`constant`, `air`: entrained air, issue 18) for the quasi-static valve.
+    models in `SEPARATE_VALVE_MODELS`, `friction` (`FRICTION_LAWS`: `tanh`, `dahl`,
+    `dahl_p`) and `compliance` (`COMPLIANCE_LAWS`: `constant`, `air`, `air_m`: entrained air,
+    issue 18) for the quasi-static valve.
     Raises `ValueError` naming the allowed values."""
     if name not in _FACTORIES:
         raise ValueError(f"damper model {name!r} is invalid: allowed are "
