@@ -57,7 +57,7 @@ from jaxdamper.solve import (
 )
 from jaxdamper.solver import SeatedSolver, Tsit5Unrolled
 from jaxdamper.solver.choice import default_solver, solver_for_adjoint
-from jaxdamper.solver.lean import lean_solve
+from jaxdamper.solver.lean import LEAN_MIN_LANES, batch_lanes, lean_solve
 from jaxdamper.solver.status import status_code
 
 METRICS = ("energy", "force_max", "force_min", "valve_open_fraction", "valve_openings",
@@ -97,20 +97,37 @@ def solve_period(model, args, t_s, t_end, solver, rtol, atol,
     both solves; the first failure's code).
     """
     args = as_traced(args)
-    return _solve_period(model, args, jnp.asarray(t_s, float), jnp.asarray(t_end, float),
-                         solver, rtol, atol, max_steps, adjoint, samples,
-                         not (isinstance(t_s, (int, float)) and t_s == 0))
+    t_s_a, t_end_a = jnp.asarray(t_s, float), jnp.asarray(t_end, float)
+    if isinstance(solver, Tsit5Unrolled) and solver.lean is None:
+        # the loop is chosen here, outside `_solve_period`'s jit (which is traced at one lane's
+        # shapes even under vmap), and handed to it as an explicit, static `lean`
+        solver = dataclasses.replace(solver, lean=lean_by_default(
+            lambda: batch_lanes((args, t_s_a, t_end_a, rtol, atol))))
+    return _solve_period(model, args, t_s_a, t_end_a, solver, rtol, atol, max_steps, adjoint,
+                         samples, not (isinstance(t_s, (int, float)) and t_s == 0))
+
+
+def lean_by_default(lanes) -> bool:
+    """The loop of a `Tsit5Unrolled()` (its `lean` None): `JAXDAMPER_LEAN=0` diffrax's,
+    `JAXDAMPER_LEAN=1` the lean one (read at trace time); otherwise by the lanes of the vmap
+    the solve is traced under (`lanes()`, `jaxdamper.solver.lean.batch_lanes`): the lean loop
+    from `LEAN_MIN_LANES` lanes (the sweeps' chunks, the dyno's speeds, the design's starts),
+    diffrax's loop for one point (or 2–3), where the lean loop is ~2x slower a step."""
+    env = os.environ.get("JAXDAMPER_LEAN")
+    if env in ("0", "1"):
+        return env == "1"
+    return lanes() >= LEAN_MIN_LANES
 
 
 def use_lean(solver, adjoint) -> bool:
     """Whether `_solve_period` runs `jaxdamper.solver.lean` (one lean while loop, the stages
-    component by component) instead of `diffrax.diffeqsolve`: for `Tsit5Unrolled(lean=True)`,
-    or a `Tsit5Unrolled()` unless the environment says `JAXDAMPER_LEAN=0` (read at trace
-    time), without reverse mode (adjoint None or `diffrax.ForwardMode`): the default path of
-    the sweep's kernel and of `period_metrics`."""
+    component by component) instead of `diffrax.diffeqsolve`: for `Tsit5Unrolled(lean=True)`
+    (`solve_period` resolves a `Tsit5Unrolled()` by `lean_by_default`: by lane count), without
+    reverse mode (adjoint None or `diffrax.ForwardMode`): the path of the sweep's kernel and of
+    vmapped `period_metrics`."""
     if not isinstance(solver, Tsit5Unrolled):
         return False
-    on = solver.lean if solver.lean is not None else os.environ.get("JAXDAMPER_LEAN") != "0"
+    on = solver.lean if solver.lean is not None else lean_by_default(lambda: 1)
     return on and (adjoint is None or isinstance(adjoint, diffrax.ForwardMode))
 
 

@@ -35,6 +35,7 @@ Forward mode (`jax.jvp`/`jacfwd`) passes through `lax.while_loop`; the step size
 from __future__ import annotations
 
 import functools
+import threading
 
 import diffrax
 import equinox.internal as eqxi
@@ -44,6 +45,50 @@ from diffrax._term import WrapTerm  # diffrax 0.7's term wrapper (see lean_solve
 
 from jaxdamper.solver.landing import LandingController
 from jaxdamper.solver.status import Status
+
+# Below this many vmapped lanes `period_metrics` keeps diffrax's loop (`batch_lanes`): one lane
+# of the lean loop is ~2x slower than diffrax's (its stages component by component are laid out
+# for a batch), from 4 lanes on it is as fast or faster (docs/benchmarks.md "The lean loop").
+LEAN_MIN_LANES = 4
+_LANE_COUNTS = threading.local()  # the open `batch_lanes` calls of this thread, innermost last
+
+
+@jax.custom_batching.custom_vmap
+def _lane_probe(*leaves):
+    return leaves
+
+
+@_lane_probe.def_vmap
+def _lane_probe_vmap(axis_size, in_batched, *leaves):
+    # runs while the caller is traced, once per vmap the leaves are batched over (innermost
+    # first): multiply this vmap's size in, and probe again for the vmaps outside it
+    counts = getattr(_LANE_COUNTS, "stack", None)
+    if counts and any(in_batched):
+        counts[-1] *= axis_size
+    return _lane_probe(*leaves), tuple(in_batched)
+
+
+def batch_lanes(tree) -> int:
+    """How many lanes the array leaves of `tree` are batched over by `jax.vmap`, read while the
+    caller is traced: 1 outside any vmap, the product of the sizes of every vmap over them
+    inside (nested vmaps), from a `jax.custom_batching.custom_vmap` identity whose batching rule
+    counts. Gradients do not see it (the leaves pass `stop_gradient` first); a vmap over
+    tangents alone (`jax.jacfwd` of one point) is not counted. Inside a `jit` that a vmap
+    wraps from outside (`vmap(jit(f))`) the leaves are unbatched: 1."""
+    leaves = [jax.lax.stop_gradient(x) for x in jax.tree_util.tree_leaves(tree)
+              if isinstance(x, (jax.Array, jax.core.Tracer))
+              and jnp.issubdtype(x.dtype, jnp.inexact)]
+    if not leaves:
+        return 1
+    stack = getattr(_LANE_COUNTS, "stack", None)
+    if stack is None:
+        stack = _LANE_COUNTS.stack = []
+    stack.append(1)
+    try:
+        _lane_probe(*leaves)
+    finally:
+        lanes = stack.pop()
+    return lanes
 
 
 def _clip_to_end(tprev, tnext, t1, t1_clip_floor, keep):

@@ -45,10 +45,12 @@ _B_ERR = tuple(float(b) for b in _TAB.b_error)
 class Tsit5Unrolled(diffrax.Tsit5):
     """`diffrax.Tsit5` with the stage loop unrolled (see module docstring).
 
-    `lean` (default None: on unless the environment says `JAXDAMPER_LEAN=0`, read at trace
-    time): `jaxdamper.metrics.period` runs it in `jaxdamper.solver.lean`'s loop instead of
-    `diffrax.diffeqsolve` where it can (no reverse mode), with the stages component by
-    component (`by_component`); `lean=False` keeps diffrax's loop and the whole-array stages.
+    `lean`: True, `jaxdamper.metrics.period` runs it in `jaxdamper.solver.lean`'s loop instead
+    of `diffrax.diffeqsolve` where it can (no reverse mode), with the stages component by
+    component (`by_component`); False keeps diffrax's loop and the whole-array stages; None
+    (the default) picks by the lanes the solve is vmapped over (`LEAN_MIN_LANES` or more: the
+    lean loop; one point: diffrax's, which is ~2x faster at one lane), unless the environment
+    says `JAXDAMPER_LEAN=0` or `1` (read at trace time; `metrics.period.lean_by_default`).
     (It was off in the version that introduced it: a change of rounding moved the count of
     sub-resolution contacts after a bounce train's last landing, 18 → 20 against SciPy's 18;
     the monitor no longer counts contacts slower than the seat's `BOUNCE_MIN` as impacts, and
