@@ -71,8 +71,9 @@ def main():
               f"is done). The default solver takes the lean loop from {LEAN_MIN_LANES} lanes.")
     b, d = points(20)
     fns = {}
-    for name, s in (("default Tsit5Unrolled()", Tsit5Unrolled()), **{f"lean={k == 'lean'}": v
-                    for k, v in loops.items()}.items()):
+    single = {"default Tsit5Unrolled()": Tsit5Unrolled(), "lean=False": loops["diffrax"],
+              "lean=True": loops["lean"]}
+    for name, s in single.items():
         f = jax.jit(one(s))
         jax.block_until_ready(f(b[0], d[0]))
         fns[name] = (lambda f=f: [jax.block_until_ready(f(bi, di)) for bi, di in zip(b, d)])
