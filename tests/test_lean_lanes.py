@@ -1,4 +1,5 @@
-"""Which integration loop a default `period_metrics` traces: by the lanes it is vmapped over.
+"""Which integration loop a default `period_metrics` traces: by the lanes it is vmapped over
+(and the lean loop's clip floor against diffrax's).
 
 A single point runs diffrax's loop (the lean loop is ~2x slower at one lane), a vmapped batch
 of `LEAN_MIN_LANES` or more the lean loop (`jaxdamper.solver.lean.batch_lanes`,
@@ -113,3 +114,22 @@ def test_environment_wins_over_the_lane_count(monkeypatch):
     assert not period_mod.lean_by_default(lambda: 1000)
     monkeypatch.setenv("JAXDAMPER_LEAN", "1")
     assert period_mod.lean_by_default(lambda: 1)
+
+
+def test_clip_floor_is_prevbefore_applied_100_times():
+    # diffrax's clip floor of a solve's end time (`eqxi.prevbefore` 100 times), which the lean
+    # loop forms in one step from the bit pattern: equal bit for bit, binade boundaries included
+    import equinox.internal as eqxi
+    import numpy as np
+
+    from jaxdamper.solver.lean import _floats_before
+
+    rng = np.random.default_rng(3)
+    edges = [0.2, 0.4, 1.0, 2.0, 4.0, 0.41887902047863906, np.nextafter(2.0, 3.0), 2.0 ** -1000]
+    xs = np.concatenate([10 ** rng.uniform(-6, 4, 50), edges])
+    for x in xs:
+        ref = jnp.asarray(x)
+        for _ in range(100):
+            ref = eqxi.prevbefore(ref)
+        got = _floats_before(jnp.asarray(x), 100)
+        assert float(got) == float(ref), x

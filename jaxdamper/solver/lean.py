@@ -38,7 +38,6 @@ import functools
 import threading
 
 import diffrax
-import equinox.internal as eqxi
 import jax
 import jax.numpy as jnp
 from diffrax._term import WrapTerm  # diffrax 0.7's term wrapper (see lean_solve)
@@ -97,6 +96,20 @@ def _clip_to_end(tprev, tnext, t1, t1_clip_floor, keep):
     clip = tnext > t1_clip_floor
     tclip = jnp.where(keep, t1, tprev + 0.5 * (t1 - tprev))
     return jnp.where(clip, tclip, tnext)
+
+
+def _floats_before(x, n: int):
+    """The float64 `n` floats below `x` — diffrax's clip floor, `eqxi.prevbefore` applied `n`
+    times (diffrax/_integrate.py) — in one step: a positive float's bit pattern read as an
+    integer grows with its value, binade boundaries included, so it is the pattern minus `n`.
+    Exact for `x` above `n` floats over the smallest normal (a solve's end time t1 > 0);
+    smaller `x` (never a t1 here) get x − n·tiny. The loop of `prevbefore` it replaces was
+    ~1,000 of the kernel's ~10,400 StableHLO ops (two solves; docs/benchmarks.md)."""
+    x = jax.lax.stop_gradient(jnp.asarray(x, jnp.float64))  # only compared with step ends
+    bits = jax.lax.bitcast_convert_type(x, jnp.int64)
+    tiny = jnp.finfo(jnp.float64).tiny
+    below = jax.lax.bitcast_convert_type(bits - n, jnp.float64)
+    return jnp.where(x > (n + 1) * tiny, below, x - n * tiny)
 
 
 def _scaled_error(controller, y0, y1, y_error):
@@ -194,9 +207,7 @@ def lean_solve(term, solver, controller, t0, t1, y0, args, max_steps: int,
     tnext, cstate = controller.init(term, t0, t1, y0, None, args, solver.func, error_order)
     tnext = jnp.minimum(tnext, t1)
     sstate = solver.init(term, t0, tnext, y0, args)
-    floor = t1
-    for _ in range(100):
-        floor = eqxi.prevbefore(floor)
+    floor = _floats_before(t1, 100)
     zero = jnp.zeros((), int)  # int64 under x64, as diffrax counts its steps
 
     def cond(c):
