@@ -18,6 +18,16 @@ Files (text, JSON):
   largest magnitude (5e-11 of it at most from the computed value; the tightest comparison, M6
   at rtol 1e-10, is 1e-6 of the peak).
 
+* `data/gradient_fd.json`: every period metric of M7 at the four points of
+  tests/test_gradients.py and at their eight central-difference neighbours ln p ± 1e-4 in
+  (β, d, δ, k), from plain re-solves at rtol 1e-10 (jaxdamper's `period_metrics`, no
+  differentiation: the reference of the forward-mode gradients; storing them saves the
+  default selection a kernel and 36 tight solves, ~15 CPU-s).
+
+* `data/sweep_refs.json`: the single `simulate` runs (40 001 samples of two periods) and the
+  one-period energies at rtol 1e-10 that tests/test_sweep.py compares its sweeps with
+  (`REFERENCES` there: plain re-solves on another code path than the sweep's).
+
 `python tests/make_references.py --check` recomputes and compares without writing.
 """
 
@@ -130,6 +140,17 @@ def m5_trace(name: str) -> dict:
 TRACES = {"m7": (M7_TRACES, m7_trace), "m6": (tuple(M6_CASES), m6_trace),
           "m5": (M5_TRACES, m5_trace)}
 
+# ---- the central-difference re-solves of tests/test_gradients.py (its POINTS)
+GRADIENT_LABELS = ("reference", "onset", "closed", "sine")
+
+
+def gradient_fd(label: str) -> dict:
+    """{metric: [9]}: the metrics at the point `label` of tests/test_gradients.py's POINTS and
+    at its neighbours (rows: +H e_i, −H e_i, then the point), plain re-solves."""
+    import test_gradients  # the points and the re-solve are the test module's
+
+    return test_gradients.solves_around(label)
+
 
 # ---- encoding ----------------------------------------------------------------------------------
 def encode(col) -> dict:
@@ -180,7 +201,60 @@ def stored_trace(kind: str, name: str) -> dict:
     return {k: decode(v) if isinstance(v, dict) and "q" in v else v for k, v in d.items()}
 
 
+def sweep_references() -> dict:
+    """{key: function, args} of tests/test_sweep.py's stored references."""
+    import test_sweep  # the points and the runs are the test module's
+
+    return test_sweep.REFERENCES
+
+
+def stored_sweep_reference(key: str) -> dict:
+    return _load("sweep_refs.json")["references"][key]
+
+
+def compare_sweep_reference(key: str, fresh: dict, stored: dict, rel: float = 1e-8) -> list:
+    bad = []
+    for m, v in fresh.items():
+        s = stored[m]
+        if m == "n_steps":
+            if abs(v - s) > 0.01 * s:
+                bad.append((key, m, v, s))
+        elif isinstance(v, int):
+            if v != s:
+                bad.append((key, m, v, s))
+        elif abs(v - s) > rel * max(abs(v), abs(s)):
+            bad.append((key, m, v, s))
+    return bad
+
+
+def stored_gradient_fd(label: str) -> dict:
+    """{metric: float array [9]} of a stored point of GRADIENT_LABELS."""
+    return {k: np.asarray(v, dtype=float)
+            for k, v in _load("gradient_fd.json")["points"][label].items()}
+
+
 # ---- comparing a fresh computation with the stored values -------------------------------------
+def compare_gradient_fd(label: str, fresh: dict, stored: dict, rel: float = 1e-8,
+                        h: float = 1e-4, rel_fd: float = 1e-4) -> list:
+    """Differences between two sets of re-solves: a value beyond `rel` (the rtol-1e-10 solve's
+    accuracy, which moves with XLA's fusion between versions), or a central difference
+    (f₊ − f₋)/2h beyond `rel_fd` of the metric's largest one (the tests allow 1e-3)."""
+    bad = []
+    for m, v in fresh.items():
+        v, s = np.asarray(v, dtype=float), np.asarray(stored[m], dtype=float)
+        if v.shape != s.shape:
+            bad.append((label, m, "shape", v.shape, s.shape))
+            continue
+        if np.any(np.abs(v - s) > rel * np.maximum(np.abs(v), np.abs(s))):
+            bad.append((label, m, v.tolist(), s.tolist()))
+        n = (len(v) - 1) // 2
+        fd_v, fd_s = (v[:n] - v[n:2 * n]) / (2 * h), (s[:n] - s[n:2 * n]) / (2 * h)
+        scale = max(float(np.max(np.abs(fd_v))), 1e-300)
+        if np.any(np.abs(fd_v - fd_s) > rel_fd * scale):
+            bad.append((label, m, "central differences", fd_v.tolist(), fd_s.tolist()))
+    return bad
+
+
 def compare_metric_point(name: str, fresh: dict, stored: dict, rel: float = 1e-9) -> list:
     """Differences beyond `rel` (relative; counts exactly) between two metric points."""
     bad = []
@@ -219,7 +293,8 @@ def compare_trace(kind: str, name: str, fresh: dict, stored: dict, rel: float = 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--check", action="store_true", help="recompute and compare, write nothing")
-    ap.add_argument("--only", choices=("metrics", "traces"), help="one of the two kinds")
+    ap.add_argument("--only", choices=("metrics", "traces", "gradients", "sweep"),
+                    help="one of the four kinds")
     ap.add_argument("--points", help="metrics: only these points (';'-separated names), "
                     "added to the stored file")
     a = ap.parse_args(argv)
@@ -257,6 +332,36 @@ def main(argv=None) -> int:
                 json.dump(out, fh, indent=1)
                 fh.write("\n")
             print("metrics", name, "done", flush=True)
+    if a.only in (None, "gradients"):
+        import jax
+
+        out = dict(generator="tests/make_references.py (tests/test_gradients.py solves_around)",
+                   versions=dict(_versions(), jax=jax.__version__), rtol=1e-10, points={})
+        for label in GRADIENT_LABELS:
+            fresh = gradient_fd(label)
+            if a.check:
+                bad += compare_gradient_fd(label, fresh, stored_gradient_fd(label))
+            out["points"][label] = {k: [float(x) for x in v] for k, v in fresh.items()}
+            print("gradients", label, "done", flush=True)
+        if not a.check:
+            with open(os.path.join(DATA, "gradient_fd.json"), "w") as fh:
+                json.dump(out, fh, indent=1)
+                fh.write("\n")
+    if a.only in (None, "sweep"):
+        import jax
+
+        out = dict(generator="tests/make_references.py (tests/test_sweep.py REFERENCES)",
+                   versions=dict(_versions(), jax=jax.__version__), references={})
+        for key, (fn, args) in sweep_references().items():
+            fresh = fn(*args)
+            if a.check:
+                bad += compare_sweep_reference(key, fresh, stored_sweep_reference(key))
+            out["references"][key] = fresh
+            print("sweep", key, "done", flush=True)
+        if not a.check:
+            with open(os.path.join(DATA, "sweep_refs.json"), "w") as fh:
+                json.dump(out, fh, indent=1)
+                fh.write("\n")
     for b in bad:
         print("differs:", *b)
     return 1 if bad else 0

@@ -1,13 +1,13 @@
 """Derivatives through the solve against central finite differences (an independent reference:
 plain re-solves, no differentiation), forward against reverse, vmap against per-point."""
 
-import functools
 import json
 
 import diffrax
 import equinox as eqx
 import jax
 import jax.numpy as jnp
+import make_references as mr
 import numpy as np
 import pytest
 
@@ -50,12 +50,12 @@ def _metrics_logp(logp, drive, base):
     return period_metrics(FullModel(), p, drive, rtol=1e-10, atol=1e-12)
 
 
-@functools.lru_cache(maxsize=None)
-def _solves_around(label):
+def solves_around(label):
     """Every metric at the point `label` of POINTS and at its 2·len(NAMES) central-difference
-    neighbours ln p ± H, from plain re-solves (no differentiation), one solve per point (a
-    vmapped batch of the nine compiles and runs slower); computed once per point and shared by
-    the energy and the peak-metric tests."""
+    neighbours ln p ± H, from plain re-solves (no differentiation), one solve per point. The
+    default selection reads them from tests/data/gradient_fd.json (tests/make_references.py
+    runs this function; `test_stored_fd_references_are_current` recomputes them under -m slow):
+    their kernel and 36 solves at rtol 1e-10 cost ~15 CPU-s."""
     _, drive, overrides = next(pt for pt in POINTS if pt[0] == label)
     base = as_arrays(Params().replace(**overrides))
     x0 = np.log([float(getattr(base, n)) for n in NAMES])
@@ -65,8 +65,17 @@ def _solves_around(label):
     return {k: np.array([float(r[k]) for r in res]) for k in res[0]}
 
 
+@pytest.mark.slow
+@pytest.mark.parametrize("label", mr.GRADIENT_LABELS)
+def test_stored_fd_references_are_current(label):
+    """The stored re-solves equal a fresh computation (values to 1e-8, the central differences
+    to 1e-4 of the largest; the tests allow 1e-3)."""
+    assert mr.compare_gradient_fd(label, solves_around(label), mr.stored_gradient_fd(label)) \
+        == []
+
+
 def _central_differences(metric, label):
-    f = _solves_around(label)[metric]
+    f = mr.stored_gradient_fd(label)[metric]
     n = len(NAMES)
     return (f[:n] - f[n:2 * n]) / (2 * H), float(f[-1])
 
@@ -101,11 +110,23 @@ def test_peak_metric_gradients_match_central_differences(metric):
     assert np.all(np.abs(ad_log - fd_log) / np.max(np.abs(fd_log)) <= 1e-3)
 
 
+# the zero-crossing test's derivative (below): m = 1 kg, eight fields, one period from rest;
+# its kernel (forward mode: every metric) also serves the rebound-valve test's symmetric valve
+ZC_NAMES = ("x_pre", "gamma", "C_v", "d_v", "A_v", "m_v", "m", "k")
+ZC_OPTIONS = SolveOptions(periods=1.0)
+
+
 def test_forward_and_reverse_mode_agree():
-    fwd = sensitivity("energy", NAMES, fd_check=False)
-    rev = sensitivity("energy", NAMES, mode="reverse", fd_check=False)
-    g1 = np.array([fwd.gradient[n] for n in NAMES])
-    g2 = np.array([rev.gradient[n] for n in NAMES])
+    """Forward (jacfwd, ForwardMode) and reverse (grad, checkpointed adjoint) through the same
+    solve, on the zero-crossing test's derivative: its forward kernel is shared, and the
+    reverse kernel of one solve (one period) compiles in about half the time of two."""
+    p = as_arrays(Params().replace(m=1.0))
+    fwd = sensitivity("force_min", ZC_NAMES, p, fd_check=False, options=ZC_OPTIONS)
+    rev = sensitivity("force_min", ZC_NAMES, p, mode="reverse", fd_check=False,
+                      options=ZC_OPTIONS)
+    g1 = np.array([fwd.gradient[n] for n in ZC_NAMES])
+    g2 = np.array([rev.gradient[n] for n in ZC_NAMES])
+    assert np.all(g1 != 0.0)
     np.testing.assert_allclose(g1, g2, rtol=1e-9)
     assert fwd.value == rev.value
 
@@ -131,8 +152,7 @@ def test_no_nan_at_zero_crossings():
     leaves = jax.tree_util.tree_leaves(jac_p)
     assert len(leaves) >= 20 and all(np.all(np.isfinite(np.asarray(x))) for x in leaves)
     # forward mode through the seat projection and the zero crossings of z
-    res = sensitivity("force_min", ("x_pre", "gamma", "C_v", "d_v", "A_v", "m_v", "m"), p,
-                      fd_check=False, options=SolveOptions(periods=1.0))
+    res = sensitivity("force_min", ZC_NAMES, p, fd_check=False, options=ZC_OPTIONS)
     assert all(np.isfinite(v) for v in res.gradient.values())
 
 
@@ -178,11 +198,14 @@ def test_fd_check_flags_a_metric_that_jumps():
 
 
 def test_gradient_wrt_rebound_valve_and_unused_parameter():
-    res = sensitivity("energy", ("reb_k", "k", "l_b"), fd_check=True)
+    # one period from rest (the rebound valve's kernels of one solve, half those of two); the
+    # symmetric valve's gradient is the zero-crossing test's kernel (traced m: here m = 0)
+    res = sensitivity("energy", ("reb_k", "k", "l_b"), fd_check=True, options=ZC_OPTIONS)
     # l_b (bypass of the section 3 models) is not in M7: exactly zero
     assert res.gradient["l_b"] == 0.0
     # the compression and rebound valves share the load of the symmetric valve
-    sym = sensitivity("energy", NAMES, fd_check=False)  # the module's kernel
+    sym = sensitivity("energy", ZC_NAMES, fd_check=False, options=ZC_OPTIONS)
+    assert res.gradient["reb_k"] != 0.0 and res.gradient["k"] != 0.0
     assert res.gradient["reb_k"] + res.gradient["k"] == pytest.approx(sym.gradient["k"],
                                                                       rel=2e-3)
     assert res.consistent, res.flags
@@ -233,6 +256,7 @@ def test_cli_sensitivity_bad_input(argv, word, capsys):
 
 def test_forward_mode_solver_without_lax_scan_is_adapted():
     # a user-supplied Runge–Kutta solver with the default stage scan works in forward mode
-    res = sensitivity("energy", ["beta"], options=SolveOptions(solver=diffrax.Dopri5()),
-                      fd_check=False)
+    # one period from rest: a tangent kernel of one solve (this solver's kernel is its own)
+    res = sensitivity("energy", ["beta"], options=SolveOptions(solver=diffrax.Dopri5(),
+                                                               periods=1.0), fd_check=False)
     assert np.isfinite(res.gradient["beta"])

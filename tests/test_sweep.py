@@ -76,10 +76,65 @@ def single_run(beta, d, rtol, atol, n_per=20_000, max_steps=200_000):
     last = slice(n_per, None)
     f, x = tr["force"][last], tr["x"][last]
     opened = x[:-1] > 0
-    return dict(energy=tr["work"][-1] - tr["work"][n_per], force_max=f.max(), force_min=f.min(),
-                valve_open_fraction=opened.mean(),
-                valve_openings=np.sum(opened[1:] & ~opened[:-1]), status=tr.status,
-                n_steps=tr.n_steps)
+    return dict(energy=float(tr["work"][-1] - tr["work"][n_per]), force_max=float(f.max()),
+                force_min=float(f.min()), valve_open_fraction=float(opened.mean()),
+                valve_openings=int(np.sum(opened[1:] & ~opened[:-1])), status=int(tr.status),
+                n_steps=int(tr.n_steps))
+
+
+def period_energy(beta, d):
+    """One period's energy from rest at rtol 1e-10 (`period_metrics`, no derivative): the
+    central differences of the sensitivity-map test."""
+    from jaxdamper.metrics import period_metrics
+
+    p = jd.Params(delta=60.0, beta=beta, d=d)
+    return dict(energy=float(period_metrics(jd.FullModel(), p, jd.eq41(), periods=1,
+                                            rtol=1e-10, atol=1e-12)["energy"]))
+
+
+def _key(kind, *args):
+    return kind + ":" + ",".join(f"{a:.12g}" for a in args)
+
+
+# The references of the default tests below, computed once by tests/make_references.py into
+# tests/data/sweep_refs.json (their two kernels, a 40 001-sample `simulate` and a one-period
+# `period_metrics` at rtol 1e-10, and ten solves cost the default selection ~15 CPU-s);
+# `test_stored_references_are_current` recomputes them under -m slow.
+_B, _D = (tuple(float(v) for v in c) for c in cfg().coords)  # BASE's grid
+_HB, _HD = 1e-3 * 1.9e-9, 1e-3 * 6e-4
+REFERENCES = {
+    **{_key("single_run", _B[bi], _D[di], 1e-8, 1e-10): (single_run, (_B[bi], _D[di], 1e-8, 1e-10))
+       for bi, di in [(0, 0), (1, 2), (2, 1)]},
+    _key("single_run", _B[1], _D[1], 1e-10, 1e-12): (single_run, (_B[1], _D[1], 1e-10, 1e-12)),
+    **{_key("single_run", 1e-8, d, 1e-8, 1e-10): (single_run, (1e-8, d, 1e-8, 1e-10))
+       for d in (5e-4, 1e-3)},
+    **{_key("period_energy", b, d): (period_energy, (b, d))
+       for b, d in [(1.9e-9 + _HB, 6e-4), (1.9e-9 - _HB, 6e-4), (1.9e-9, 6e-4 + _HD),
+                    (1.9e-9, 6e-4 - _HD)]},
+}
+
+
+def fresh_reference(key):
+    fn, args = REFERENCES[key]
+    return fn(*args)
+
+
+def stored(kind, *args):
+    """A stored reference (tests/data/sweep_refs.json)."""
+    import make_references as mr
+
+    return mr.stored_sweep_reference(_key(kind, *args))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("key", list(REFERENCES))
+def test_stored_references_are_current(key):
+    """Each stored reference equals a fresh computation (floats to 1e-8: the solves' accuracy,
+    which moves with XLA's fusion between versions; the counts exactly, n_steps to 1 %)."""
+    import make_references as mr
+
+    assert mr.compare_sweep_reference(key, fresh_reference(key),
+                                      mr.stored_sweep_reference(key)) == []
 
 
 @pytest.fixture(scope="module")
@@ -112,7 +167,7 @@ def test_sweep_equals_single_runs(full_store):
     assert ds.beta.attrs["units"] == "1/Pa" and ds.d.attrs["units"] == "m"
     for bi, di in [(0, 0), (1, 2), (2, 1)]:
         b, d = float(ds.beta[bi]), float(ds.d[di])
-        ref = single_run(b, d, 1e-8, 1e-10)
+        ref = stored("single_run", b, d, 1e-8, 1e-10)
         pt = ds.isel(beta=bi, d=di)
         # same tolerances, different code path (vmap, padding, metrics inside the solve vs a
         # dense save grid): energy to a few times the solver tolerance 1e-8, the extremes to
@@ -133,7 +188,7 @@ def test_sweep_accuracy_against_tight_run(full_store):
     """The sweep's tolerance, checked against an independent rtol = 1e-9 run."""
     ds = xr.open_zarr(full_store[0])
     b, d = float(ds.beta[1]), float(ds.d[1])
-    ref = single_run(b, d, 1e-10, 1e-12)
+    ref = stored("single_run", b, d, 1e-10, 1e-12)
     pt = ds.sel(beta=b, d=d)
     assert float(pt.energy) == pytest.approx(ref["energy"], rel=1e-6)
     assert float(pt.force_max) == pytest.approx(ref["force_max"], rel=1e-5)
@@ -194,7 +249,7 @@ def test_failing_point_is_flagged_and_neighbours_intact():
             assert v["status"] == 1  # diffrax: max steps reached
             assert np.isnan(v["energy"]) and np.isnan(v["force_max"])
         else:
-            ref = single_run(b, d, 1e-8, 1e-10)  # the reference kernel of the tests above
+            ref = stored("single_run", b, d, 1e-8, 1e-10)
             assert v["status"] == 0 and ref["status"] == 0
             np.testing.assert_allclose(v["energy"], ref["energy"], rtol=1e-7)
             np.testing.assert_allclose(v["force_max"], ref["force_max"], rtol=1e-7)
@@ -207,12 +262,9 @@ def test_sensitivity_map_matches_finite_differences():
     assert c.variables == ("energy", "force_max", "d_energy_d_beta", "d_force_max_d_beta",
                            "d_energy_d_d", "d_force_max_d_d", "n_steps", "status")
     r = run_chunk(c, 0)
-    from jaxdamper.metrics import period_metrics
 
-    def energy(beta, d):
-        p = jd.Params(delta=60.0, beta=beta, d=d)
-        return float(period_metrics(jd.FullModel(), p, jd.eq41(), periods=1,
-                                    rtol=1e-10, atol=1e-12)["energy"])
+    def energy(beta, d):  # stored: `period_energy`
+        return stored("period_energy", beta, d)["energy"]
 
     b, d = 1.9e-9, 6e-4
     hb, hd = 1e-3 * b, 1e-3 * d

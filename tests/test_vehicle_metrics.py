@@ -125,10 +125,15 @@ def test_one_direction_derivative_through_the_blowing_off_damper():
                             n_save=51, rtol=1e-9, atol=1e-11, adjoint=diffrax.ForwardMode())
         return r["rms_body_acc_wk"]
 
+    # one kernel, jitted, for the derivative and for the central difference's two values (its
+    # primal output: the same solve as `f`'s, no derivative in it): the quarter car's primal
+    # kernel of the blowing-off damper is ~10 CPU-s of compile that no other default test needs
+    value_and_jvp = jax.jit(lambda d: jax.jvp(f, (d,), (jnp.ones_like(d),)))
     d0 = 1.2e-3
-    val, der = jax.jvp(f, (jnp.asarray(d0),), (jnp.asarray(1.0),))
+    val, der = value_and_jvp(jnp.asarray(d0))
     h = 1e-5 * d0
-    fd = (float(f(d0 + h)) - float(f(d0 - h))) / (2 * h)
+    fd = (float(value_and_jvp(jnp.asarray(d0 + h))[0])
+          - float(value_and_jvp(jnp.asarray(d0 - h))[0])) / (2 * h)
     assert np.isfinite(float(der)) and abs(float(der)) > 0
     assert abs(float(der) - fd) <= 1e-3 * abs(fd)
 

@@ -130,11 +130,15 @@ def _tangent_solver(opts):
 
 
 def _value_and_grad_impl(model, base, names, values, drive, metric, mode, opts, rtol, atol):
-    """(metrics dict, ∂metric/∂values [n]) at one point."""
+    """(metrics dict, ∂metric/∂values [n]) at one point. `metric` None (forward mode only):
+    the derivatives of every smooth metric the model has, {metric: [n]} — the tangents of the
+    solve are the same whichever metric is asked for, so one compiled kernel serves them all."""
     adjoint = mode.diffrax_adjoint()
 
     def f(v):
         m = point_metrics(model, base, names, v, drive, opts, adjoint, rtol, atol)
+        if metric is None:
+            return {k: m[k] for k in SMOOTH_METRICS if k in m}, m
         return m[metric], m
 
     transform = mode.transform
@@ -284,10 +288,15 @@ def sensitivity(metric: str = "energy", wrt: Sequence[str] = ("beta", "d", "delt
     drive = drive if drive is not None else eq41()
     vals = np.array([effective_value(p, n) for n in names])
     base = as_arrays(p)
-    copts = _tangent_solver(opts) if mode is Adjoint.FORWARD else opts
-    res, g = _value_and_grad(m, base, names, jnp.asarray(vals), drive, metric, mode,
-                             static_options(copts),
+    forward = mode is Adjoint.FORWARD
+    copts = _tangent_solver(opts) if forward else opts
+    # forward mode: one kernel for every metric at this configuration (the metric is not a
+    # compile-time constant: a second metric at the same point costs a solve, not a compile)
+    res, g = _value_and_grad(m, base, names, jnp.asarray(vals), drive,
+                             None if forward else metric, mode, static_options(copts),
                              jnp.asarray(opts.rtol), jnp.asarray(opts.atol))
+    if forward:
+        g = g[metric]
     metrics = {k: float(v) for k, v in res.items()}
     g = np.asarray(g, dtype=float)
     value = metrics[metric]
