@@ -26,7 +26,8 @@ Files (text, JSON):
 
 * `data/sweep_refs.json`: the single `simulate` runs (40 001 samples of two periods) and the
   one-period energies at rtol 1e-10 that tests/test_sweep.py compares its sweeps with
-  (`REFERENCES` there: plain re-solves on another code path than the sweep's).
+  (`REFERENCES` there: plain re-solves on another code path than the sweep's), and the
+  single quarter-car runs of tests/test_vehicle_sweep.py (its `REFERENCES`).
 
 `python tests/make_references.py --check` recomputes and compares without writing.
 """
@@ -202,10 +203,12 @@ def stored_trace(kind: str, name: str) -> dict:
 
 
 def sweep_references() -> dict:
-    """{key: function, args} of tests/test_sweep.py's stored references."""
-    import test_sweep  # the points and the runs are the test module's
+    """{key: function, args} of tests/test_sweep.py's and tests/test_vehicle_sweep.py's
+    stored references."""
+    import test_sweep  # the points and the runs are the test modules'
+    import test_vehicle_sweep
 
-    return test_sweep.REFERENCES
+    return {**test_sweep.REFERENCES, **test_vehicle_sweep.REFERENCES}
 
 
 def stored_sweep_reference(key: str) -> dict:

@@ -199,7 +199,11 @@ def _v_min():
     return BOUNCE_MIN * float(a.v_ref[0])
 
 
-@pytest.mark.parametrize("e", [0.0, 0.6])
+# e = 0 → slow (benchmarks/results/tests.md round 6): Params(e_seat=0.0) has no bounce, so it
+# is the inelastic seat, which test_references.py::test_m7_force_trace_against_event_located_
+# reference[reference] checks against the same event-located SciPy hybrid (stored), and which
+# test_e_seat_zero_is_todays_seat_bit_for_bit shows is today's seat bit for bit
+@pytest.mark.parametrize("e", [pytest.param(0.0, marks=pytest.mark.slow), 0.6])
 def test_bounce_against_event_located_reference(e):
     ts = np.linspace(0.0, 0.1, 1001)
     ref, n_imp, v_imp = m7_bounce_reference(REF, eq41_np, ts[-1], ts, e, _v_min(),

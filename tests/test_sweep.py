@@ -114,11 +114,6 @@ REFERENCES = {
 }
 
 
-def fresh_reference(key):
-    fn, args = REFERENCES[key]
-    return fn(*args)
-
-
 def stored(kind, *args):
     """A stored reference (tests/data/sweep_refs.json)."""
     import make_references as mr
@@ -126,15 +121,22 @@ def stored(kind, *args):
     return mr.stored_sweep_reference(_key(kind, *args))
 
 
-@pytest.mark.slow
-@pytest.mark.parametrize("key", list(REFERENCES))
-def test_stored_references_are_current(key):
-    """Each stored reference equals a fresh computation (floats to 1e-8: the solves' accuracy,
-    which moves with XLA's fusion between versions; the counts exactly, n_steps to 1 %)."""
+def _all_references():
     import make_references as mr
 
-    assert mr.compare_sweep_reference(key, fresh_reference(key),
-                                      mr.stored_sweep_reference(key)) == []
+    return mr.sweep_references()  # this module's and tests/test_vehicle_sweep.py's
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("key", list(_all_references()))
+def test_stored_references_are_current(key):
+    """Each stored reference (this module's and tests/test_vehicle_sweep.py's) equals a fresh
+    computation (floats to 1e-8: the solves' accuracy, which moves with XLA's fusion between
+    versions; the counts exactly, n_steps to 1 %)."""
+    import make_references as mr
+
+    fn, args = _all_references()[key]
+    assert mr.compare_sweep_reference(key, fn(*args), mr.stored_sweep_reference(key)) == []
 
 
 @pytest.fixture(scope="module")

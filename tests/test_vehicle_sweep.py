@@ -43,7 +43,24 @@ def test_bad_quarter_car_configs(change, fragment):
     assert fragment in str(e.value) and "\n" not in str(e.value)
 
 
+def single_vehicle_run(d, ms):
+    """The metrics of one point from a plain `simulate_vehicle` run (not the sweep engine)."""
+    r = simulate_vehicle(VehicleParams(m_s=ms), Params(d=d, k=1.0e5), "iso8608:C:20:1",
+                         t_end=2.0, t_start=1.0, n_save=3, rtol=1e-7, atol=1e-9)
+    return {m: float(r.metrics[m]) for m in ("rms_body_acc_wk", "rms_tyre_load_ratio",
+                                              "max_travel")}
+
+
+# The single runs, computed once by tests/make_references.py into tests/data/sweep_refs.json
+# (their kernel, ~10 CPU-s of compile, no other default test needs); recomputed and compared
+# under -m slow (tests/test_sweep.py::test_stored_references_are_current).
+REFERENCES = {f"vehicle_run:{d:.12g},{ms:.12g}": (single_vehicle_run, (d, ms))
+              for d in (1.5e-3, 2.5e-3) for ms in (4000.0,)}
+
+
 def test_small_sweep_through_the_engine_matches_single_runs(tmp_path):
+    import make_references as mr
+
     cfg = SweepConfig.from_dict(SMALL)
     out = str(tmp_path / "qc.zarr")
     summary = run_sweep(cfg, out, progress=False, jobs=1)
@@ -52,12 +69,10 @@ def test_small_sweep_through_the_engine_matches_single_runs(tmp_path):
     assert ds["rms_body_acc_wk"].dims == ("d", "m_s")
     for d in (1.5e-3, 2.5e-3):
         for ms in (4000.0,):
-            r = simulate_vehicle(VehicleParams(m_s=ms), Params(d=d, k=1.0e5),
-                                 "iso8608:C:20:1", t_end=2.0, t_start=1.0, n_save=3,
-                                 rtol=1e-7, atol=1e-9)
+            r = mr.stored_sweep_reference(f"vehicle_run:{d:.12g},{ms:.12g}")
             got = ds.sel(d=d, m_s=ms)
             for m in ("rms_body_acc_wk", "rms_tyre_load_ratio", "max_travel"):
-                assert float(got[m]) == pytest.approx(r.metrics[m], rel=1e-4), m
+                assert float(got[m]) == pytest.approx(r[m], rel=1e-4), m
 
 
 @pytest.mark.slow
