@@ -58,10 +58,10 @@ def test_forward_and_reverse_derivatives_match_diffrax():
     g_ref = jax.grad(final)(1.5, diffrax.Tsit5())
     g_new = jax.grad(final)(1.5, Tsit5Unrolled())
     _, t_new = jax.jvp(lambda m: final(m, Tsit5Unrolled(), diffrax.ForwardMode()), (1.5,), (1.0,))
-    # μ as an array: the two re-solves share one compile (a Python float is a static argument
-    # of diffeqsolve's filter_jit, a new compile per value)
-    fd = (final(jnp.asarray(1.5 + 1e-5), diffrax.Tsit5())
-          - final(jnp.asarray(1.5 - 1e-5), diffrax.Tsit5())) / 2e-5
+    # the central difference's two re-solves: the primal values of the reference's reverse-mode
+    # kernel (`value_and_grad`: its forward pass is the plain solve; μ traced, no new compile)
+    vg = jax.value_and_grad(final)
+    fd = (vg(1.5 + 1e-5, diffrax.Tsit5())[0] - vg(1.5 - 1e-5, diffrax.Tsit5())[0]) / 2e-5
     np.testing.assert_allclose(g_new, g_ref, rtol=1e-6)
     np.testing.assert_allclose(t_new, g_ref, rtol=1e-6)
     np.testing.assert_allclose(g_new, fd, rtol=1e-5)
