@@ -27,7 +27,8 @@ Files (text, JSON):
 * `data/sweep_refs.json`: the single `simulate` runs (40 001 samples of two periods) and the
   one-period energies at rtol 1e-10 that tests/test_sweep.py compares its sweeps with
   (`REFERENCES` there: plain re-solves on another code path than the sweep's), and the
-  single quarter-car runs of tests/test_vehicle_sweep.py (its `REFERENCES`).
+  single quarter-car runs of tests/test_vehicle_sweep.py and the single drop-test runs of
+  tests/test_hosts_engines.py (their `REFERENCES`).
 
 `python tests/make_references.py --check` recomputes and compares without writing.
 """
@@ -203,12 +204,14 @@ def stored_trace(kind: str, name: str) -> dict:
 
 
 def sweep_references() -> dict:
-    """{key: function, args} of tests/test_sweep.py's and tests/test_vehicle_sweep.py's
-    stored references."""
+    """{key: function, args} of the stored references of tests/test_sweep.py,
+    tests/test_vehicle_sweep.py and tests/test_hosts_engines.py."""
+    import test_hosts_engines
     import test_sweep  # the points and the runs are the test modules'
     import test_vehicle_sweep
 
-    return {**test_sweep.REFERENCES, **test_vehicle_sweep.REFERENCES}
+    return {**test_sweep.REFERENCES, **test_vehicle_sweep.REFERENCES,
+            **test_hosts_engines.REFERENCES}
 
 
 def stored_sweep_reference(key: str) -> dict:

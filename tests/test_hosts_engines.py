@@ -28,6 +28,22 @@ DROP = dict(model="drop-test", t_end=T_END, metrics=[METRIC], base={"k": 2.0e5},
             sensitivities=["d"], rtol=1e-8, atol=1e-10, chunk_size=4)
 
 
+def single_drop_run(d):
+    """The metric of one point from a plain `drop_test` run (tighter tolerances, not the
+    sweep engine)."""
+    _, met, st = drop_test(jd.Params(d=d, k=2.0e5), t_end=T_END, n_save=2, rtol=1e-9,
+                           atol=1e-11)
+    return {METRIC: float(met[METRIC]), "status": int(st["result"])}
+
+
+# The single runs, computed once by tests/make_references.py into tests/data/sweep_refs.json
+# (their kernel no other default test of this module needs); recomputed and compared under
+# -m slow (tests/test_sweep.py::test_stored_references_are_current).
+REFERENCES = {f"drop_run:{d:.12g}": (single_drop_run, (d,))
+              for d in (float(DROP["grid"]["d"]["values"][1]),
+                        float(DROP["grid"]["d"]["values"][3]))}
+
+
 def test_drop_test_sweep_against_single_runs_and_central_differences(tmp_path):
     """A drop-test sweep through the engine: its values against single runs (`drop_test`,
     tighter tolerances), its forward-mode ∂/∂d against the central difference of its own
@@ -46,10 +62,11 @@ def test_drop_test_sweep_against_single_runs_and_central_differences(tmp_path):
     assert ds[METRIC].attrs["units"] == "g" and ds["d"].attrs["units"] == "m"
     assert ds[f"d_{METRIC}_d_d"].attrs["units"] == "(g)/(m)"
     vals, grads = ds[METRIC].values, ds[f"d_{METRIC}_d_d"].values
+    import make_references as mr
+
     for i, d in enumerate(ds["d"].values[[1, 3]]):
-        _, met, st = drop_test(jd.Params(d=float(d), k=2.0e5), t_end=T_END, n_save=2,
-                               rtol=1e-9, atol=1e-11)
-        assert st["result"] == 0
+        met = mr.stored_sweep_reference(f"drop_run:{float(d):.12g}")  # single_drop_run
+        assert met["status"] == 0
         assert vals[[1, 3][i]] == pytest.approx(met[METRIC], rel=1e-5)
     assert np.all(np.isfinite(grads)) and np.all(ds["n_steps"].values > 100)
     fd = (vals[2] - vals[0]) / (2 * H * D0)
