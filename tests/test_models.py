@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 
 import jaxdamper as jd
+from jaxdamper.inputs import Harmonic
 from jaxdamper.metrics import period_metrics
 
 P = jd.Params()
@@ -171,12 +172,18 @@ def test_valve_that_never_opens_reproduces_m6():
 
 def test_beta_to_zero_approaches_incompressible_m1_at_first_order():
     """Valve shut, β → 0: F → d1ẏ + d2ẏ|ẏ| (M1), the gap shrinking in proportion to β."""
-    drive = jd.sine(1e-4, 30.0)
+    # the sine as a Harmonic of eq 41's length (zero higher harmonics: the same input) and the
+    # default max_steps: the kernel of test_valve_that_never_opens_reproduces_m6's full run
+    # (a 1-harmonic input and max_steps are compile-time shapes/constants: a kernel each)
+    sine, n = jd.sine(1e-4, 30.0), len(jd.eq41().a)
+    pad = jnp.zeros(n - sine.a.shape[0])
+    drive = Harmonic(a=jnp.concatenate([sine.a, pad]), b=jnp.concatenate([sine.b, pad]),
+                     omega=sine.omega)
     d1, d2 = m1_coefficients_from_dimensions(P)
     errs = []
     for beta in (1e-11, 1e-12):
         tr = jd.simulate(P.replace(beta=beta, x_pre=1.0e3), drive, model="full", rtol=1e-9,
-                         atol=1e-11, max_steps=100_000)
+                         atol=1e-11)
         assert tr.status == 0
         v = tr["ydot"]
         f1 = d1 * v + d2 * v * np.abs(v)
