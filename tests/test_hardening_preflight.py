@@ -34,14 +34,17 @@ def _tsit5_region_radius():
     b = np.asarray(tab.b_sol)
 
     def R(z):
-        return 1 + z * b @ np.linalg.solve(np.eye(s) - z * A, np.ones(s))
+        # (I − zA)⁻¹·1 by forward substitution (A is strictly lower triangular), for every z of
+        # the array at once (a 7 × 7 solve per point in a Python loop took ~8 CPU-s)
+        k = []
+        for i in range(s):
+            k.append(1 + z * sum((A[i, j] * k[j] for j in range(i)), np.zeros_like(z)))
+        return 1 + z * sum(b[i] * k[i] for i in range(s))
 
     rs = np.linspace(0.01, 30.0, 3000)
-    best = 0.0
-    for th in np.linspace(np.pi / 2, np.pi, 91):
-        inside = [r for r in rs if abs(R(r * np.exp(1j * th))) <= 1 + 1e-12]
-        best = max(best, max(inside, default=0.0))
-    return best
+    ths = np.linspace(np.pi / 2, np.pi, 91)
+    inside = np.abs(R(rs[None, :] * np.exp(1j * ths)[:, None])) <= 1 + 1e-12
+    return float(np.max(np.where(inside, rs[None, :], 0.0)))
 
 
 def test_tsit5_stability_radius():
