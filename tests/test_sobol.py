@@ -6,6 +6,7 @@ import json
 import numpy as np
 import pytest
 
+from jaxdamper.batch import SolveOptions
 from jaxdamper.cli import main
 from jaxdamper.derivatives.sobol import (
     damper_sobol,
@@ -55,8 +56,11 @@ def test_estimator_log_ranges():
 def test_damper_sobol_unused_parameter_has_zero_index():
     # l_b (bypass length of the section 3 models) is not in M7: its total index is exactly 0,
     # and all the variance is k's.
+    # one period from rest (a batch kernel of one solve, half the compile of two); the CLI test
+    # below runs the same kernel (periods = 1, chunk 16)
     res = damper_sobol({"k": {"low": 1e5, "high": 4e5, "log": True}, "l_b": [0.01, 0.03]},
-                       metrics=("energy", "force_max"), n_base=8, chunk=16)
+                       metrics=("energy", "force_max"), n_base=8, chunk=16,
+                       options=SolveOptions(periods=1.0))
     assert res["n_evaluations"] == 8 * 4
     for m in ("energy", "force_max"):
         ind = res["indices"][m]
@@ -85,7 +89,7 @@ def test_bad_names_and_sizes():
 def test_cli_sobol(tmp_path, capsys):
     cfg = tmp_path / "s.toml"
     # chunk 16: the compiled batch of test_damper_sobol_unused_parameter_has_zero_index
-    cfg.write_text('[sobol]\nn_base = 4\nmetrics = ["energy"]\nchunk = 16\n'
+    cfg.write_text('[sobol]\nn_base = 4\nmetrics = ["energy"]\nchunk = 16\nperiods = 1\n'
                    '[sobol.ranges]\nk = {low = 1.5e5, high = 2.5e5, log = true}\n'
                    'l_b = [0.01, 0.02]\n[params]\ndelta = 40.0\n')
     png = tmp_path / "s.png"
