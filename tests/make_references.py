@@ -18,6 +18,8 @@ Files (text, JSON):
   largest magnitude (5e-11 of it at most from the computed value; the tightest comparison, M6
   at rtol 1e-10, is 1e-6 of the peak).
 
+* `data/storey_traces.json`: the drift (2001 samples) of tests/test_hosts.py's storey under its
+  seeded Kanai–Tajimi record, from that module's SciPy reference (`storey_reference`);
 * `data/gradient_fd.json`: every period metric of M7 at the four points of
   tests/test_gradients.py and at their eight central-difference neighbours ln p ± 1e-4 in
   (β, d, δ, k), from plain re-solves at rtol 1e-10 (jaxdamper's `period_metrics`, no
@@ -139,8 +141,16 @@ def m5_trace(name: str) -> dict:
     return dict(change=POINTS[name], force=f_ref, x=xv[:, 0])
 
 
+def storey_trace(name: str) -> dict:
+    """The storey's drift under the seeded Kanai–Tajimi record (tests/test_hosts.py)."""
+    import test_hosts  # the host's reference and its record are the test module's
+
+    assert name == "kanai-tajimi"
+    return dict(drift=test_hosts.storey_kanai_tajimi_drift())
+
+
 TRACES = {"m7": (M7_TRACES, m7_trace), "m6": (tuple(M6_CASES), m6_trace),
-          "m5": (M5_TRACES, m5_trace)}
+          "m5": (M5_TRACES, m5_trace), "storey": (("kanai-tajimi",), storey_trace)}
 
 # ---- the central-difference re-solves of tests/test_gradients.py (its POINTS)
 GRADIENT_LABELS = ("reference", "onset", "closed", "sine")

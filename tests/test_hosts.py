@@ -93,15 +93,30 @@ def storey_reference(p, hp, ts, ground=None, force=None):
 STOREY = dict(m_st=2.0e4, k_st=2.0e4 * (2 * np.pi) ** 2, c_st=2 * 0.02 * 2.0e4 * 2 * np.pi)
 
 
-def test_storey_under_a_kanai_tajimi_record_against_reference():
+KT_SAMPLES = 2001
+
+
+def storey_kanai_tajimi_drift() -> np.ndarray:
+    """The SciPy reference drift of the storey under the seeded Kanai–Tajimi record (~3 CPU-s
+    of `solve_ivp` with an interpolated ground): stored by tests/make_references.py in
+    tests/data/storey_traces.json, recomputed under -m slow
+    (tests/test_references.py::test_stored_references_are_current)."""
     rec = kanai_tajimi(duration=4.0, pga=2.0, seed=3)
-    ts = np.linspace(0.0, 4.0, 2001)
+    t_r, a_r = np.asarray(rec.t), np.asarray(rec.a)
+    ts = np.linspace(0.0, 4.0, KT_SAMPLES)
+    return storey_reference(REF, STOREY, ts, ground=lambda t: np.interp(t, t_r, a_r))[0]
+
+
+def test_storey_under_a_kanai_tajimi_record_against_reference():
+    import make_references as mr
+
+    rec = kanai_tajimi(duration=4.0, pga=2.0, seed=3)
+    ts = np.linspace(0.0, 4.0, KT_SAMPLES)
     out, met, st = storey_run(jd.Params(), StoreyParams(**STOREY), record=rec,
                               model="compressible", t_end=4.0, n_save=len(ts), rtol=1e-9,
                               atol=1e-11)
     assert st["result"] == 0
-    t_r, a_r = np.asarray(rec.t), np.asarray(rec.a)
-    ref = storey_reference(REF, STOREY, ts, ground=lambda t: np.interp(t, t_r, a_r))
+    ref = [mr.stored_trace("storey", "kanai-tajimi")["drift"]]  # storey_kanai_tajimi_drift()
     np.testing.assert_allclose(out["drift"], ref[0], rtol=0, atol=1e-5 * np.max(np.abs(ref[0])))
     assert met["drift_max"] >= np.max(np.abs(ref[0])) * (1 - 1e-5)
     # energy: what the record put in = the damper's work (its oil's elastic energy included)
