@@ -15,7 +15,7 @@ from test_vehicle import _run as _run_vehicle
 import jaxdamper  # noqa: F401  (float64)
 from jaxdamper.params import Params
 from jaxdamper.vehicle.quarter_car import GRAVITY, VehicleParams, quarter_car
-from jaxdamper.vehicle.roads import BumpRoad, SineRoad
+from jaxdamper.vehicle.roads import SineRoad
 
 VEH = VehicleParams(r_m=0.8)
 
@@ -26,8 +26,10 @@ def _run(model_name, p, road, t_end, n=801, **kw):
     return _run_vehicle(model_name, p, road, t_end, veh=VEH, n=n, **kw)
 
 
+# The three tests below run on a sine road, 801 samples: the backlash car's kernel is one,
+# shared with the SciPy comparison (a bump road is another pytree: a kernel of its own).
 def test_no_play_is_m1():
-    road = BumpRoad(height=0.05, length=1.0, speed=10.0, t0=0.1)
+    road = SineRoad(amplitude=0.01, freq=3.0)
     p = Params(d=1.5e-3)
     _, _, a = _run("algebraic", p, road, 1.5)
     _, _, b = _run("backlash", Params(d=1.5e-3, backlash=0.0), road, 1.5)
@@ -37,7 +39,7 @@ def test_no_play_is_m1():
 
 
 def test_play_wider_than_the_travel_gives_no_damper_force():
-    road = BumpRoad(height=0.02, length=1.0, speed=10.0, t0=0.1)
+    road = SineRoad(amplitude=0.02, freq=3.0)
     m, st, out = _run("backlash", Params(backlash=0.5), road, 1.5)
     assert np.max(np.abs(out["travel"])) > 1e-3          # the suspension moves ...
     assert np.all(out["damper_force"] == 0.0)            # ... and the damper never engages
