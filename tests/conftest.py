@@ -62,20 +62,20 @@ PROCESS_TESTS = (("test_sweep.py", "test_worker_processes_give_identical_values"
 # benchmarks/results/tests.md), so the last group to start is a short one (longest first:
 # xdist hands a worker the next group when it is nearly out of tests); a module not listed
 # (under ~1 CPU-s) goes after these.
-COST_ORDER = (  # CPU-s per group of the default selection, issue 21 round 6 (baseline run with
-    # this round's one-process measurements of the modules it changed)
-    "test_calibration.py", "test_gradients.py", "procs", "test_physics.py", "test_figures.py",
-    "test_vehicle_metrics.py", "test_sweep.py", "test_hardening.py", "test_metrics_exact.py",
-    "test_cli_core.py", "test_vehicle.py", "test_models.py", "test_references.py", "test_dyno.py",
-    "test_seat_landing.py", "test_design.py", "test_hosts_engines.py", "test_vehicle_cli.py",
-    "test_tsit5_unrolled.py", "test_calibration_friction.py", "test_vehicle_backlash.py",
-    "test_self_heating_hosts.py", "test_lean_loop.py", "test_hosts.py", "test_fit_log.py",
-    "test_vehicle_sweep.py", "test_vehicle_sobol.py", "test_vehicle_roads.py",
-    "test_hardening_property.py", "test_calibration_flow.py", "test_hardening_preflight.py",
-    "test_sobol.py", "test_calibration_seal.py", "test_recording_smoothing.py",
-    "test_model_protocol.py", "test_hardening_stores.py", "test_optimum_linear.py",
-    "test_architecture.py", "test_inputs_sincos.py", "test_provenance.py", "test_kernel_store.py",
-    "test_adjuster_laws.py", "test_hardening_probe.py", "test_clicks.py",
+COST_ORDER = (  # CPU-s per group of the default selection, issue 21 round 6's full run of
+    # its branch (benchmarks/results/tests.md)
+    "test_calibration.py", "test_gradients.py", "procs", "test_figures.py", "test_physics.py",
+    "test_vehicle_metrics.py", "test_hardening.py", "test_metrics_exact.py", "test_vehicle.py",
+    "test_cli_core.py", "test_references.py", "test_tsit5_unrolled.py", "test_models.py",
+    "test_seat_landing.py", "test_design.py", "test_sweep.py", "test_dyno.py",
+    "test_hosts_engines.py", "test_hosts.py", "test_vehicle_cli.py", "test_vehicle_backlash.py",
+    "test_lean_loop.py", "test_self_heating_hosts.py", "test_calibration_friction.py",
+    "test_calibration_flow.py", "test_vehicle_sweep.py", "test_hardening_preflight.py",
+    "test_vehicle_sobol.py", "test_vehicle_roads.py", "test_fit_log.py", "test_sobol.py",
+    "test_calibration_seal.py", "test_hardening_stores.py", "test_hardening_property.py",
+    "test_recording_smoothing.py", "test_model_protocol.py", "test_optimum_linear.py",
+    "test_architecture.py", "test_inputs_sincos.py", "test_kernel_store.py", "test_provenance.py",
+    "test_adjuster_laws.py", "test_hardening_probe.py",
 )
 
 
