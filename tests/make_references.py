@@ -250,6 +250,12 @@ def stored_gradient_fd(label: str) -> dict:
 
 
 # ---- comparing a fresh computation with the stored values -------------------------------------
+# the metrics whose central differences tests/test_gradients.py reads (smooth ones): the counts
+# and fractions are stored too but follow the step sequence, which moves with the integration
+# loop (diffrax's for one point, docs/benchmarks.md "The lean loop") and with XLA's version
+FD_METRICS = ("energy", "force_max", "valve_travel_max")
+
+
 def compare_gradient_fd(label: str, fresh: dict, stored: dict, rel: float = 1e-8,
                         h: float = 1e-4, rel_fd: float = 1e-4) -> list:
     """Differences between two sets of re-solves: a value beyond `rel` (the rtol-1e-10 solve's
@@ -257,6 +263,8 @@ def compare_gradient_fd(label: str, fresh: dict, stored: dict, rel: float = 1e-8
     (f₊ − f₋)/2h beyond `rel_fd` of the metric's largest one (the tests allow 1e-3)."""
     bad = []
     for m, v in fresh.items():
+        if m not in FD_METRICS:
+            continue
         v, s = np.asarray(v, dtype=float), np.asarray(stored[m], dtype=float)
         if v.shape != s.shape:
             bad.append((label, m, "shape", v.shape, s.shape))
