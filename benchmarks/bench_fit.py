@@ -270,6 +270,11 @@ VARIANTS = {  # name -> (what it adds, extra fit-config lines)
                      'friction = "dahl_p"\ncompliance = "air"\nfree = ["d", "d_reb", "beta", '
                      '"x_pre", "reb_x_pre", "d_v", "reb_d_v", "f_c", "k_f", "mu_p", "f_c_reb"]\n'
                      "[params]\nA_rod = 4.08e-5\nmu_p = 0.01\n"),
+    "seal_rod": ("`air_seal` (the current `dahl_p` code, §16) with A_rod fixed at the rod's "
+                 "section 4.08e-5 m² (geometry, `[params] A_rod`, not in `free`)",
+                 'friction = "dahl_p"\ncompliance = "air"\nfree = ["d", "d_reb", "beta", '
+                 '"x_pre", "reb_x_pre", "d_v", "reb_d_v", "f_c", "k_f", "mu_p", "f_c_reb"]\n'
+                 "[params]\nA_rod = 4.08e-5\nmu_p = 0.01\n"),
     "air_m": ("as `air`, and the entrained air's exponent free: beta ~ p_abs^-m_air "
               "(compliance = \"air_m\", m_air free from 2 = `air`)",
               'friction = "dahl"\ncompliance = "air_m"\n'
@@ -727,8 +732,119 @@ def log_report(variants, results, default_cfg: str, fit_json=None):
     print(json.dumps(cli_fit["recordings"], indent=1))
 
 
+
+# ---- issue 18, round 6: what no periodic model can fit (the floor) -------------------------
+def _cuts(rec):
+    """Upward mid-stroke crossings of the smoothed displacement (report.cycle_peaks' cuts)."""
+    y = rec.y_smooth
+    amp = 0.5 * np.ptp(y)
+    cuts, armed = [], False
+    for i in range(1, y.size):
+        if y[i] < -0.25 * amp:
+            armed = True
+        if armed and y[i - 1] < 0 <= y[i]:
+            cuts.append(i)
+            armed = False
+    return cuts
+
+
+def floor_of(rec, n_phase=512, n_x=200):
+    """The part of a recording's force that is not periodic: each complete cycle (between
+    upward mid-stroke crossings) resampled on a phase grid (time since the crossing / the
+    cycle's period) and, separately, on a stroke grid per half-stroke (the force at the same
+    displacement and direction). Returns the RMS spread about the mean cycle of cycles 2..n
+    (the least RMS any periodic model can reach on them), the same with cycle 1 in, cycle 1's
+    RMS distance from the mean of the others (the first-stroke effect), the per-cycle drift of
+    the force extremes and the temperature."""
+    t, F, y = rec.t, rec.force, rec.y_smooth
+    v = rec.velocity()
+    cuts = _cuts(rec)
+    ph = np.linspace(0.0, 1.0, n_phase, endpoint=False)
+    cyc = []
+    for a, b in zip(cuts[:-1], cuts[1:]):
+        tt = t[a:b + 1]
+        cyc.append(np.interp(tt[0] + ph * (tt[-1] - tt[0]), tt, F[a:b + 1]))
+    C = np.asarray(cyc)
+    rest = C[1:]
+    m_rest = rest.mean(0)
+    floor_rest = float(np.sqrt(np.mean((rest - m_rest) ** 2)))
+    floor_all = float(np.sqrt(np.mean((C - C.mean(0)) ** 2)))
+    first = float(np.sqrt(np.mean((C[0] - m_rest) ** 2)))
+    first_bias = float(np.mean(C[0] - m_rest))
+    # the stroke view: per half-stroke, F and ẏ at the same y (removes the crank's phase jitter)
+    amp = 0.5 * np.ptp(y)
+    xg = np.linspace(-0.9 * amp, 0.9 * amp, n_x)
+    # half-strokes between the turning points of the smoothed stroke (per cycle its top, then
+    # its bottom): top → bottom rebound, bottom → next top compression; the first of each
+    # direction is the first stroke
+    tp = []
+    for a, b in zip(cuts[:-1], cuts[1:]):
+        top = a + int(np.argmax(y[a:b]))
+        tp += [top, top + int(np.argmin(y[top:b]))]
+    br = {"comp": [], "reb": []}
+    vb = {"comp": [], "reb": []}
+    for i0, i1 in zip(tp[:-1], tp[1:]):
+        r = np.arange(i0, i1 + 1)
+        sgn = 1.0 if y[i1] > y[i0] else -1.0
+        side = "comp" if sgn > 0 else "reb"
+        yy = sgn * y[r]  # increasing along the half-stroke; xg is symmetric
+        o = np.argsort(yy)
+        br[side].append(np.interp(xg, yy[o], F[r][o]))
+        vb[side].append(np.interp(xg, yy[o], v[r][o]))
+    xs = {}
+    for side in br:
+        B = np.asarray(br[side])[1:]
+        V = np.asarray(vb[side])[1:]
+        xs[side] = dict(rms=float(np.sqrt(np.mean((B - B.mean(0)) ** 2))),
+                        v_spread=float(np.sqrt(np.mean((V - V.mean(0)) ** 2))))
+    xfloor = float(np.sqrt(0.5 * (xs["comp"]["rms"] ** 2 + xs["reb"]["rms"] ** 2)))
+    # drift: per-cycle extremes and mean temperature, a line through cycles 2..n
+    fmax = C.max(1)
+    fmin = C.min(1)
+    k = np.arange(C.shape[0])
+    drift_max = float(np.polyfit(k[1:], fmax[1:], 1)[0] * (len(k) - 2)) if len(k) > 2 else 0.0
+    drift_min = float(np.polyfit(k[1:], fmin[1:], 1)[0] * (len(k) - 2)) if len(k) > 2 else 0.0
+    T = rec.temperature
+    Tc = [float(np.mean(T[a:b]) - 273.15) for a, b in zip(cuts[:-1], cuts[1:])] if T is not None \
+        else []
+    ptp = float(np.ptp(F))
+    per_cycle = np.sqrt(np.mean((C - m_rest) ** 2, axis=1)).tolist()
+    return dict(file=rec.name, n_cycles=int(C.shape[0]), ptp=ptp, floor=floor_rest,
+                per_cycle=per_cycle,
+                floor_all=floor_all, floor_x=xfloor, x_sides=xs, first=first,
+                first_bias=first_bias, drift_fmax=drift_max, drift_fmin=drift_min,
+                T_first=Tc[0] if Tc else None, T_last=Tc[-1] if Tc else None,
+                fmax=fmax.tolist(), fmin=fmin.tolist(), T_cycles=Tc,
+                noise=float(rec.info["force_noise_n"]))
+
+
+def floor_table(out_json=None):
+    """The floor of every recording of the shared log (round 6 of issue 18)."""
+    from jaxdamper.calibration.config import FitConfig, load_test_log, recording_config_for
+    from jaxdamper.calibration.recording import read_recording
+
+    rows = []
+    for e in load_test_log(LOG):
+        rec = read_recording(e.file, dict(recording_config_for(FitConfig(), e.file, False),
+                                          set={"p_gas": e.p_gas}))
+        rows.append(floor_of(rec))
+    if out_json:
+        with open(out_json, "w") as fh:
+            json.dump(rows, fh, indent=1)
+    for r in rows:
+        print(f"{r['file']}: p-p {r['ptp']:.1f} N, floor {r['floor']:.2f} N "
+              f"({100 * r['floor'] / r['ptp']:.2f} %), with cycle 1 {r['floor_all']:.2f} N, "
+              f"x-aligned {r['floor_x']:.2f} N, first {r['first']:.2f} N (bias "
+              f"{r['first_bias']:+.2f}), drift max {r['drift_fmax']:+.2f} min "
+              f"{r['drift_fmin']:+.2f} N, T {r['T_first']:.2f}->{r['T_last']:.2f} C, noise "
+              f"{r['noise']:.2f} N; x-sides {r['x_sides']}")
+    return rows
+
 if __name__ == "__main__":
-    if "--log-variant" in sys.argv:  # python bench_fit.py --log-variant NAME OUT.json
+    if "--floor" in sys.argv:  # python bench_fit.py --floor [OUT.json]
+        i = sys.argv.index("--floor")
+        floor_table(sys.argv[i + 1] if len(sys.argv) > i + 1 else None)
+    elif "--log-variant" in sys.argv:  # python bench_fit.py --log-variant NAME OUT.json
         i = sys.argv.index("--log-variant")
         log_variant(sys.argv[i + 1], sys.argv[i + 2])
     elif "--round5" in sys.argv:  # python bench_fit.py --round5 air=A.json,air_seal=B.json
