@@ -275,6 +275,16 @@ VARIANTS = {  # name -> (what it adds, extra fit-config lines)
                  'friction = "dahl_p"\ncompliance = "air"\nfree = ["d", "d_reb", "beta", '
                  '"x_pre", "reb_x_pre", "d_v", "reb_d_v", "f_c", "k_f", "mu_p", "f_c_reb"]\n'
                  "[params]\nA_rod = 4.08e-5\nmu_p = 0.01\n"),
+    "gas_rod": ("as `air_rod`, and the reservoir's gas volume V_gas free (the gas spring's "
+                "stiffness n·A_rod²·p_abs/V_gas: the F–x loop's common slope, ~0.4 N/mm at "
+                "150 psi against 0.1 with the 20 cm³ start)",
+                'friction = "dahl"\ncompliance = "air"\nfree = ["d", "d_reb", "beta", "x_pre", '
+                '"reb_x_pre", "d_v", "reb_d_v", "f_c", "k_f", "V_gas"]\n[params]\n'
+                'A_rod = 4.08e-5\n'),
+    "seal_gas_rod": ("as `seal_rod`, and V_gas free (as `gas_rod`)",
+                     'friction = "dahl_p"\ncompliance = "air"\nfree = ["d", "d_reb", "beta", '
+                     '"x_pre", "reb_x_pre", "d_v", "reb_d_v", "f_c", "k_f", "mu_p", "f_c_reb", '
+                     '"V_gas"]\n[params]\nA_rod = 4.08e-5\nmu_p = 0.01\n'),
     "air_m": ("as `air`, and the entrained air's exponent free: beta ~ p_abs^-m_air "
               "(compliance = \"air_m\", m_air free from 2 = `air`)",
               'friction = "dahl"\ncompliance = "air_m"\n'
@@ -840,6 +850,81 @@ def floor_table(out_json=None):
               f"{r['noise']:.2f} N; x-sides {r['x_sides']}")
     return rows
 
+
+MARK6 = "<!-- issue 18, round 6: the floor, the gas spring (--round6) -->"
+
+
+def floor_lines(rows, fits=None) -> list:
+    """fit.md's floor table (round 6): `rows` of `floor_of`; `fits` {file: joint RMS} of the
+    round-5 default fit, for the share of its error that a periodic model could remove."""
+    L = ["## The floor: what no periodic model can fit", "",
+         "Each complete cycle (between upward mid-stroke crossings of the smoothed stroke) cut "
+         "into its two half-strokes (turning point to turning point) and the measured force "
+         "resampled on one stroke grid per direction (200 points over ±90 % of the half-stroke): "
+         "the spread about the mean half-stroke of cycles 2..n is the least RMS a model driven "
+         "by the measured stroke could reach if it repeated itself every cycle (`floor_of` in "
+         "`bench_fit.py`; `--floor`). Beside it the same on a phase grid (time since the "
+         "crossing / the cycle's period: it adds the crank's own cycle-to-cycle timing, which "
+         "the model sees through the measured stroke), cycle 1's RMS distance from the mean of "
+         "the others (the first-stroke effect), the drift of the force extremes over cycles "
+         "2..n (a line through them, its change over the run), the oil temperature of the "
+         "first and last cycle and the force noise (second differences).", "",
+         _row("recording", "p-p", "floor, stroke-aligned", "phase-aligned", "cycle 1 vs rest "
+              "(bias)", "drift of max / min", "T first → last", "noise",
+              "round-5 joint RMS"),
+         _row(*["---"] * 9)]
+    for r in rows:
+        pp = r["ptp"]
+        fr = (fits or {}).get(r["file"])
+        L.append(_row(f"`{r['file']}`", f"{pp:.0f} N",
+                      f"**{r['floor_x']:.2f} N ({100 * r['floor_x'] / pp:.2f} %)**",
+                      f"{r['floor']:.2f} N ({100 * r['floor'] / pp:.2f} %)",
+                      f"{r['first']:.2f} N ({100 * r['first'] / pp:.2f} %, "
+                      f"{r['first_bias']:+.1f} N)",
+                      f"{r['drift_fmax']:+.1f} / {r['drift_fmin']:+.1f} N",
+                      f"{r['T_first']:.1f} → {r['T_last']:.1f} °C", f"{r['noise']:.2f} N",
+                      f"{fr:.2f} N ({100 * fr / pp:.2f} %)" if fr else "–"))
+    L.append("")
+    return L
+
+
+def round6_report(variants, results, floor_json, full_fit=None, note=()):
+    """fit.md's round-6 section: the floor table, then the variant tables (as round 5)."""
+    with open(floor_json) as fh:
+        rows = json.load(fh)
+    with open(os.path.join(HERE, "results", "fit_round5.json")) as fh:
+        r5 = json.load(fh)
+    fits = {q["file"]: q["rms"] for q in r5["air_seal"]["joint"]["recordings"]}
+    res = _load_variants(variants, results)
+    L = [MARK6, "", "# Issue 18, round 6: the floor, the gas spring's stiffness, the rod as "
+         "geometry", "",
+         f"Produced by `python benchmarks/bench_fit.py --floor` and `--round6 ...` on "
+         f"{platform.machine()}, {os.cpu_count()} CPU cores shared with other agents' jobs "
+         "(load average 5–6). Variants as in rounds 3–5 (`starts = 2, refine = 2, max_iter = "
+         "30, ftol = 1e-6`, `max_cycles = 3`, every RMS over all samples); " + "; ".join(
+             f"`{v}` started at `{res[v]['start_from']}`'s optimum of the same runs"
+             for v in variants if res[v].get("start_from")) + ".", ""]
+    L += list(note)
+    L += floor_lines(rows, fits)
+    if full_fit:
+        L += _full_fit_lines(full_fit, os.environ["BENCH_FIT_TIME"])
+    L += _variant_tables(variants, res)
+    summary = {v: dict(start_from=res[v].get("start_from"), max_cycles=res[v]["max_cycles"],
+                       joint_cpu=res[v].get("joint_cpu"),
+                       joint={k: res[v]["joint"][k] for k in ("rms", "free", "params",
+                                                               "adjusters", "warnings",
+                                                               "recordings")},
+                       joint_regions=res[v].get("joint_regions", {}),
+                       loso=[{k: q[k] for k in ("file", "setting", "rms", "rms_relative", "r2",
+                                                "warnings", "fit_cpu", "regions")}
+                             | {"params": q["params"] if "params" in q else
+                                q["fit"]["params"]} for q in res[v]["loso"]])
+               for v in variants}
+    summary["floor"] = rows
+    with open(os.path.join(HERE, "results", "fit_round6.json"), "w") as fh:
+        json.dump(summary, fh, indent=1)
+    _write_section(MARK6, L)
+
 if __name__ == "__main__":
     if "--floor" in sys.argv:  # python bench_fit.py --floor [OUT.json]
         i = sys.argv.index("--floor")
@@ -847,6 +932,12 @@ if __name__ == "__main__":
     elif "--log-variant" in sys.argv:  # python bench_fit.py --log-variant NAME OUT.json
         i = sys.argv.index("--log-variant")
         log_variant(sys.argv[i + 1], sys.argv[i + 2])
+    elif "--round6" in sys.argv:  # --round6 a=A.json,b=B.json --floor-json=F [--fit=fit.json]
+        i = sys.argv.index("--round6")
+        pairs = [p.split("=", 1) for p in sys.argv[i + 1].split(",")]
+        fj = [a.split("=", 1)[1] for a in sys.argv if a.startswith("--fit=")]
+        fl = [a.split("=", 1)[1] for a in sys.argv if a.startswith("--floor-json=")][0]
+        round6_report([a for a, _ in pairs], [b for _, b in pairs], fl, fj[0] if fj else None)
     elif "--round5" in sys.argv:  # python bench_fit.py --round5 air=A.json,air_seal=B.json
         i = sys.argv.index("--round5")
         pairs = [p.split("=", 1) for p in sys.argv[i + 1].split(",")]

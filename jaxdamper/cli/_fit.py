@@ -52,7 +52,6 @@ def run(args) -> int:
     )
     from jaxdamper.calibration.fit import (
         DEFAULT_BOUNDS,
-        DEFAULT_FREE,
         FIT_MODELS,
         check_fit_options,
         check_free,
@@ -88,8 +87,7 @@ def run(args) -> int:
     compliance = cfg.compliance or ("air" if args.log and model == "quasi-static-valve"
                                     else "constant")
     free = tuple(s.strip() for s in args.free.split(",") if s.strip()) if args.free else (
-        cfg.free or DEFAULT_FREE[model] + {"dahl": ("k_f",), "dahl_p": (
-            "k_f", "mu_p", "f_c_reb")}.get(friction, ()))
+        cfg.free or default_free(model, friction, bool(args.log)))
     both = [n for n in free if n in cfg.measured]
     if both and args.free:
         raise UsageError(f"--free {both[0]}: the config gives {both[0]} as measured; leave it "
@@ -202,3 +200,16 @@ def _plots(res, recs, positions, model, out_dir, log: bool, quiet: bool):
         report_figure(recs, forces, path, res)
         if not quiet:
             _say(f"report: {path}")
+
+
+def default_free(model: str, friction: str, log: bool) -> tuple:
+    """The parameters `fit` frees when neither `--free` nor the config's `free` names them:
+    the model's DEFAULT_FREE, the friction law's own (Dahl's k_f; the pressure-loaded seal's
+    mu_p, f_c_reb, §16) and, in a test log (several gas pressures), the reservoir's gas volume
+    V_gas: its spring n·A_rod²·p_abs/V_gas is the slope the F–x loops share (§17)."""
+    from jaxdamper.calibration.fit import DEFAULT_FREE
+
+    free = DEFAULT_FREE[model] + {"dahl": ("k_f",), "dahl_p": ("k_f", "mu_p", "f_c_reb")}.get(
+        friction, ())
+    return free + ("V_gas",) if log else free
+
