@@ -285,6 +285,13 @@ VARIANTS = {  # name -> (what it adds, extra fit-config lines)
                      'friction = "dahl_p"\ncompliance = "air"\nfree = ["d", "d_reb", "beta", '
                      '"x_pre", "reb_x_pre", "d_v", "reb_d_v", "f_c", "k_f", "mu_p", "f_c_reb", '
                      '"V_gas"]\n[params]\nA_rod = 4.08e-5\nmu_p = 0.01\n'),
+    "seal_gas": ("as `air_seal` (A_rod free), and V_gas free",
+                 'friction = "dahl_p"\ncompliance = "air"\n'
+                 + DAHL_FREE.replace('"k_f"]', '"k_f", "mu_p", "f_c_reb", "V_gas"]')
+                 + "[params]\nmu_p = 0.01\n"),
+    "gas": ("as `air` (Dahl, A_rod free), and V_gas free",
+            'friction = "dahl"\ncompliance = "air"\n'
+            + DAHL_FREE.replace('"k_f"]', '"k_f", "V_gas"]')),
     "air_m": ("as `air`, and the entrained air's exponent free: beta ~ p_abs^-m_air "
               "(compliance = \"air_m\", m_air free from 2 = `air`)",
               'friction = "dahl"\ncompliance = "air_m"\n'
