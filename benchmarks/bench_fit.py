@@ -592,15 +592,17 @@ MARK4 = "<!-- issue 18, round 4: the orifice's laminar share, valve hysteresis (
 MARK5 = "<!-- issue 18, round 5: pressure-loaded seal, the air's exponent (--round5) -->"
 
 
-def _full_fit_lines(fit_json, timing):
+def _full_fit_lines(fit_json, timing, title=None, command=None):
     """fit.md lines of a full-data `fit --recordings` (its fit.json; `timing` "wall,cpu,load0,
-    load1" of the command as measured with /usr/bin/time -v)."""
+    load1" of the command as measured with /usr/bin/time -v; `title`, `command` another
+    heading and command line than the default's)."""
     with open(fit_json) as fh:
         fit = json.load(fh)
     wall, cpu, l0, l1 = (float(x) for x in timing.split(","))
-    L = [f"## The full-data joint fit with friction `{fit['friction']}` (this round's "
-         "default of a log fit, from the default starts)", "",
-         f"`jaxdamper fit --recordings recordings.toml --out DIR --plot` (friction "
+    L = [title or (f"## The full-data joint fit with friction `{fit['friction']}` (this "
+                   "round's default of a log fit, from the default starts)"), "",
+         (command or "`jaxdamper fit --recordings recordings.toml --out DIR --plot`")
+         + " (friction "
          f"`{fit['friction']}`, compliance `{fit['compliance']}`, valve "
          f"`{fit.get('valve', 'static')}`; "
          f"starts 4, refine 2, max_iter 40, every sample fitted): wall **{wall:.0f} s**, CPU "
@@ -913,8 +915,18 @@ def round6_report(variants, results, floor_json, full_fit=None, note=()):
              for v in variants if res[v].get("start_from")) + ".", ""]
     L += list(note)
     L += floor_lines(rows, fits)
-    if full_fit:
-        L += _full_fit_lines(full_fit, os.environ["BENCH_FIT_TIME"])
+    for kind, (path, timing) in (full_fit or {}).items():
+        if kind == "rod":
+            L += _full_fit_lines(
+                path, timing,
+                "## The full-data joint fit with the rod as geometry (from the default starts)",
+                "`jaxdamper fit --recordings recordings.toml --config rod.toml --out DIR "
+                "--plot` (rod.toml: `friction = \"dahl\"`, `measured = [\"A_rod\"]`, "
+                "`[params] A_rod = 4.08e-5`; V_gas free by this round's default)")
+        else:
+            L += _full_fit_lines(path, timing,
+                                 "## The full-data joint fit with this round's defaults "
+                                 "(`dahl_p`, `air`, V_gas free; from the default starts)")
     L += _variant_tables(variants, res)
     summary = {v: dict(start_from=res[v].get("start_from"), max_cycles=res[v]["max_cycles"],
                        joint_cpu=res[v].get("joint_cpu"),
@@ -942,9 +954,13 @@ if __name__ == "__main__":
     elif "--round6" in sys.argv:  # --round6 a=A.json,b=B.json --floor-json=F [--fit=fit.json]
         i = sys.argv.index("--round6")
         pairs = [p.split("=", 1) for p in sys.argv[i + 1].split(",")]
-        fj = [a.split("=", 1)[1] for a in sys.argv if a.startswith("--fit=")]
+        # --fit-default=fit.json@wall,cpu,load0,load1 and --fit-rod=… (the CLI's full fits)
+        fulls = {a[6:].split("=", 1)[0]: tuple(a.split("=", 1)[1].split("@"))
+                 for a in sys.argv if a.startswith("--fit-")}
         fl = [a.split("=", 1)[1] for a in sys.argv if a.startswith("--floor-json=")][0]
-        round6_report([a for a, _ in pairs], [b for _, b in pairs], fl, fj[0] if fj else None)
+        note = [a.split("=", 1)[1] for a in sys.argv if a.startswith("--note=")]
+        round6_report([a for a, _ in pairs], [b for _, b in pairs], fl, fulls,
+                      [n + "\n" for n in note])
     elif "--round5" in sys.argv:  # python bench_fit.py --round5 air=A.json,air_seal=B.json
         i = sys.argv.index("--round5")
         pairs = [p.split("=", 1) for p in sys.argv[i + 1].split(",")]
