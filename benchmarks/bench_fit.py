@@ -861,6 +861,10 @@ def floor_table(out_json=None):
 
 
 MARK6 = "<!-- issue 18, round 6: the floor, the gas spring (--round6) -->"
+# round 5's full-data default fit (fit.md, round 5: dahl_p, air, A_rod free), per recording [N]
+ROUND5_FULL = {"t1_3_3_24_24_s5_n10_100psi.csv": 33.28, "t1_2_2_24_24_s5_n10_100psi.csv": 18.51,
+               "t1_3_3_18_18_s5_n100_50psi.csv": 3.65, "t1_1_1_18_18_s6_n10_100psi.csv": 9.10,
+               "t1_1_1_18_18_s5_n10_150psi.csv": 10.00, "t1_1_1_18_18_s1_n10_150psi.csv": 5.21}
 
 
 def floor_lines(rows, fits=None) -> list:
@@ -880,7 +884,7 @@ def floor_lines(rows, fits=None) -> list:
          "first and last cycle and the force noise (second differences).", "",
          _row("recording", "p-p", "floor, stroke-aligned", "phase-aligned", "cycle 1 vs rest "
               "(bias)", "drift of max / min", "T first → last", "noise",
-              "round-5 joint RMS"),
+              "round-5 full-data fit RMS"),
          _row(*["---"] * 9)]
     for r in rows:
         pp = r["ptp"]
@@ -901,9 +905,7 @@ def round6_report(variants, results, floor_json, full_fit=None, note=()):
     """fit.md's round-6 section: the floor table, then the variant tables (as round 5)."""
     with open(floor_json) as fh:
         rows = json.load(fh)
-    with open(os.path.join(HERE, "results", "fit_round5.json")) as fh:
-        r5 = json.load(fh)
-    fits = {q["file"]: q["rms"] for q in r5["air_seal"]["joint"]["recordings"]}
+    fits = ROUND5_FULL
     res = _load_variants(variants, results)
     L = [MARK6, "", "# Issue 18, round 6: the floor, the gas spring's stiffness, the rod as "
          "geometry", "",

@@ -1,7 +1,7 @@
 """The reservoir's gas volume as a fitted parameter of a test log (issue 18, round 6,
-docs/calibration.md §17): `fit --recordings` frees V_gas by default, and a joint fit over two
-gas pressures recovers the V_gas a synthetic damper was made with (its spring
-n·A_rod²·p_abs/V_gas is the slope every F–x loop shares)."""
+docs/calibration.md §17): a joint fit over two gas pressures with V_gas in `free` recovers the
+V_gas a synthetic damper was made with (its spring n·A_rod²·p_abs/V_gas is the slope every F–x
+loop shares); the default free set leaves V_gas to the config."""
 
 import json
 import os
@@ -17,14 +17,14 @@ from jaxdamper.cli._fit import default_free
 PSI = 6894.757293168
 
 
-def test_a_log_fit_frees_the_gas_volume_a_single_fit_does_not():
+def test_the_default_free_set_leaves_the_gas_volume_to_the_config():
+    # V_gas freed from the default starts made the full-data log fit worse (§17): it is named
+    # in `free` by the user, never freed by default
     qs = DEFAULT_FREE["quasi-static-valve"]
-    assert default_free("quasi-static-valve", "dahl_p", True) == qs + (
-        "k_f", "mu_p", "f_c_reb", "V_gas")
+    assert default_free("quasi-static-valve", "dahl_p", True) == qs + ("k_f", "mu_p", "f_c_reb")
     assert default_free("quasi-static-valve", "tanh", False) == qs
-    assert default_free("quasi-static-valve", "dahl", False) == qs + ("k_f",)
-    assert "V_gas" not in default_free("full", "tanh", False)
-    assert default_free("full", "tanh", True)[-1] == "V_gas"
+    assert default_free("quasi-static-valve", "dahl", True) == qs + ("k_f",)
+    assert "V_gas" not in default_free("full", "tanh", True)
 
 
 @pytest.mark.slow  # one joint fit of two synthetic runs (~1-3 min on the shared 2 cores)

@@ -204,12 +204,12 @@ def _plots(res, recs, positions, model, out_dir, log: bool, quiet: bool):
 
 def default_free(model: str, friction: str, log: bool) -> tuple:
     """The parameters `fit` frees when neither `--free` nor the config's `free` names them:
-    the model's DEFAULT_FREE, the friction law's own (Dahl's k_f; the pressure-loaded seal's
-    mu_p, f_c_reb, §16) and, in a test log (several gas pressures), the reservoir's gas volume
-    V_gas: its spring n·A_rod²·p_abs/V_gas is the slope the F–x loops share (§17)."""
+    the model's DEFAULT_FREE and the friction law's own (Dahl's k_f; the pressure-loaded seal's
+    mu_p, f_c_reb, §16). The reservoir's gas volume V_gas is not among them, in a test log
+    either (`log`): freed from the default starts, the full-data log fit ends in a worse
+    minimum (docs/calibration.md §17); name it in `free` for a fit started near an optimum."""
     from jaxdamper.calibration.fit import DEFAULT_FREE
 
-    free = DEFAULT_FREE[model] + {"dahl": ("k_f",), "dahl_p": ("k_f", "mu_p", "f_c_reb")}.get(
+    del log  # the same set for one recording and for a test log (§17 measured V_gas)
+    return DEFAULT_FREE[model] + {"dahl": ("k_f",), "dahl_p": ("k_f", "mu_p", "f_c_reb")}.get(
         friction, ())
-    return free + ("V_gas",) if log else free
-
