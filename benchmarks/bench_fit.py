@@ -605,7 +605,8 @@ def _full_fit_lines(fit_json, timing, title=None, command=None):
          + " (friction "
          f"`{fit['friction']}`, compliance `{fit['compliance']}`, valve "
          f"`{fit.get('valve', 'static')}`; "
-         f"starts 4, refine 2, max_iter 40, every sample fitted): wall **{wall:.0f} s**, CPU "
+         + ("starts 4, refine 2" if len(fit.get("starts", [])) != 1 else "starts 1, refine 1")
+         + f", max_iter 40, every sample fitted): wall **{wall:.0f} s**, CPU "
          f"{cpu:.0f} s (`/usr/bin/time -v`, load average {l0:.1f} at the start, {l1:.1f} at "
          f"the end, shared machine); converged {fit['converged']}, RMS {fit['rms']:.2f} N over "
          f"{fit['n_samples']} samples. Target <= 10 min.", "",
@@ -917,18 +918,22 @@ def round6_report(variants, results, floor_json, full_fit=None, note=()):
              for v in variants if res[v].get("start_from")) + ".", ""]
     L += list(note)
     L += floor_lines(rows, fits)
-    for kind, (path, timing) in (full_fit or {}).items():
-        if kind == "rod":
-            L += _full_fit_lines(
-                path, timing,
-                "## The full-data joint fit with the rod as geometry (from the default starts)",
+    heads = {  # the CLI's full-data fits of this round: (heading, command)
+        "default": ("## Full data, the defaults and V_gas free (from the default starts; not "
+                    "kept)", "`jaxdamper fit --recordings recordings.toml --out DIR --plot` "
+                    "with V_gas in the default free set (as it was during this run; reverted)"),
+        "rod": ("## Full data, the rod held and V_gas free (from the default starts)",
                 "`jaxdamper fit --recordings recordings.toml --config rod.toml --out DIR "
                 "--plot` (rod.toml: `friction = \"dahl\"`, `measured = [\"A_rod\"]`, "
-                "`[params] A_rod = 4.08e-5`; V_gas free by this round's default)")
-        else:
-            L += _full_fit_lines(path, timing,
-                                 "## The full-data joint fit with this round's defaults "
-                                 "(`dahl_p`, `air`, V_gas free; from the default starts)")
+                "`[params] A_rod = 4.08e-5`; V_gas then in the default free set)"),
+        "stage2": ("## Full data, the rod held and V_gas free, started at the 3-cycle "
+                   "`gas_rod` optimum's parameters (the adjusters' coefficients at their "
+                   "default starts)",
+                   "`jaxdamper fit --recordings recordings.toml --config stage2.toml --out "
+                   "DIR` (stage2.toml: rod.toml, `free` = `gas_rod`'s, `[params]` = its "
+                   "joint values, starts 1, refine 1)")}
+    for kind, (path, timing) in (full_fit or {}).items():
+        L += _full_fit_lines(path, timing, *heads[kind])
     L += _variant_tables(variants, res)
     summary = {v: dict(start_from=res[v].get("start_from"), max_cycles=res[v]["max_cycles"],
                        joint_cpu=res[v].get("joint_cpu"),
