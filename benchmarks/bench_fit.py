@@ -270,6 +270,28 @@ VARIANTS = {  # name -> (what it adds, extra fit-config lines)
                      'friction = "dahl_p"\ncompliance = "air"\nfree = ["d", "d_reb", "beta", '
                      '"x_pre", "reb_x_pre", "d_v", "reb_d_v", "f_c", "k_f", "mu_p", "f_c_reb"]\n'
                      "[params]\nA_rod = 4.08e-5\nmu_p = 0.01\n"),
+    "seal_rod": ("`air_seal` (the current `dahl_p` code, §16) with A_rod fixed at the rod's "
+                 "section 4.08e-5 m² (geometry, `[params] A_rod`, not in `free`)",
+                 'friction = "dahl_p"\ncompliance = "air"\nfree = ["d", "d_reb", "beta", '
+                 '"x_pre", "reb_x_pre", "d_v", "reb_d_v", "f_c", "k_f", "mu_p", "f_c_reb"]\n'
+                 "[params]\nA_rod = 4.08e-5\nmu_p = 0.01\n"),
+    "gas_rod": ("as `air_rod`, and the reservoir's gas volume V_gas free (the gas spring's "
+                "stiffness n·A_rod²·p_abs/V_gas: the F–x loop's common slope, ~0.4 N/mm at "
+                "150 psi against 0.1 with the 20 cm³ start)",
+                'friction = "dahl"\ncompliance = "air"\nfree = ["d", "d_reb", "beta", "x_pre", '
+                '"reb_x_pre", "d_v", "reb_d_v", "f_c", "k_f", "V_gas"]\n[params]\n'
+                'A_rod = 4.08e-5\n'),
+    "seal_gas_rod": ("as `seal_rod`, and V_gas free (as `gas_rod`)",
+                     'friction = "dahl_p"\ncompliance = "air"\nfree = ["d", "d_reb", "beta", '
+                     '"x_pre", "reb_x_pre", "d_v", "reb_d_v", "f_c", "k_f", "mu_p", "f_c_reb", '
+                     '"V_gas"]\n[params]\nA_rod = 4.08e-5\nmu_p = 0.01\n'),
+    "seal_gas": ("as `air_seal` (A_rod free), and V_gas free",
+                 'friction = "dahl_p"\ncompliance = "air"\n'
+                 + DAHL_FREE.replace('"k_f"]', '"k_f", "mu_p", "f_c_reb", "V_gas"]')
+                 + "[params]\nmu_p = 0.01\n"),
+    "gas": ("as `air` (Dahl, A_rod free), and V_gas free",
+            'friction = "dahl"\ncompliance = "air"\n'
+            + DAHL_FREE.replace('"k_f"]', '"k_f", "V_gas"]')),
     "air_m": ("as `air`, and the entrained air's exponent free: beta ~ p_abs^-m_air "
               "(compliance = \"air_m\", m_air free from 2 = `air`)",
               'friction = "dahl"\ncompliance = "air_m"\n'
@@ -570,18 +592,21 @@ MARK4 = "<!-- issue 18, round 4: the orifice's laminar share, valve hysteresis (
 MARK5 = "<!-- issue 18, round 5: pressure-loaded seal, the air's exponent (--round5) -->"
 
 
-def _full_fit_lines(fit_json, timing):
+def _full_fit_lines(fit_json, timing, title=None, command=None):
     """fit.md lines of a full-data `fit --recordings` (its fit.json; `timing` "wall,cpu,load0,
-    load1" of the command as measured with /usr/bin/time -v)."""
+    load1" of the command as measured with /usr/bin/time -v; `title`, `command` another
+    heading and command line than the default's)."""
     with open(fit_json) as fh:
         fit = json.load(fh)
     wall, cpu, l0, l1 = (float(x) for x in timing.split(","))
-    L = [f"## The full-data joint fit with friction `{fit['friction']}` (this round's "
-         "default of a log fit, from the default starts)", "",
-         f"`jaxdamper fit --recordings recordings.toml --out DIR --plot` (friction "
+    L = [title or (f"## The full-data joint fit with friction `{fit['friction']}` (this "
+                   "round's default of a log fit, from the default starts)"), "",
+         (command or "`jaxdamper fit --recordings recordings.toml --out DIR --plot`")
+         + " (friction "
          f"`{fit['friction']}`, compliance `{fit['compliance']}`, valve "
          f"`{fit.get('valve', 'static')}`; "
-         f"starts 4, refine 2, max_iter 40, every sample fitted): wall **{wall:.0f} s**, CPU "
+         + ("starts 4, refine 2" if len(fit.get("starts", [])) != 1 else "starts 1, refine 1")
+         + f", max_iter 40, every sample fitted): wall **{wall:.0f} s**, CPU "
          f"{cpu:.0f} s (`/usr/bin/time -v`, load average {l0:.1f} at the start, {l1:.1f} at "
          f"the end, shared machine); converged {fit['converged']}, RMS {fit['rms']:.2f} N over "
          f"{fit['n_samples']} samples. Target <= 10 min.", "",
@@ -727,10 +752,222 @@ def log_report(variants, results, default_cfg: str, fit_json=None):
     print(json.dumps(cli_fit["recordings"], indent=1))
 
 
+
+# ---- issue 18, round 6: what no periodic model can fit (the floor) -------------------------
+def _cuts(rec):
+    """Upward mid-stroke crossings of the smoothed displacement (report.cycle_peaks' cuts)."""
+    y = rec.y_smooth
+    amp = 0.5 * np.ptp(y)
+    cuts, armed = [], False
+    for i in range(1, y.size):
+        if y[i] < -0.25 * amp:
+            armed = True
+        if armed and y[i - 1] < 0 <= y[i]:
+            cuts.append(i)
+            armed = False
+    return cuts
+
+
+def floor_of(rec, n_phase=512, n_x=200):
+    """The part of a recording's force that is not periodic: each complete cycle (between
+    upward mid-stroke crossings) resampled on a phase grid (time since the crossing / the
+    cycle's period) and, separately, on a stroke grid per half-stroke (the force at the same
+    displacement and direction). Returns the RMS spread about the mean cycle of cycles 2..n
+    (the least RMS any periodic model can reach on them), the same with cycle 1 in, cycle 1's
+    RMS distance from the mean of the others (the first-stroke effect), the per-cycle drift of
+    the force extremes and the temperature."""
+    t, F, y = rec.t, rec.force, rec.y_smooth
+    v = rec.velocity()
+    cuts = _cuts(rec)
+    ph = np.linspace(0.0, 1.0, n_phase, endpoint=False)
+    cyc = []
+    for a, b in zip(cuts[:-1], cuts[1:]):
+        tt = t[a:b + 1]
+        cyc.append(np.interp(tt[0] + ph * (tt[-1] - tt[0]), tt, F[a:b + 1]))
+    C = np.asarray(cyc)
+    rest = C[1:]
+    m_rest = rest.mean(0)
+    floor_rest = float(np.sqrt(np.mean((rest - m_rest) ** 2)))
+    floor_all = float(np.sqrt(np.mean((C - C.mean(0)) ** 2)))
+    first = float(np.sqrt(np.mean((C[0] - m_rest) ** 2)))
+    first_bias = float(np.mean(C[0] - m_rest))
+    # the stroke view: per half-stroke, F and ẏ at the same y (removes the crank's phase jitter)
+    amp = 0.5 * np.ptp(y)
+    xg = np.linspace(-0.9 * amp, 0.9 * amp, n_x)
+    # half-strokes between the turning points of the smoothed stroke (per cycle its top, then
+    # its bottom): top → bottom rebound, bottom → next top compression; the first of each
+    # direction is the first stroke
+    tp = []
+    for a, b in zip(cuts[:-1], cuts[1:]):
+        top = a + int(np.argmax(y[a:b]))
+        tp += [top, top + int(np.argmin(y[top:b]))]
+    br = {"comp": [], "reb": []}
+    vb = {"comp": [], "reb": []}
+    for i0, i1 in zip(tp[:-1], tp[1:]):
+        r = np.arange(i0, i1 + 1)
+        sgn = 1.0 if y[i1] > y[i0] else -1.0
+        side = "comp" if sgn > 0 else "reb"
+        yy = sgn * y[r]  # increasing along the half-stroke; xg is symmetric
+        o = np.argsort(yy)
+        br[side].append(np.interp(xg, yy[o], F[r][o]))
+        vb[side].append(np.interp(xg, yy[o], v[r][o]))
+    xs = {}
+    for side in br:
+        B = np.asarray(br[side])[1:]
+        V = np.asarray(vb[side])[1:]
+        xs[side] = dict(rms=float(np.sqrt(np.mean((B - B.mean(0)) ** 2))),
+                        v_spread=float(np.sqrt(np.mean((V - V.mean(0)) ** 2))))
+    xfloor = float(np.sqrt(0.5 * (xs["comp"]["rms"] ** 2 + xs["reb"]["rms"] ** 2)))
+    # drift: per-cycle extremes and mean temperature, a line through cycles 2..n
+    fmax = C.max(1)
+    fmin = C.min(1)
+    k = np.arange(C.shape[0])
+    drift_max = float(np.polyfit(k[1:], fmax[1:], 1)[0] * (len(k) - 2)) if len(k) > 2 else 0.0
+    drift_min = float(np.polyfit(k[1:], fmin[1:], 1)[0] * (len(k) - 2)) if len(k) > 2 else 0.0
+    T = rec.temperature
+    Tc = [float(np.mean(T[a:b]) - 273.15) for a, b in zip(cuts[:-1], cuts[1:])] if T is not None \
+        else []
+    ptp = float(np.ptp(F))
+    per_cycle = np.sqrt(np.mean((C - m_rest) ** 2, axis=1)).tolist()
+    return dict(file=rec.name, n_cycles=int(C.shape[0]), ptp=ptp, floor=floor_rest,
+                per_cycle=per_cycle,
+                floor_all=floor_all, floor_x=xfloor, x_sides=xs, first=first,
+                first_bias=first_bias, drift_fmax=drift_max, drift_fmin=drift_min,
+                T_first=Tc[0] if Tc else None, T_last=Tc[-1] if Tc else None,
+                fmax=fmax.tolist(), fmin=fmin.tolist(), T_cycles=Tc,
+                noise=float(rec.info["force_noise_n"]))
+
+
+def floor_table(out_json=None):
+    """The floor of every recording of the shared log (round 6 of issue 18)."""
+    from jaxdamper.calibration.config import FitConfig, load_test_log, recording_config_for
+    from jaxdamper.calibration.recording import read_recording
+
+    rows = []
+    for e in load_test_log(LOG):
+        rec = read_recording(e.file, dict(recording_config_for(FitConfig(), e.file, False),
+                                          set={"p_gas": e.p_gas}))
+        rows.append(floor_of(rec))
+    if out_json:
+        with open(out_json, "w") as fh:
+            json.dump(rows, fh, indent=1)
+    for r in rows:
+        print(f"{r['file']}: p-p {r['ptp']:.1f} N, floor {r['floor']:.2f} N "
+              f"({100 * r['floor'] / r['ptp']:.2f} %), with cycle 1 {r['floor_all']:.2f} N, "
+              f"x-aligned {r['floor_x']:.2f} N, first {r['first']:.2f} N (bias "
+              f"{r['first_bias']:+.2f}), drift max {r['drift_fmax']:+.2f} min "
+              f"{r['drift_fmin']:+.2f} N, T {r['T_first']:.2f}->{r['T_last']:.2f} C, noise "
+              f"{r['noise']:.2f} N; x-sides {r['x_sides']}")
+    return rows
+
+
+MARK6 = "<!-- issue 18, round 6: the floor, the gas spring (--round6) -->"
+# round 5's full-data default fit (fit.md, round 5: dahl_p, air, A_rod free), per recording [N]
+ROUND5_FULL = {"t1_3_3_24_24_s5_n10_100psi.csv": 33.28, "t1_2_2_24_24_s5_n10_100psi.csv": 18.51,
+               "t1_3_3_18_18_s5_n100_50psi.csv": 3.65, "t1_1_1_18_18_s6_n10_100psi.csv": 9.10,
+               "t1_1_1_18_18_s5_n10_150psi.csv": 10.00, "t1_1_1_18_18_s1_n10_150psi.csv": 5.21}
+
+
+def floor_lines(rows, fits=None) -> list:
+    """fit.md's floor table (round 6): `rows` of `floor_of`; `fits` {file: joint RMS} of the
+    round-5 default fit, for the share of its error that a periodic model could remove."""
+    L = ["## The floor: what no periodic model can fit", "",
+         "Each complete cycle (between upward mid-stroke crossings of the smoothed stroke) cut "
+         "into its two half-strokes (turning point to turning point) and the measured force "
+         "resampled on one stroke grid per direction (200 points over ±90 % of the half-stroke): "
+         "the spread about the mean half-stroke of cycles 2..n is the least RMS a model driven "
+         "by the measured stroke could reach if it repeated itself every cycle (`floor_of` in "
+         "`bench_fit.py`; `--floor`). Beside it the same on a phase grid (time since the "
+         "crossing / the cycle's period: it adds the crank's own cycle-to-cycle timing, which "
+         "the model sees through the measured stroke), cycle 1's RMS distance from the mean of "
+         "the others (the first-stroke effect), the drift of the force extremes over cycles "
+         "2..n (a line through them, its change over the run), the oil temperature of the "
+         "first and last cycle and the force noise (second differences).", "",
+         _row("recording", "p-p", "floor, stroke-aligned", "phase-aligned", "cycle 1 vs rest "
+              "(bias)", "drift of max / min", "T first → last", "noise",
+              "round-5 full-data fit RMS"),
+         _row(*["---"] * 9)]
+    for r in rows:
+        pp = r["ptp"]
+        fr = (fits or {}).get(r["file"])
+        L.append(_row(f"`{r['file']}`", f"{pp:.0f} N",
+                      f"**{r['floor_x']:.2f} N ({100 * r['floor_x'] / pp:.2f} %)**",
+                      f"{r['floor']:.2f} N ({100 * r['floor'] / pp:.2f} %)",
+                      f"{r['first']:.2f} N ({100 * r['first'] / pp:.2f} %, "
+                      f"{r['first_bias']:+.1f} N)",
+                      f"{r['drift_fmax']:+.1f} / {r['drift_fmin']:+.1f} N",
+                      f"{r['T_first']:.1f} → {r['T_last']:.1f} °C", f"{r['noise']:.2f} N",
+                      f"{fr:.2f} N ({100 * fr / pp:.2f} %)" if fr else "–"))
+    L.append("")
+    return L
+
+
+def round6_report(variants, results, floor_json, full_fit=None, note=()):
+    """fit.md's round-6 section: the floor table, then the variant tables (as round 5)."""
+    with open(floor_json) as fh:
+        rows = json.load(fh)
+    fits = ROUND5_FULL
+    res = _load_variants(variants, results)
+    L = [MARK6, "", "# Issue 18, round 6: the floor, the gas spring's stiffness, the rod as "
+         "geometry", "",
+         f"Produced by `python benchmarks/bench_fit.py --floor` and `--round6 ...` on "
+         f"{platform.machine()}, {os.cpu_count()} CPU cores shared with other agents' jobs "
+         "(load average 5–6). Variants as in rounds 3–5 (`starts = 2, refine = 2, max_iter = "
+         "30, ftol = 1e-6`, `max_cycles = 3`, every RMS over all samples); " + "; ".join(
+             f"`{v}` started at `{res[v]['start_from']}`'s optimum of the same runs"
+             for v in variants if res[v].get("start_from")) + ".", ""]
+    L += list(note)
+    L += floor_lines(rows, fits)
+    heads = {  # the CLI's full-data fits of this round: (heading, command)
+        "default": ("## Full data, the defaults and V_gas free (from the default starts; not "
+                    "kept)", "`jaxdamper fit --recordings recordings.toml --out DIR --plot` "
+                    "with V_gas in the default free set (as it was during this run; reverted)"),
+        "rod": ("## Full data, the rod held and V_gas free (from the default starts)",
+                "`jaxdamper fit --recordings recordings.toml --config rod.toml --out DIR "
+                "--plot` (rod.toml: `friction = \"dahl\"`, `measured = [\"A_rod\"]`, "
+                "`[params] A_rod = 4.08e-5`; V_gas then in the default free set)"),
+        "stage2": ("## Full data, the rod held and V_gas free, started at the 3-cycle "
+                   "`gas_rod` optimum's parameters (the adjusters' coefficients at their "
+                   "default starts)",
+                   "`jaxdamper fit --recordings recordings.toml --config stage2.toml --out "
+                   "DIR` (stage2.toml: rod.toml, `free` = `gas_rod`'s, `[params]` = its "
+                   "joint values, starts 1, refine 1)")}
+    for kind, (path, timing) in (full_fit or {}).items():
+        L += _full_fit_lines(path, timing, *heads[kind])
+    L += _variant_tables(variants, res)
+    summary = {v: dict(start_from=res[v].get("start_from"), max_cycles=res[v]["max_cycles"],
+                       joint_cpu=res[v].get("joint_cpu"),
+                       joint={k: res[v]["joint"][k] for k in ("rms", "free", "params",
+                                                               "adjusters", "warnings",
+                                                               "recordings")},
+                       joint_regions=res[v].get("joint_regions", {}),
+                       loso=[{k: q[k] for k in ("file", "setting", "rms", "rms_relative", "r2",
+                                                "warnings", "fit_cpu", "regions")}
+                             | {"params": q["params"] if "params" in q else
+                                q["fit"]["params"]} for q in res[v]["loso"]])
+               for v in variants}
+    summary["floor"] = rows
+    with open(os.path.join(HERE, "results", "fit_round6.json"), "w") as fh:
+        json.dump(summary, fh, indent=1)
+    _write_section(MARK6, L)
+
 if __name__ == "__main__":
-    if "--log-variant" in sys.argv:  # python bench_fit.py --log-variant NAME OUT.json
+    if "--floor" in sys.argv:  # python bench_fit.py --floor [OUT.json]
+        i = sys.argv.index("--floor")
+        floor_table(sys.argv[i + 1] if len(sys.argv) > i + 1 else None)
+    elif "--log-variant" in sys.argv:  # python bench_fit.py --log-variant NAME OUT.json
         i = sys.argv.index("--log-variant")
         log_variant(sys.argv[i + 1], sys.argv[i + 2])
+    elif "--round6" in sys.argv:  # --round6 a=A.json,b=B.json --floor-json=F [--fit=fit.json]
+        i = sys.argv.index("--round6")
+        pairs = [p.split("=", 1) for p in sys.argv[i + 1].split(",")]
+        # --fit-default=fit.json@wall,cpu,load0,load1 and --fit-rod=… (the CLI's full fits)
+        fulls = {a[6:].split("=", 1)[0]: tuple(a.split("=", 1)[1].split("@"))
+                 for a in sys.argv if a.startswith("--fit-")}
+        fl = [a.split("=", 1)[1] for a in sys.argv if a.startswith("--floor-json=")][0]
+        note = [a.split("=", 1)[1] for a in sys.argv if a.startswith("--note=")]
+        round6_report([a for a, _ in pairs], [b for _, b in pairs], fl, fulls,
+                      [n + "\n" for n in note])
     elif "--round5" in sys.argv:  # python bench_fit.py --round5 air=A.json,air_seal=B.json
         i = sys.argv.index("--round5")
         pairs = [p.split("=", 1) for p in sys.argv[i + 1].split(",")]
