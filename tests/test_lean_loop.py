@@ -4,8 +4,8 @@
 `Tsit5Unrolled()` vmapped over 4 lanes or more (tests/test_lean_lanes.py; `JAXDAMPER_LEAN=0`
 turns it off) without reverse mode and diffrax's `diffeqsolve` for
 `Tsit5Unrolled(lean=False)` (here with the same stages by component): the same solver, the
-same seat and monitor, the same step-size control, so the two must take the same steps. Compared here on the same points,
-one vmapped batch per model and path:
+same seat and monitor, the same step-size control, so the two must take the same steps.
+Compared here on the same points, one vmapped batch per model and path:
 
 * over one period from rest (`periods=1`: one solve, from t = 0) the step counts are equal and
   the metrics agree to 1e-9 relative (the arithmetic is the same; XLA fuses the two loops
