@@ -625,6 +625,21 @@ def _full_fit_lines(fit_json, timing, title=None, command=None):
     return L
 
 
+def _round_summary(variants, res) -> dict:
+    """Per variant, what a round's JSON keeps: the joint fit, its regions, the held-out fits."""
+    return {v: dict(start_from=res[v].get("start_from"), max_cycles=res[v]["max_cycles"],
+                    joint_cpu=res[v].get("joint_cpu"),
+                    joint={k: res[v]["joint"][k] for k in ("rms", "free", "params",
+                                                            "adjusters", "warnings",
+                                                            "recordings")},
+                    joint_regions=res[v].get("joint_regions", {}),
+                    loso=[{k: q[k] for k in ("file", "setting", "rms", "rms_relative", "r2",
+                                             "warnings", "fit_cpu", "regions")}
+                          | {"params": q["params"] if "params" in q else q["fit"]["params"]}
+                          for q in res[v]["loso"]])
+            for v in variants}
+
+
 def round4_report(variants, results, mark=MARK4, round_no=4,
                   title="the orifice's laminar share, valve hysteresis, a progressive knee",
                   full_fit=None):
@@ -652,16 +667,7 @@ def round4_report(variants, results, mark=MARK4, round_no=4,
     if full_fit:
         L += _full_fit_lines(full_fit, os.environ["BENCH_FIT_TIME"])
     L += _variant_tables(variants, res)
-    summary = {v: dict(start_from=res[v].get("start_from"), max_cycles=res[v]["max_cycles"],
-                       joint_cpu=res[v].get("joint_cpu"),
-                       joint={k: res[v]["joint"][k] for k in ("rms", "free", "params",
-                                                               "adjusters", "warnings",
-                                                               "recordings")},
-                       joint_regions=res[v].get("joint_regions", {}),
-                       loso=[{k: q[k] for k in ("file", "setting", "rms", "rms_relative", "r2",
-                                                "warnings", "fit_cpu", "regions")}
-                             | {"params": q["fit"]["params"]} for q in res[v]["loso"]])
-               for v in variants}
+    summary = _round_summary(variants, res)
     with open(os.path.join(HERE, "results", f"fit_round{round_no}.json"), "w") as fh:
         json.dump(summary, fh, indent=1)
     _write_section(mark, L)
@@ -756,16 +762,9 @@ def log_report(variants, results, default_cfg: str, fit_json=None):
 # ---- issue 18, round 6: what no periodic model can fit (the floor) -------------------------
 def _cuts(rec):
     """Upward mid-stroke crossings of the smoothed displacement (report.cycle_peaks' cuts)."""
-    y = rec.y_smooth
-    amp = 0.5 * np.ptp(y)
-    cuts, armed = [], False
-    for i in range(1, y.size):
-        if y[i] < -0.25 * amp:
-            armed = True
-        if armed and y[i - 1] < 0 <= y[i]:
-            cuts.append(i)
-            armed = False
-    return cuts
+    from jaxdamper.calibration.report import cycle_cuts
+
+    return cycle_cuts(rec)
 
 
 def floor_of(rec, n_phase=512, n_x=200):
@@ -935,17 +934,7 @@ def round6_report(variants, results, floor_json, full_fit=None, note=()):
     for kind, (path, timing) in (full_fit or {}).items():
         L += _full_fit_lines(path, timing, *heads[kind])
     L += _variant_tables(variants, res)
-    summary = {v: dict(start_from=res[v].get("start_from"), max_cycles=res[v]["max_cycles"],
-                       joint_cpu=res[v].get("joint_cpu"),
-                       joint={k: res[v]["joint"][k] for k in ("rms", "free", "params",
-                                                               "adjusters", "warnings",
-                                                               "recordings")},
-                       joint_regions=res[v].get("joint_regions", {}),
-                       loso=[{k: q[k] for k in ("file", "setting", "rms", "rms_relative", "r2",
-                                                "warnings", "fit_cpu", "regions")}
-                             | {"params": q["params"] if "params" in q else
-                                q["fit"]["params"]} for q in res[v]["loso"]])
-               for v in variants}
+    summary = _round_summary(variants, res)
     summary["floor"] = rows
     with open(os.path.join(HERE, "results", "fit_round6.json"), "w") as fh:
         json.dump(summary, fh, indent=1)

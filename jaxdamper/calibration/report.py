@@ -15,15 +15,14 @@ import numpy as np
 
 from jaxdamper._atomic import atomic_path
 
-__all__ = ["cycle_peaks", "loop_regions", "report_figure", "REGIONS"]
+__all__ = ["cycle_cuts", "cycle_peaks", "loop_regions", "report_figure", "REGIONS"]
 
 
-def cycle_peaks(rec, force) -> dict:
-    """Per complete cycle of `rec` (between upward mid-stroke crossings, fitted samples only):
-    peak compression (+) and rebound (−) velocity [m/s] and the force extremes in the same
-    cycle [N]."""
+def cycle_cuts(rec) -> list:
+    """The sample indices where `rec`'s smoothed stroke crosses mid-stroke upwards, each after
+    a dip below a quarter of the amplitude (so that noise at mid-stroke cuts once): the
+    boundaries of its complete cycles."""
     y = rec.y_smooth
-    v = rec.velocity()
     amp = 0.5 * np.ptp(y)
     cuts, armed = [], False
     for i in range(1, y.size):
@@ -32,6 +31,16 @@ def cycle_peaks(rec, force) -> dict:
         if armed and y[i - 1] < 0 <= y[i]:
             cuts.append(i)
             armed = False
+    return cuts
+
+
+def cycle_peaks(rec, force) -> dict:
+    """Per complete cycle of `rec` (between upward mid-stroke crossings, `cycle_cuts`; fitted
+    samples only): peak compression (+) and rebound (−) velocity [m/s] and the force extremes
+    in the same cycle [N]."""
+    y = rec.y_smooth
+    v = rec.velocity()
+    cuts = cycle_cuts(rec)
     if len(cuts) < 2:  # no complete cycle: the whole record as one
         cuts = [0, y.size]
     F = np.asarray(force)
