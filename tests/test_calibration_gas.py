@@ -21,10 +21,10 @@ def test_the_default_free_set_leaves_the_gas_volume_to_the_config():
     # V_gas freed from the default starts made the full-data log fit worse (§17): it is named
     # in `free` by the user, never freed by default
     qs = DEFAULT_FREE["quasi-static-valve"]
-    assert default_free("quasi-static-valve", "dahl_p", True) == qs + ("k_f", "mu_p", "f_c_reb")
-    assert default_free("quasi-static-valve", "tanh", False) == qs
-    assert default_free("quasi-static-valve", "dahl", True) == qs + ("k_f",)
-    assert "V_gas" not in default_free("full", "tanh", True)
+    assert default_free("quasi-static-valve", "dahl_p") == qs + ("k_f", "mu_p", "f_c_reb")
+    assert default_free("quasi-static-valve", "tanh") == qs
+    assert default_free("quasi-static-valve", "dahl") == qs + ("k_f",)
+    assert "V_gas" not in default_free("full", "tanh")
 
 
 @pytest.mark.slow  # one joint fit of two synthetic runs (~1-3 min on the shared 2 cores)

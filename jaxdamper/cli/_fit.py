@@ -87,7 +87,7 @@ def run(args) -> int:
     compliance = cfg.compliance or ("air" if args.log and model == "quasi-static-valve"
                                     else "constant")
     free = tuple(s.strip() for s in args.free.split(",") if s.strip()) if args.free else (
-        cfg.free or default_free(model, friction, bool(args.log)))
+        cfg.free or default_free(model, friction))
     both = [n for n in free if n in cfg.measured]
     if both and args.free:
         raise UsageError(f"--free {both[0]}: the config gives {both[0]} as measured; leave it "
@@ -202,14 +202,14 @@ def _plots(res, recs, positions, model, out_dir, log: bool, quiet: bool):
             _say(f"report: {path}")
 
 
-def default_free(model: str, friction: str, log: bool) -> tuple:
-    """The parameters `fit` frees when neither `--free` nor the config's `free` names them:
-    the model's DEFAULT_FREE and the friction law's own (Dahl's k_f; the pressure-loaded seal's
-    mu_p, f_c_reb, §16). The reservoir's gas volume V_gas is not among them, in a test log
-    either (`log`): freed from the default starts, the full-data log fit ends in a worse
-    minimum (docs/calibration.md §17); name it in `free` for a fit started near an optimum."""
+def default_free(model: str, friction: str) -> tuple:
+    """The parameters `fit` frees when neither `--free` nor the config's `free` names them,
+    for one recording and for a test log alike: the model's DEFAULT_FREE and the friction
+    law's own (Dahl's k_f; the pressure-loaded seal's mu_p, f_c_reb, §16). The reservoir's gas
+    volume V_gas is not among them: freed from the default starts, the full-data log fit ends
+    in a worse minimum (docs/calibration.md §17); name it in `free` for a fit started near an
+    optimum."""
     from jaxdamper.calibration.fit import DEFAULT_FREE
 
-    del log  # the same set for one recording and for a test log (§17 measured V_gas)
     return DEFAULT_FREE[model] + {"dahl": ("k_f",), "dahl_p": ("k_f", "mu_p", "f_c_reb")}.get(
         friction, ())
