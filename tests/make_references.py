@@ -224,6 +224,12 @@ def sweep_references() -> dict:
             **test_hosts_engines.REFERENCES}
 
 
+def sweep_key(kind: str, *args) -> str:
+    """The key of a stored sweep reference: its function's kind and its arguments
+    (`"single_run:1e-09,0.0004,1e-08,1e-10"`)."""
+    return kind + ":" + ",".join(f"{a:.12g}" for a in args)
+
+
 def stored_sweep_reference(key: str) -> dict:
     return _load("sweep_refs.json")["references"][key]
 
@@ -314,6 +320,13 @@ def compare_trace(kind: str, name: str, fresh: dict, stored: dict, rel: float = 
     return bad
 
 
+def _write(fname: str, out: dict, **dump):
+    """`out` as tests/data/`fname` (JSON; `dump`: json.dump's layout, default indent 1)."""
+    with open(os.path.join(DATA, fname), "w") as fh:
+        json.dump(out, fh, **(dump or dict(indent=1)))
+        fh.write("\n")
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--check", action="store_true", help="recompute and compare, write nothing")
@@ -335,9 +348,7 @@ def main(argv=None) -> int:
                 out["cases"][name] = _encoded(fresh)
                 print(kind, name, "done", flush=True)
             if not a.check:
-                with open(os.path.join(DATA, f"{kind}_traces.json"), "w") as fh:
-                    json.dump(out, fh, separators=(",", ":"))
-                    fh.write("\n")
+                _write(f"{kind}_traces.json", out, separators=(",", ":"))
     if a.only in (None, "metrics"):
         path = os.path.join(DATA, "m7_period_metrics.json")
         out = dict(generator="tests/make_references.py", versions=_versions(), rtol=1e-10,
@@ -352,9 +363,7 @@ def main(argv=None) -> int:
                 continue
             out["points"][name] = fresh
             out["points"] = {n: out["points"][n] for n in METRIC_POINTS if n in out["points"]}
-            with open(path, "w") as fh:  # after every point: a long run keeps what it has
-                json.dump(out, fh, indent=1)
-                fh.write("\n")
+            _write("m7_period_metrics.json", out)  # after every point: a long run keeps it
             print("metrics", name, "done", flush=True)
     if a.only in (None, "gradients"):
         import jax
@@ -368,9 +377,7 @@ def main(argv=None) -> int:
             out["points"][label] = {k: [float(x) for x in v] for k, v in fresh.items()}
             print("gradients", label, "done", flush=True)
         if not a.check:
-            with open(os.path.join(DATA, "gradient_fd.json"), "w") as fh:
-                json.dump(out, fh, indent=1)
-                fh.write("\n")
+            _write("gradient_fd.json", out)
     if a.only in (None, "sweep"):
         import jax
 
@@ -383,9 +390,7 @@ def main(argv=None) -> int:
             out["references"][key] = fresh
             print("sweep", key, "done", flush=True)
         if not a.check:
-            with open(os.path.join(DATA, "sweep_refs.json"), "w") as fh:
-                json.dump(out, fh, indent=1)
-                fh.write("\n")
+            _write("sweep_refs.json", out)
     for b in bad:
         print("differs:", *b)
     return 1 if bad else 0

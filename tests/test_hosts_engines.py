@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 
+import make_references as mr
 import numpy as np
 import pytest
 
@@ -39,7 +40,7 @@ def single_drop_run(d):
 # The single runs, computed once by tests/make_references.py into tests/data/sweep_refs.json
 # (their kernel no other default test of this module needs); recomputed and compared under
 # -m slow (tests/test_sweep.py::test_stored_references_are_current).
-REFERENCES = {f"drop_run:{d:.12g}": (single_drop_run, (d,))
+REFERENCES = {mr.sweep_key("drop_run", d): (single_drop_run, (d,))
               for d in (float(DROP["grid"]["d"]["values"][1]),
                         float(DROP["grid"]["d"]["values"][3]))}
 
@@ -62,10 +63,8 @@ def test_drop_test_sweep_against_single_runs_and_central_differences(tmp_path):
     assert ds[METRIC].attrs["units"] == "g" and ds["d"].attrs["units"] == "m"
     assert ds[f"d_{METRIC}_d_d"].attrs["units"] == "(g)/(m)"
     vals, grads = ds[METRIC].values, ds[f"d_{METRIC}_d_d"].values
-    import make_references as mr
-
     for i, d in enumerate(ds["d"].values[[1, 3]]):
-        met = mr.stored_sweep_reference(f"drop_run:{float(d):.12g}")  # single_drop_run
+        met = mr.stored_sweep_reference(mr.sweep_key("drop_run", float(d)))  # single_drop_run
         assert met["status"] == 0
         assert vals[[1, 3][i]] == pytest.approx(met[METRIC], rel=1e-5)
     assert np.all(np.isfinite(grads)) and np.all(ds["n_steps"].values > 100)

@@ -8,6 +8,7 @@ and central finite differences for the forward-mode derivatives.
 import copy
 import json
 
+import make_references as mr
 import numpy as np
 import pytest
 import xarray as xr
@@ -92,38 +93,26 @@ def period_energy(beta, d):
                                             rtol=1e-10, atol=1e-12)["energy"]))
 
 
-def _key(kind, *args):
-    return kind + ":" + ",".join(f"{a:.12g}" for a in args)
-
-
 # The references of the default tests below, computed once by tests/make_references.py into
 # tests/data/sweep_refs.json (their two kernels, a 40 001-sample `simulate` and a one-period
 # `period_metrics` at rtol 1e-10, and ten solves cost the default selection ~15 CPU-s);
 # `test_stored_references_are_current` recomputes them under -m slow.
 _B, _D = (tuple(float(v) for v in c) for c in cfg().coords)  # BASE's grid
 _HB, _HD = 1e-3 * 1.9e-9, 1e-3 * 6e-4
-REFERENCES = {
-    **{_key("single_run", _B[bi], _D[di], 1e-8, 1e-10): (single_run, (_B[bi], _D[di], 1e-8, 1e-10))
-       for bi, di in [(0, 0), (1, 2), (2, 1)]},
-    _key("single_run", _B[1], _D[1], 1e-10, 1e-12): (single_run, (_B[1], _D[1], 1e-10, 1e-12)),
-    **{_key("single_run", 1e-8, d, 1e-8, 1e-10): (single_run, (1e-8, d, 1e-8, 1e-10))
-       for d in (5e-4, 1e-3)},
-    **{_key("period_energy", b, d): (period_energy, (b, d))
-       for b, d in [(1.9e-9 + _HB, 6e-4), (1.9e-9 - _HB, 6e-4), (1.9e-9, 6e-4 + _HD),
-                    (1.9e-9, 6e-4 - _HD)]},
-}
+_RUNS = ([(single_run, (_B[bi], _D[di], 1e-8, 1e-10)) for bi, di in [(0, 0), (1, 2), (2, 1)]]
+         + [(single_run, (_B[1], _D[1], 1e-10, 1e-12))]
+         + [(single_run, (1e-8, d, 1e-8, 1e-10)) for d in (5e-4, 1e-3)]
+         + [(period_energy, pt) for pt in [(1.9e-9 + _HB, 6e-4), (1.9e-9 - _HB, 6e-4),
+                                           (1.9e-9, 6e-4 + _HD), (1.9e-9, 6e-4 - _HD)]])
+REFERENCES = {mr.sweep_key(fn.__name__, *args): (fn, args) for fn, args in _RUNS}
 
 
 def stored(kind, *args):
     """A stored reference (tests/data/sweep_refs.json)."""
-    import make_references as mr
-
-    return mr.stored_sweep_reference(_key(kind, *args))
+    return mr.stored_sweep_reference(mr.sweep_key(kind, *args))
 
 
 def _all_references():
-    import make_references as mr
-
     return mr.sweep_references()  # this module's and tests/test_vehicle_sweep.py's
 
 
@@ -133,8 +122,6 @@ def test_stored_references_are_current(key):
     """Each stored reference (this module's and tests/test_vehicle_sweep.py's) equals a fresh
     computation (floats to 1e-8: the solves' accuracy, which moves with XLA's fusion between
     versions; the counts exactly, n_steps to 1 %)."""
-    import make_references as mr
-
     fn, args = _all_references()[key]
     assert mr.compare_sweep_reference(key, fn(*args), mr.stored_sweep_reference(key)) == []
 

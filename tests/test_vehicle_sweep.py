@@ -1,6 +1,7 @@
 """`model = "quarter-car"` in sweep configs: validation, a small sweep through the engine and
 its store, values against an independent single run."""
 
+import make_references as mr
 import numpy as np
 import pytest
 
@@ -54,13 +55,11 @@ def single_vehicle_run(d, ms):
 # The single runs, computed once by tests/make_references.py into tests/data/sweep_refs.json
 # (their kernel, ~10 CPU-s of compile, no other default test needs); recomputed and compared
 # under -m slow (tests/test_sweep.py::test_stored_references_are_current).
-REFERENCES = {f"vehicle_run:{d:.12g},{ms:.12g}": (single_vehicle_run, (d, ms))
+REFERENCES = {mr.sweep_key("vehicle_run", d, ms): (single_vehicle_run, (d, ms))
               for d in (1.5e-3, 2.5e-3) for ms in (4000.0,)}
 
 
 def test_small_sweep_through_the_engine_matches_single_runs(tmp_path):
-    import make_references as mr
-
     cfg = SweepConfig.from_dict(SMALL)
     out = str(tmp_path / "qc.zarr")
     summary = run_sweep(cfg, out, progress=False, jobs=1)
@@ -69,7 +68,7 @@ def test_small_sweep_through_the_engine_matches_single_runs(tmp_path):
     assert ds["rms_body_acc_wk"].dims == ("d", "m_s")
     for d in (1.5e-3, 2.5e-3):
         for ms in (4000.0,):
-            r = mr.stored_sweep_reference(f"vehicle_run:{d:.12g},{ms:.12g}")
+            r = mr.stored_sweep_reference(mr.sweep_key("vehicle_run", d, ms))
             got = ds.sel(d=d, m_s=ms)
             for m in ("rms_body_acc_wk", "rms_tyre_load_ratio", "max_travel"):
                 assert float(got[m]) == pytest.approx(r[m], rel=1e-4), m
