@@ -51,7 +51,7 @@ import numpy as np
 from jaxdamper._atomic import atomic_path
 from jaxdamper.batch import model_for
 from jaxdamper.inputs import Harmonic
-from jaxdamper.metrics.period import _solve_period
+from jaxdamper.metrics.period import _solve_period, with_loop
 from jaxdamper.params import Params
 from jaxdamper.solve import (
     DEFAULT_ATOL,
@@ -115,9 +115,10 @@ def cycle_metrics(model, params: Params, stroke, speed, cycles: int, *, solver=N
     drive = dyno_drive(stroke, omega)
     args = as_traced(model.make_args(params, drive))
     period = 2.0 * jnp.pi / omega
-    solver = solver if solver is not None else default_solver()
     t_end = cycles * period
     t_s = (cycles - 1) * period
+    # the loop by the lanes of the speeds' vmap (metrics.period.with_loop)
+    solver = with_loop(solver if solver is not None else default_solver(), args, t_s, t_end)
     y_end, mon, stats = _solve_period(model, args, t_s, t_end, solver, jnp.asarray(rtol),
                                       jnp.asarray(atol), int(max_steps), adjoint, 1,
                                       cycles > 1)

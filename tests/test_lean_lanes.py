@@ -133,3 +133,20 @@ def test_clip_floor_is_prevbefore_applied_100_times():
             ref = eqxi.prevbefore(ref)
         got = _floats_before(jnp.asarray(x), 100)
         assert float(got) == float(ref), x
+
+
+def test_dyno_speeds_pick_the_loop_by_their_lanes(loops):
+    # the dyno's sine tests call `_solve_period` themselves (not `solve_period`): the lanes
+    # of their vmap over speeds choose the loop as well (`metrics.period.with_loop`)
+    from jaxdamper.dyno import curve_metrics
+
+    def trace(n_speeds):
+        max_steps = 54_321 + next(_CASES)  # a trace of its own (see `_trace`)
+        jax.make_jaxpr(lambda v: curve_metrics(jd.CompressibleModel(), jd.Params(), 0.05, v, 1,
+                                               max_steps=max_steps)["energy"])(
+            jnp.linspace(0.1, 0.4, n_speeds))
+
+    trace(LEAN_MIN_LANES - 1)
+    assert loops == []
+    trace(LEAN_MIN_LANES)
+    assert loops == ["lean"]

@@ -98,13 +98,21 @@ def solve_period(model, args, t_s, t_end, solver, rtol, atol,
     """
     args = as_traced(args)
     t_s_a, t_end_a = jnp.asarray(t_s, float), jnp.asarray(t_end, float)
-    if isinstance(solver, Tsit5Unrolled) and solver.lean is None:
-        # the loop is chosen here, outside `_solve_period`'s jit (which is traced at one lane's
-        # shapes even under vmap), and handed to it as an explicit, static `lean`
-        solver = dataclasses.replace(solver, lean=lean_by_default(
-            lambda: batch_lanes((args, t_s_a, t_end_a, rtol, atol))))
+    solver = with_loop(solver, args, t_s_a, t_end_a, rtol, atol)
     return _solve_period(model, args, t_s_a, t_end_a, solver, rtol, atol, max_steps, adjoint,
                          samples, not (isinstance(t_s, (int, float)) and t_s == 0))
+
+
+def with_loop(solver, *traced):
+    """`solver` with its integration loop chosen: a `Tsit5Unrolled()` (its `lean` None) gets
+    an explicit `lean` from `lean_by_default`, by the lanes the arrays `traced` (the solve's
+    traced inputs) are vmapped over; any other solver is returned as it is. Called outside
+    `_solve_period`'s jit, which is traced at one lane's shapes even under vmap: every caller
+    of `_solve_period` (`solve_period`, `jaxdamper.dyno.cycle_metrics`) passes its solver
+    through here."""
+    if isinstance(solver, Tsit5Unrolled) and solver.lean is None:
+        return dataclasses.replace(solver, lean=lean_by_default(lambda: batch_lanes(traced)))
+    return solver
 
 
 def lean_by_default(lanes) -> bool:
