@@ -760,13 +760,6 @@ def log_report(variants, results, default_cfg: str, fit_json=None):
 
 
 # ---- issue 18, round 6: what no periodic model can fit (the floor) -------------------------
-def _cuts(rec):
-    """Upward mid-stroke crossings of the smoothed displacement (report.cycle_peaks' cuts)."""
-    from jaxdamper.calibration.report import cycle_cuts
-
-    return cycle_cuts(rec)
-
-
 def floor_of(rec, n_phase=512, n_x=200):
     """The part of a recording's force that is not periodic: each complete cycle (between
     upward mid-stroke crossings) resampled on a phase grid (time since the crossing / the
@@ -775,9 +768,11 @@ def floor_of(rec, n_phase=512, n_x=200):
     (the least RMS any periodic model can reach on them), the same with cycle 1 in, cycle 1's
     RMS distance from the mean of the others (the first-stroke effect), the per-cycle drift of
     the force extremes and the temperature."""
+    from jaxdamper.calibration.report import cycle_cuts
+
     t, F, y = rec.t, rec.force, rec.y_smooth
     v = rec.velocity()
-    cuts = _cuts(rec)
+    cuts = cycle_cuts(rec)  # the report's cycles
     ph = np.linspace(0.0, 1.0, n_phase, endpoint=False)
     cyc = []
     for a, b in zip(cuts[:-1], cuts[1:]):
