@@ -218,3 +218,25 @@ def test_signal_during_a_solve_ends_with_its_code_and_no_output(command, sig, tm
     assert len(lines) == 1 and lines[0].startswith(f"jaxdamper: {word}"), err
     assert "Traceback" not in err
     assert [f for f in os.listdir(tmp_path)] == []
+
+
+# A process pool still alive when the program leaves through `os._exit` (every exit after a
+# signal does): its task and result queues (a Queue and a SimpleQueue, as concurrent.futures
+# makes them: 5 named semaphores) are still registered with multiprocessing's resource tracker,
+# which then printed "There appear to be 5 leaked semaphore objects" on stderr after the
+# command's line. Deterministic here; in the Ctrl-C test above a race decides whether the pool
+# is freed before the exit (its CI failure of 2026-12-24: 4 leaked).
+QUEUES_ALIVE_AT_EXIT = textwrap.dedent("""\
+    import multiprocessing
+    from jaxdamper.cli import _exit_now
+    ctx = multiprocessing.get_context("spawn")
+    tasks, results = ctx.Queue(), ctx.SimpleQueue()
+    _exit_now(130)
+    """)
+
+
+def test_exit_after_a_signal_leaves_no_semaphore_to_the_resource_tracker():
+    proc = subprocess.run([sys.executable, "-c", QUEUES_ALIVE_AT_EXIT], capture_output=True,
+                          text=True, timeout=120)
+    assert proc.returncode == 130, proc.stderr
+    assert proc.stderr.strip() == "", proc.stderr  # no "leaked semaphore objects" warning

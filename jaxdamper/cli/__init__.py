@@ -123,6 +123,7 @@ def _start_signal_watchdog() -> None:
                 try:
                     os.write(2, line.encode())
                 finally:
+                    _release_named_semaphores()
                     os._exit(143 if sig == signal.SIGTERM else 130)
 
     threading.Thread(target=watch, name="jaxdamper-signal-watchdog", daemon=True).start()
@@ -185,7 +186,33 @@ def _exit_now(code: int) -> None:
                 stream.flush()
         except (OSError, ValueError):
             pass
+    _release_named_semaphores()
     os._exit(code)
+
+
+def _release_named_semaphores() -> None:
+    """Unlink the named semaphores this process still holds, as the interpreter's exit would.
+
+    A local sweep's process pool holds POSIX named semaphores (the locks of its task and result
+    queues), each registered with multiprocessing's resource tracker and unregistered by a
+    finaliser when the pool is freed or at interpreter exit. `os._exit` runs no finaliser, so
+    a pool still alive at that moment (a Ctrl-C while its workers start, the watchdog's exit
+    while the main thread is stuck) left them registered, and the tracker printed "There appear
+    to be N leaked semaphore objects" on stderr after the command's one line (a CI failure of
+    `test_ctrl_c_while_workers_start_prints_no_worker_traceback`). Only those finalisers run
+    here (`SemLock._cleanup`: unlink the name, unregister it); open handles stay valid, and no
+    other exit handler runs, so nothing can block or segfault on the way out."""
+    mp_util = sys.modules.get("multiprocessing.util")
+    if mp_util is None:  # multiprocessing never used: nothing registered
+        return
+    try:
+        from multiprocessing.synchronize import SemLock
+
+        for fin in list(getattr(mp_util, "_finalizer_registry", {}).values()):
+            if getattr(fin, "_callback", None) is SemLock._cleanup:
+                fin()  # runs once; removes itself from the registry
+    except Exception:  # pragma: no cover - never let the cleanup stop the exit
+        pass
 
 
 def _redeliver_swallowed_signals() -> None:
