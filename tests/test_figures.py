@@ -219,11 +219,12 @@ def test_beta_d_map_small_grid():
 
 
 def test_chatter_map_corners():
-    """Figure B on a 2 × 2 grid: soft, weakly damped valves chatter (many openings per period),
-    stiff, well damped ones open once per force pulse (eq 41 has 4 pulses per period)."""
-    d = F.data_B(n=2)
+    """Figure B on a 3 × 3 grid (figure A's size: one kernel for both maps): soft, weakly
+    damped valves chatter (many openings per period), stiff, well damped ones open once per
+    force pulse (eq 41 has 4 pulses per period)."""
+    d = F.data_B(n=3)
     assert np.all(d["status"] == 0)
-    soft, stiff = d["valve_openings"][0, 0], d["valve_openings"][1, 1]
+    soft, stiff = d["valve_openings"][0, 0], d["valve_openings"][-1, -1]
     assert stiff <= 4
     assert soft > 3 * stiff
 

@@ -336,12 +336,22 @@ DELTA_RANGE = (5.0, 100.0)  # [N·s/m]
 K_RANGE = (0.5e5, 5e5)  # [N/m]
 
 
+# Figures A and B trace the same four parameters (the two a map does not vary sit at the
+# reference values), so on grids of the same size they are one kernel: `figures A B`, and the
+# tests, compile the chunk once (~10 CPU-s) instead of once per map.
+GRID_NAMES = ("beta", "d", "delta", "k")
+
+
 def _grid_metrics(names, values, drive, max_steps=100_000):
-    """Period metrics of M7 at the points `values` (one flat array per name), through the one
-    batching engine (`jaxdamper.batch.batch_metrics`, one compiled chunk for the whole grid)."""
-    vals = np.stack([np.asarray(v, dtype=float) for v in values], axis=1)
+    """Period metrics of M7 at the points `values` (one flat array per name in `names`, the
+    rest of GRID_NAMES at REFERENCE), through the one batching engine
+    (`jaxdamper.batch.batch_metrics`, one compiled chunk for the whole grid)."""
+    given = dict(zip(names, values))
+    n = len(np.asarray(values[0]))
+    vals = np.stack([np.asarray(given[k], dtype=float) if k in given
+                     else np.full(n, float(getattr(REFERENCE, k))) for k in GRID_NAMES], axis=1)
     opts = SolveOptions(periods=2.0, rtol=GRID_RTOL, atol=GRID_ATOL, max_steps=max_steps)
-    return batch_metrics(names, vals, REFERENCE, drive, model="full", options=opts,
+    return batch_metrics(GRID_NAMES, vals, REFERENCE, drive, model="full", options=opts,
                          chunk=vals.shape[0])
 
 
