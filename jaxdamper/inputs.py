@@ -98,6 +98,48 @@ class Harmonic(Drive):
         return 2.0 * np.pi / float(self.omega)
 
 
+class Fixed(Drive):
+    """The kinematics `(y, ẏ, ÿ)` at one time, evaluated beforehand (`values_at`): a drive that
+    returns them whatever time it is called at. The solver hands one to a right-hand side in
+    place of the input for a stage whose time it evaluated the input at, so that the input is
+    evaluated once per step for all the stages, not once per stage (issue 21)."""
+
+    y: Any
+    ydot: Any
+    yddot: Any
+
+    def __call__(self, t):
+        return self.y, self.ydot, self.yddot
+
+
+def shares_values(drive) -> bool:
+    """Whether `values_at` may stand for `drive`: a `Harmonic` or a `Sampled` input itself
+    (their call is elementwise in t and they have no other attribute a model reads, such as a
+    recording's `temperature`); a subclass or any other drive is evaluated where it is called."""
+    return type(drive) in (Harmonic, Sampled)
+
+
+def values_at(drive, times) -> list:
+    """`drive` at each of the scalar `times`, as one `Fixed` per time, each computed once for
+    every reader of it.
+
+    Each value is divided by an exact one formed from its time (1 + 0·t: 1 for every finite
+    t; a non-finite t gives a NaN input either way), which leaves it as it is (x/1 = x for
+    every float x): the same values bit for bit. It is there for XLA: a computation of
+    multiply-adds only (the polynomial `sincos`, the harmonics) is cheap in its cost model,
+    and its fusion pass copies a cheap producer into every fused loop that reads it (here a
+    stage's right-hand side, split by XLA into several loops, and the monitor's force); a
+    division is not copied, so each value is computed in one loop and read by all of them
+    (issue 21, benchmarks/results/compile.md). Evaluated time by time: on a stack of the
+    times (one [lanes, times] computation) XLA split the harmonics into a dozen loops over
+    the whole stack, ~25x slower than the same work on [lanes] arrays."""
+    out = []
+    for t in times:
+        one = 1.0 + 0.0 * t
+        out.append(Fixed(*(v / one for v in drive(t))))
+    return out
+
+
 def sine(amplitude: float, omega: float) -> Harmonic:
     """y = amplitude·sin(ωt) [m]."""
     if not (np.isfinite(amplitude) and amplitude > 0):

@@ -89,14 +89,17 @@ class PeriodMonitor(eqx.Module):
     model: Any = eqx.field(static=True)
     lift_thr: tuple = ()
     samples: int = eqx.field(static=True, default=1)
+    # `update` takes the input at its sample times from the solver (`kins`, SeatedSolver)
+    takes_inputs = True
 
     @property
     def thetas(self) -> tuple:
         """The interior points θ of a step at which `SeatedSolver` interpolates for us."""
         return THETAS[self.samples]
 
-    def _force(self, t, y, args):
-        return self.model.damper_force(t, y[:-1], args, args.drive(t))
+    def _force(self, t, y, args, kin=None):
+        # kin: the input at t, evaluated with the step's stages (`SeatedSolver`), else here
+        return self.model.damper_force(t, y[:-1], args, args.drive(t) if kin is None else kin(t))
 
     @staticmethod
     def _temperature(y, args):
@@ -112,18 +115,22 @@ class PeriodMonitor(eqx.Module):
             m["T_max"] = self._temperature(y0, args)
         return m
 
-    def update(self, m: dict, t0, t1, y0, y1, interior, landed, args, impact=None) -> dict:
+    def update(self, m: dict, t0, t1, y0, y1, interior, landed, args, impact=None,
+               kins=None) -> dict:
         """New running values after the accepted-or-not step [t0, t1] (y1 after the seat
         projection, `interior` the interpolated states at `THETAS`, `landed` a tuple with
         1.0 for each valve projected onto its seat at t1, else 0.0, `impact` a tuple with each
-        valve's closing speed at t1 before the projection, in units of its scaled velocity)."""
+        valve's closing speed at t1 before the projection, in units of its scaled velocity;
+        `kins`: the input at the interior times and at t1, a `jaxdamper.inputs.Fixed` each,
+        when the solver evaluated it with its stages, else None: evaluated here)."""
         h = t1 - t0
         thetas = THETAS[self.samples]
         ys = [y0, *interior, y1]
         ts = [t0] + [t0 + th * h for th in thetas] + [t1]
+        kins = [None] * (len(ys) - 1) if kins is None else list(kins)
         # force: carried value at t0, interior samples, end
-        f1 = self._force(t1, y1, args)
-        fs = [m["f_now"]] + [self._force(ts[i], ys[i], args)
+        f1 = self._force(t1, y1, args, kins[-1])
+        fs = [m["f_now"]] + [self._force(ts[i], ys[i], args, kins[i - 1])
                              for i in range(1, len(ys) - 1)] + [f1]
         out = dict(m, f_max=jnp.maximum(m["f_max"], refined_max(fs)),
                    f_min=jnp.minimum(m["f_min"], -refined_max([-f for f in fs])), f_now=f1)

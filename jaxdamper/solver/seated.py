@@ -147,9 +147,18 @@ class SeatedSolver(diffrax.AbstractAdaptiveSolver, diffrax.AbstractWrappedSolver
     def step(self, terms, t0, t1, y0, args, solver_state, made_jump):
         if self.monitor is not None:
             solver_state, values = solver_state
-        y1, y_error, dense_info, solver_state, result = self._inner().step(
-            terms, t0, t1, y0, args, solver_state, made_jump
-        )
+        inner = self._inner()
+        kins = None
+        if getattr(self.monitor, "takes_inputs", False) and hasattr(inner, "step_sharing"):
+            # the input at the monitor's sample times, evaluated with the stages' and read by
+            # the monitor (`Tsit5Unrolled.step_sharing`; None where it is not shared)
+            times = [t0 + th * (t1 - t0) for th in self.monitor.thetas] + [t1]
+            (y1, y_error, dense_info, solver_state, result), kins = inner.step_sharing(
+                terms, t0, t1, y0, args, solver_state, made_jump, times)
+        else:
+            y1, y_error, dense_info, solver_state, result = inner.step(
+                terms, t0, t1, y0, args, solver_state, made_jump
+            )
         # elementwise over the state vector (masks of the seats' components, no scatter), so
         # the projection fuses with the step's other operations
         n = y1.shape[-1]
@@ -200,7 +209,7 @@ class SeatedSolver(diffrax.AbstractAdaptiveSolver, diffrax.AbstractWrappedSolver
             interior = interior_states(interp, dense_info, t0, t1 - t0, self.monitor.thetas)
             hit_f = tuple(jnp.where(hit, 1.0, 0.0).astype(y1.dtype) for hit in hits)
             values = self.monitor.update(values, t0, t1, y0, y1p, interior, hit_f, args,
-                                         closing)
+                                         closing, *(() if kins is None else (kins,)))
             solver_state = (solver_state, values)
         return y1p, err, dense_info, solver_state, result
 

@@ -33,6 +33,9 @@ import equinox as eqx
 import equinox.internal as eqxi
 import jax
 import jax.numpy as jnp
+from diffrax._term import WrapTerm  # diffrax 0.7's term wrapper (see `_stage_inputs`)
+
+from jaxdamper.inputs import shares_values, values_at
 
 _TAB = diffrax.Tsit5.tableau
 # stage i (1..6) starts from y0 + Σ_j A[i][j]·k_j at t0 + C[i]·h; the 7th stage's input is the
@@ -64,18 +67,40 @@ class Tsit5Unrolled(diffrax.Tsit5):
     by_component: bool = eqx.field(static=True, default=False)
 
     def step(self, terms, t0, t1, y0, args, solver_state, made_jump):
+        return self.step_sharing(terms, t0, t1, y0, args, solver_state, made_jump)[0]
+
+    def step_sharing(self, terms, t0, t1, y0, args, solver_state, made_jump, times=()):
+        """`step`, and the input at the further `times` (a monitor's sample times): on the
+        component-by-component path, for a model whose `args.drive` may be evaluated apart
+        (`jaxdamper.inputs.shares_values`), the input is evaluated once at each distinct stage
+        time (the two Tsit5 stages at t0 + h share one) and at `times`, by
+        `jaxdamper.inputs.values_at`, and every stage's right-hand side reads its value
+        (`jaxdamper.inputs.Fixed`) and the monitor its own: each value computed in one fused
+        loop of XLA's for all its readers (issue 21, benchmarks/results/compile.md). The same
+        values bit for bit. **Returns:** `(step's result, [a Fixed per time] or None)` (None:
+        nothing was shared; the caller evaluates the input itself)."""
         if isinstance(terms, diffrax.MultiTerm) or not isinstance(y0, jax.Array):
-            return super().step(terms, t0, t1, y0, args, solver_state, made_jump)
+            return super().step(terms, t0, t1, y0, args, solver_state, made_jump), None
         h = t1 - t0
         control = terms.contr(t0, t1)  # = h for an ODE term (diffeqsolve wraps it)
         first_step, f0 = solver_state
+        by_component = y0.ndim == 1 and self.by_component
+        stage_c = tuple(dict.fromkeys(_C))  # the distinct stage times t0 + c·h
+        shared = (_stage_inputs(terms, args, [t0 + c * h for c in stage_c], times)
+                  if by_component else None)
+        if shared is None:
+            stage_args, at_times = {c: args for c in stage_c}, None
+        else:
+            stage_args = dict(zip(stage_c, shared[0]))
+            at_times = shared[1]
         # first step, after a jump or after a seat projection (`SeatedSolver`): the stored
         # derivative is stale. Evaluated for the whole batch when any point needs it, as
-        # diffrax does (`unvmap_any` keeps the branch a real branch under vmap).
+        # diffrax does (`unvmap_any` keeps the branch a real branch under vmap); the input at
+        # t0 inside the branch, only when it is taken.
         fresh = eqxi.unvmap_any(first_step | made_jump)
         f0 = jax.lax.cond(fresh, lambda: terms.vf(t0, y0, args), lambda: f0)
-        if y0.ndim != 1 or not self.by_component:
-            return self._step_arrays(terms, t0, h, control, y0, args, first_step, f0)
+        if not by_component:
+            return self._step_arrays(terms, t0, h, control, y0, args, first_step, f0), None
         # component by component (module docstring: the stage sums as [lanes] arrays, not
         # [lanes, n_state] ones, so that XLA's fused loops run along the lanes)
         n = y0.shape[0]
@@ -84,15 +109,15 @@ class Tsit5Unrolled(diffrax.Tsit5):
         for row, c in zip(_A, _C):
             yic = [y0c[j] + sum(a * k[j] for a, k in zip(row, ks) if a != 0.0)
                    for j in range(n)]
-            fi = terms.vf(t0 + c * h, jnp.stack(yic), args)
+            fi = terms.vf(t0 + c * h, jnp.stack(yic), stage_args[c])
             ks.append([control * fi[j] for j in range(n)])
         # the last row of A is the solution weights: y1 is the 7th stage's input
         y1 = jnp.stack(yic)
         y_error = jnp.stack([sum(b * k[j] for b, k in zip(_B_ERR, ks) if b != 0.0)
                              for j in range(n)])
         dense_info = dict(y0=y0, y1=y1, k=jnp.stack([jnp.stack(k) for k in ks]))
-        return y1, y_error, dense_info, (jnp.zeros_like(first_step), fi), \
-            diffrax.RESULTS.successful
+        return (y1, y_error, dense_info, (jnp.zeros_like(first_step), fi),
+                diffrax.RESULTS.successful), at_times
 
     def _step_arrays(self, terms, t0, h, control, y0, args, first_step, f0):
         # the same stages on whole arrays
@@ -105,3 +130,24 @@ class Tsit5Unrolled(diffrax.Tsit5):
         dense_info = dict(y0=y0, y1=yi, k=jnp.stack(ks))
         return yi, y_error, dense_info, (jnp.zeros_like(first_step), fi), \
             diffrax.RESULTS.successful
+
+
+def _stage_inputs(terms, args, stage_times, times):
+    """`(args for each of `stage_times`, [Fixed per time of `times`])` with the input
+    `args.drive` evaluated at all those times (`jaxdamper.inputs.values_at`), each stage's
+    args carrying its time's value as its drive; or None where that cannot stand
+    for the input (a term other than an `ODETerm`, directly or as diffeqsolve wraps it, or a
+    drive `shares_values` refuses). A stage time reaches the right-hand side as the wrapped
+    term hands it on (`WrapTerm.vf`: t·direction); `times` are taken as they are."""
+    direction = None
+    if isinstance(terms, WrapTerm):
+        terms, direction = terms.term, terms.direction
+    drive = getattr(args, "drive", None)
+    if not isinstance(terms, diffrax.ODETerm) or not shares_values(drive):
+        return None
+    if direction is not None:
+        stage_times = [t * direction for t in stage_times]
+    values = values_at(drive, list(stage_times) + list(times))
+    k = len(stage_times)
+    with_drive = [eqx.tree_at(lambda a: a.drive, args, v) for v in values[:k]]
+    return with_drive, values[k:]
