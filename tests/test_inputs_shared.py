@@ -10,7 +10,6 @@ import jax.numpy as jnp
 import numpy as np
 
 import jaxdamper as jd
-from jaxdamper.params import replace_params
 from jaxdamper.inputs import (
     EQ41_COS_MM,
     EQ41_OMEGA,
@@ -22,6 +21,7 @@ from jaxdamper.inputs import (
     values_at,
 )
 from jaxdamper.metrics import period_metrics
+from jaxdamper.params import replace_params
 from jaxdamper.solver.tsit5 import _stage_inputs
 
 
