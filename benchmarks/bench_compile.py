@@ -4,6 +4,8 @@ persistent compilation cache save? (issue 21 item 1)
     python benchmarks/bench_compile.py                  # all parts (~3 min on 2 cores)
     python benchmarks/bench_compile.py --parts stages
     python benchmarks/bench_compile.py --parts lean     # diffrax's loop against the lean loop
+    python benchmarks/bench_compile.py --child --compile-only   # one cold compile, nothing run
+    python benchmarks/bench_compile.py --hlo-parts [--code DIR]  # the kernel's size by part
 
 Every measurement is a fresh process (`--child`), so nothing is cached in memory:
 
@@ -19,6 +21,15 @@ Every measurement is a fresh process (`--child`), so nothing is cached in memory
 * `pool`: `run_sweep` with 2 local workers on a 256-point slice of BD-10k, empty cache: the
   cache entries both workers wrote (identical keys: one entry), and the same sweep again with
   the cache warm; with the kernel store off and on.
+
+* `--hlo-parts` (a JSON line, nothing compiled): the BD-10k kernel's StableHLO operations
+  attributed to the part of the code that traced them, by `jax.named_scope`s put around the
+  input (`Harmonic.__call__`), the model's right-hand side and force, the Runge–Kutta stages,
+  the seat (`SeatedSolver.step` less what it calls), the monitor, the step-size decision and
+  the dense interpolation for the monitor's samples (innermost scope wins; the rest is the
+  loop's own bookkeeping), with the number of call sites of the input; `--optimised` also
+  compiles and counts XLA's optimised HLO instructions and fusions of the two loop bodies.
+  `--code DIR` imports jaxdamper from DIR (another checkout: a before/after at one script).
 
 Results: benchmarks/results/compile.json (rendered to compile.md by render.py). CPU seconds
 beside wall seconds: the machine is shared.
@@ -99,12 +110,114 @@ def child(args) -> dict:
         out["hlo_opt"] = _hlo_stats(compiled.as_text())
     except Exception as e:  # an executable loaded from the cache may hold no HLO text
         out["hlo_opt"] = dict(error=type(e).__name__)
+    if args.compile_only:
+        return out
     res = stage("first_chunk", lambda: jax.block_until_ready(compiled(None, cols, rtol, atol)))
     out["steps_max"] = int(np.max(np.asarray(res["n_steps"])))
     out["point_steps"] = int(np.sum(np.asarray(res["n_steps"])))
     if args.cache:
         out["cache_entries"] = len([f for f in os.listdir(args.cache)
                                     if not f.startswith(".")])
+    return out
+
+
+_SCOPES = (  # (scope, module, class or None, attribute): innermost scope wins
+    ("input", "jaxdamper.inputs", "Harmonic", "__call__"),
+    ("input", "jaxdamper.inputs", "Sampled", "__call__"),
+    ("rhs", "jaxdamper.models.full", "FullModel", "damper_rhs"),
+    ("force", "jaxdamper.models.full", "FullModel", "damper_force"),
+    ("stages", "jaxdamper.solver.tsit5", "Tsit5Unrolled", "step"),
+    ("stages", "jaxdamper.solver.tsit5", "Tsit5Unrolled", "step_sharing"),
+    ("seat", "jaxdamper.solver.seated", "SeatedSolver", "step"),
+    ("monitor", "jaxdamper.metrics.monitor", "PeriodMonitor", "update"),
+    ("monitor", "jaxdamper.metrics.monitor", "PeriodMonitor", "init"),
+    ("interpolation", "jaxdamper.solver.seated", None, "interior_states"),
+    ("controller", "jaxdamper.solver.lean", None, "_decide"),
+)
+
+
+def _install_scopes(calls: dict):
+    """Wrap the functions of `_SCOPES` in `jax.named_scope`s (and count the input's calls)."""
+    import functools
+    import importlib
+
+    import jax
+
+    for scope, mod_name, cls_name, attr in _SCOPES:
+        mod = importlib.import_module(mod_name)
+        owner = getattr(mod, cls_name) if cls_name else mod
+        fn = owner.__dict__.get(attr) if cls_name else getattr(mod, attr, None)
+        if fn is None:  # an older checkout without it
+            continue
+
+        def wrapped(*a, __fn=fn, __scope=scope, **k):
+            if __scope == "input":
+                calls["input"] = calls.get("input", 0) + 1
+            with jax.named_scope(f"PART_{__scope}"):
+                return __fn(*a, **k)
+
+        functools.update_wrapper(wrapped, fn)
+        setattr(owner, attr, wrapped)
+
+
+def _attribute(text: str) -> dict:
+    """StableHLO operations of `text` (lowered with debug info) by innermost `PART_` scope."""
+    import re
+
+    defs = dict(re.findall(r"^(#loc\d+) = loc\((.*)\)$", text, re.M))
+
+    def name(alias, depth=0):
+        d = defs.get(alias, "")
+        m = re.match(r'"([^"]*)"', d)
+        if m:
+            return m.group(1)
+        m = re.search(r"(#loc\d+)", d)
+        return name(m.group(1), depth + 1) if m and depth < 50 else ""
+
+    counts = {}
+    for line in text.splitlines():
+        if " = " not in line or line.startswith("#"):
+            continue
+        m = re.search(r"loc\((#loc\d+)\)\s*$", line)
+        parts = re.findall(r"PART_(\w+)", name(m.group(1)) if m else "")
+        key = parts[-1] if parts else "loop and the rest"
+        counts[key] = counts.get(key, 0) + 1
+    return counts
+
+
+def hlo_parts(args) -> dict:
+    """The BD-10k kernel's StableHLO by part (module docstring, `--hlo-parts`)."""
+    if args.code:
+        sys.path.insert(0, os.path.abspath(args.code))
+    os.environ.setdefault("EQX_ON_ERROR", "nan")
+    import jax
+    import jax.numpy as jnp
+    import numpy as np
+
+    import jaxdamper
+    from jaxdamper.sweep import chunk as _chunk
+    from jaxdamper.sweep.config import load_config
+
+    calls = {}
+    _install_scopes(calls)
+    with tempfile.NamedTemporaryFile("w", suffix=".toml", delete=False) as fh:
+        fh.write(beta_d_text())
+    config = load_config(fh.name)
+    os.unlink(fh.name)
+    flat = config.chunk_points(0)
+    cols = {k: jnp.asarray(v, dtype=jnp.float64)
+            for k, v in config.flat_columns(np.asarray(flat)).items()}
+    key = (config.model, False, config.input, config.metrics, config.sensitivities,
+           config.chunk_solver(0), config.periods, config.max_steps,
+           _chunk._frozen(config.base_params()))
+    fn = _chunk._kernel(*key).fn
+    lowered = fn.trace(None, cols, jnp.asarray(config.rtol), jnp.asarray(config.atol)).lower()
+    counts = _attribute(lowered.as_text(debug_info=True))
+    out = dict(code=os.path.dirname(os.path.dirname(os.path.abspath(jaxdamper.__file__))),
+               ops=sum(counts.values()), parts=counts, input_call_sites=calls.get("input", 0),
+               hlo_in=_hlo_stats(lowered.as_text()))
+    if args.optimised:
+        out["hlo_opt"] = _hlo_stats(lowered.compile().as_text())
     return out
 
 
@@ -241,7 +354,15 @@ def main():
     ap.add_argument("--cache", default="")
     ap.add_argument("--extra-base", default="")
     ap.add_argument("--stored", action="store_true")
+    ap.add_argument("--compile-only", action="store_true",
+                    help="with --child: stop after XLA's compile (a whole-process timing)")
+    ap.add_argument("--hlo-parts", action="store_true")
+    ap.add_argument("--optimised", action="store_true")
+    ap.add_argument("--code", default="")
     args = ap.parse_args()
+    if args.hlo_parts:
+        print(json.dumps(hlo_parts(args)))
+        return
     if args.child:
         print(json.dumps(child(args)))
         return
