@@ -190,7 +190,6 @@ def hlo_parts(args) -> dict:
     if args.code:
         sys.path.insert(0, os.path.abspath(args.code))
     os.environ.setdefault("EQX_ON_ERROR", "nan")
-    import jax
     import jax.numpy as jnp
     import numpy as np
 

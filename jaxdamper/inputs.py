@@ -10,6 +10,7 @@ import os
 from typing import Any
 
 import equinox as eqx
+import jax
 import jax.numpy as jnp
 import numpy as np
 
@@ -54,6 +55,17 @@ def sincos(x):
     return c, s
 
 
+def _coefficients(x) -> list:
+    """The amplitudes `x` [N] as a list of N scalars: Python floats when `x` is concrete (a
+    fixed input such as eq 41: each a constant of the computation, where indexing the array
+    traced a slice and a reshape per coefficient per call, ~40 of the ~240 StableHLO ops of
+    one evaluation of eq 41; the same float64 values, so the same results bit for bit), else
+    the traced array's elements."""
+    if isinstance(x, jax.core.Tracer):
+        return [x[i] for i in range(jnp.shape(x)[0])]
+    return [float(v) for v in np.asarray(x, dtype=np.float64).reshape(-1)]
+
+
 class Harmonic(Drive):
     """y(t) = Σₙ aₙ cos(nωt) + bₙ sin(nωt), n = 1…N.
 
@@ -73,12 +85,13 @@ class Harmonic(Drive):
         # pair itself comes from polynomials (`sincos`).
         c1, s1 = sincos(self.omega * t)
         c, s = c1, s1
-        y = ydot = yddot = jnp.zeros_like(c1 * self.a[0])
-        for i in range(jnp.shape(self.a)[0]):
+        a, b = _coefficients(self.a), _coefficients(self.b)
+        y = ydot = yddot = jnp.zeros_like(c1 * a[0])
+        for i in range(len(a)):
             w = (i + 1) * self.omega
-            acs = self.a[i] * c + self.b[i] * s
+            acs = a[i] * c + b[i] * s
             y = y + acs
-            ydot = ydot + w * (self.b[i] * c - self.a[i] * s)
+            ydot = ydot + w * (b[i] * c - a[i] * s)
             yddot = yddot - (w * w) * acs
             c, s = c * c1 - s * s1, s * c1 + c * s1
         return y, ydot, yddot

@@ -90,3 +90,20 @@ def test_lean_loop_shared_input_gives_the_same_metrics_bit_for_bit():
     assert int(np.max(np.asarray(shared.n_steps))) > 100
     for k in shared.keys():
         assert np.asarray(shared[k]).tobytes() == np.asarray(own[k]).tobytes(), k
+
+
+def test_harmonic_concrete_and_traced_coefficients_agree_bit_for_bit():
+    # concrete amplitudes enter as Python floats, traced ones (a fit's, a design's) are
+    # indexed: the same float64 arithmetic either way
+    drive = eq41()
+    t = jnp.linspace(0.0, 0.4, 33)
+    concrete = jax.jit(lambda x: drive(x))(t)
+    traced = jax.jit(lambda a, b, x: Harmonic(a=a, b=b, omega=drive.omega)(x))(drive.a, drive.b,
+                                                                               t)
+    for c, tr in zip(concrete, traced):
+        assert np.asarray(c).tobytes() == np.asarray(tr).tobytes()
+    # and its derivative in an amplitude is the harmonic itself: d y / d a_1 = cos(ωt)
+    dy = jax.vmap(jax.grad(lambda a0, x: Harmonic(a=drive.a.at[0].set(a0), b=drive.b,
+                                                  omega=drive.omega)(x)[0]), (None, 0))(
+        drive.a[0], t)
+    np.testing.assert_allclose(dy, np.cos(EQ41_OMEGA * np.asarray(t)), atol=1e-15)
