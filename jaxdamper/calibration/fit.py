@@ -277,22 +277,111 @@ def params_for(theta, base: Params, free: tuple, adjusters, pos) -> Params:
     return p
 
 
+class Tangents(eqx.Module):
+    """A model's states s and their tangents S = ∂s/∂θ (forward sensitivities) as one ODE
+    state [s, S.ravel()], so that the step-size control sees the tangents too
+    (docs/calibration.md §18).
+
+    Why: `jax.jacfwd` through an adaptive solve integrates the tangents with the steps the
+    primal's error estimate chose (diffrax stops the gradient of the step size). Dahl's
+    friction state relaxes to ±f_c at the rate λ = k_f·|ẏ|/f_c (10³–10⁴ /s on the dyno runs);
+    while the seal slides the primal sits on that fixed point, its local error is ~0 and the
+    controller lets the step grow past Tsit5's stability limit for λ, which the primal does not
+    notice for many steps; the tangent, off its own fixed point, is amplified every one of
+    them (the columns of d, f_c, k_f > 10⁶ × the median at the stalled full-data fits of §17).
+    Carried as states under the same error control (CVODES' `errconS`), the tangents force the
+    step to stay stable wherever they need it, and only there.
+
+    `args` = (θ, base, positions, drive); the model's parameters are `params_for(θ, …)`."""
+
+    model: object
+    free: tuple = eqx.field(static=True)
+    adjusters: object = eqx.field(static=True)
+    seats = ()
+
+    def _model_args(self, theta, base, pos, drive):
+        return self.model.make_args(params_for(theta, base, self.free, self.adjusters, pos),
+                                    drive)
+
+    def initial_state(self, args):
+        theta, base, pos, drive = args
+        s0 = self.model.initial_state(self._model_args(theta, base, pos, drive))
+        S0 = jax.jacfwd(lambda th: self.model.initial_state(
+            self._model_args(th, base, pos, drive)))(theta)
+        return jnp.concatenate([s0, S0.reshape(-1)])
+
+    def _split(self, y, theta):
+        n = y.size // (1 + theta.size)
+        return y[:n], y[n:].reshape(n, theta.size)
+
+    def _tangent(self, fun, y, args):
+        """(fun(s, θ), ∂fun/∂s·S + ∂fun/∂θ) at state y (columns: the parameters)."""
+        theta, base, pos, drive = args
+        s, S = self._split(y, theta)
+        val, lin = jax.linearize(lambda s_, th_: fun(s_, self._model_args(th_, base, pos,
+                                                                          drive)), s, theta)
+        dval = jax.vmap(lin, in_axes=(1, 0), out_axes=-1)(S, jnp.eye(theta.size))
+        return val, dval
+
+    def rhs(self, t, y, args):
+        ds, dS = self._tangent(lambda s, a: self.model.rhs(t, s, a), y, args)
+        return jnp.concatenate([ds, dS.reshape(-1)])
+
+    def outputs(self, t, y, args):
+        f, df = self._tangent(lambda s, a: self.model.outputs(t, s, a)["force"], y, args)
+        return dict(force=f, dforce=df)
+
+
+def _forces_with_tangents(model, free, adjusters, theta, base, pos, drive, ts, rtol, atol,
+                          max_steps):
+    """The model's force at `ts`, its derivative ∂F/∂θ [n, P] and the diffrax result code:
+    one solve of `Tangents`, the error norm the larger of the states' and the tangents' RMS
+    (each block as accurate as rtol/atol ask; one RMS over both would let the P·n tangent
+    components dilute the n states' error)."""
+    from jaxdamper.solve import default_solver, solver_for_adjoint
+    from jaxdamper.solver.status import status_code
+
+    tm = Tangents(model, free, adjusters)
+    args = (theta, base, pos, drive)
+    y0 = tm.initial_state(args)
+    n = y0.size // (1 + theta.size)
+
+    def norm(e):
+        return jnp.maximum(jnp.sqrt(jnp.mean(e[:n] ** 2)), jnp.sqrt(jnp.mean(e[n:] ** 2)))
+
+    solver, adjoint = solver_for_adjoint(default_solver(), None)
+    sol = diffrax.diffeqsolve(
+        diffrax.ODETerm(tm.rhs), solver, t0=ts[0], t1=ts[-1], dt0=None, y0=y0, args=args,
+        saveat=diffrax.SaveAt(ts=ts),
+        stepsize_controller=diffrax.PIDController(rtol=rtol, atol=atol, norm=norm),
+        max_steps=max_steps, throw=False, adjoint=adjoint)
+    out = jax.vmap(tm.outputs, in_axes=(0, 0, None))(ts, sol.ys, args)
+    return out["force"], out["dforce"], status_code(sol.result)
+
+
 @functools.lru_cache(maxsize=32)
 def _compiled(model, free: tuple, max_steps: int, adjusters=None):
     """The jitted residual and residual+Jacobian for one model, free set and adjuster model,
     shared by every fit in the process (recordings, bases, positions and tolerances are traced
-    arguments)."""
+    arguments). The Jacobian: a model without valve seats (the quasi-static-valve model) by
+    its tangents integrated as states under error control (`Tangents`), a model with seats
+    (M5–M7, whose solver lands the valves) by `jax.jacfwd` through the solve."""
 
     def residual(theta, base, pos, drive, ts, idx, meas, w, rtol, atol):
         p = params_for(theta, base, free, adjusters, pos)
         f, _, res = _forces(model, p, drive, ts, rtol, atol, max_steps, diffrax.ForwardMode())
         return w * (f[idx] - meas), res
 
-    def residual_jac(theta, *a):
+    def residual_jac_fwd(theta, *a):
         J, (r, res) = jax.jacfwd(lambda th: _aux(residual(th, *a)), has_aux=True)(theta)
         return r, J, res
 
-    return jax.jit(residual), jax.jit(residual_jac)
+    def residual_jac(theta, base, pos, drive, ts, idx, meas, w, rtol, atol):
+        f, df, res = _forces_with_tangents(model, free, adjusters, theta, base, pos, drive, ts,
+                                           rtol, atol, max_steps)
+        return w * (f[idx] - meas), w[:, None] * df[idx], res
+
+    return jax.jit(residual), jax.jit(residual_jac if not model.seats else residual_jac_fwd)
 
 
 def _aux(out):
