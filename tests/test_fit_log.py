@@ -280,3 +280,51 @@ def test_loop_regions_split_the_residual_by_speed_band_and_direction():
     assert out["reversal_comp"]["share"] == pytest.approx(0.2)  # 0.005, 0.003 (0.0 in none)
     assert out["high_reb"]["share"] == pytest.approx(0.2)
     assert sum(e["share"] for e in out.values()) == pytest.approx(0.9)
+
+
+# ---- [adjuster_starts]: a second stage starts where a first ended (docs/calibration.md §18) --
+@pytest.mark.parametrize("text, match", [
+    ("c_lsc = nan", "c_lsc=nan: must be a finite number"),
+    ("c_lsc = inf", "must be a finite number"),
+    ('c_lsc = "0.1"', "must be a finite number"),
+    ("lsc = 0.1", "'lsc': not an adjuster coefficient's name"),
+    ("c_hsc = 0.1", "'c_hsc': not a coefficient of this fit (its coefficients: c_lsc)"),
+    ("c_lsc = 5.0", "c_lsc=5.0: must be a finite number in [-1, 1]"),
+])
+def test_fit_refuses_bad_adjuster_starts(log, tmp_path, capsys, text, match):
+    # hsc is at 1 in every run of this log: not fitted, so c_hsc names no coefficient
+    cfg = tmp_path / "c.toml"
+    cfg.write_text(f"[adjuster_starts]\n{text}\n")
+    _exit2(["fit", "--recordings", str(log / "log.toml"), "--config", str(cfg), "--out",
+            str(tmp_path / "o")], capsys, match)
+    assert not (tmp_path / "o").exists()
+
+
+def test_adjuster_starts_need_a_log(log, tmp_path, capsys):
+    cfg = tmp_path / "c.toml"
+    cfg.write_text("[adjuster_starts]\nc_lsc = 0.1\n")
+    _exit2(["fit", str(log / "t1_1_1_18_18_s5_n2_100psi.csv"), "--config", str(cfg), "--out",
+            str(tmp_path / "o")], capsys, "it fits no adjusters")
+
+
+def test_adjuster_starts_are_where_the_fit_starts(log, tmp_path, capsys, monkeypatch):
+    # the LM is handed the config's coefficient as its start (and the screening reports it);
+    # stopped there: this checks the start, not the iterations
+    import jaxdamper.calibration.fit as fit_mod
+
+    seen = {}
+
+    def stop(problem, theta0, lo, hi, **kw):
+        seen["theta0"] = np.array(theta0)
+        raise RuntimeError("stop here")
+
+    monkeypatch.setattr(fit_mod, "levenberg_marquardt", stop)
+    cfg = tmp_path / "c.toml"
+    cfg.write_text((log / "fit.toml").read_text().replace(
+        "[recording]", "[adjuster_starts]\nc_lsc = -0.0612\n[recording]"))
+    rc = main(["fit", "--recordings", str(log / "log.toml"), "--config", str(cfg), "--free",
+               "d,A_rod", "--out", str(tmp_path / "o")])
+    err = capsys.readouterr().err
+    assert rc == 1 and "stop here" in err
+    assert seen["theta0"][-1] == -0.0612  # theta = (log d, log A_rod, c_lsc)
+    assert seen["theta0"][0] == pytest.approx(math.log(TRUTH.d * 1.15), rel=1e-12)

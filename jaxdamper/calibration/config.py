@@ -38,7 +38,7 @@ __all__ = ["FitConfig", "load_fit_config", "DYNO_START", "recording_config_for",
 TOP_KEYS = ("model", "free", "separate_valves", "starts", "refine", "max_iter", "rtol", "atol",
             "seed", "params", "bounds", "recording", "recordings", "adjusters", "sample_every",
             "max_cycles", "friction", "weighting", "ftol", "compliance",
-            "valve", "measured")
+            "valve", "measured", "adjuster_starts")
 LOG_KEYS_INFO = ("speed", "cycles", "note", "run", "date", "temperature")
 PSI = 6894.757293168  # Pa
 
@@ -75,6 +75,7 @@ class FitConfig:
     compliance: Optional[str] = None  # None: "constant"; "air": entrained air (docs §13)
     valve: str = "static"  # "lag": delta/k (§14); "hysteresis", "progressive" (§15)
     measured: tuple = ()  # parameters held at their [params] value, never fitted (docs §14)
+    adjuster_starts: dict = dataclasses.field(default_factory=dict)  # c_<adjuster> (docs §18)
     source: Optional[str] = None
 
     def as_dict(self) -> dict:
@@ -188,12 +189,34 @@ def load_fit_config(path: Optional[str]) -> FitConfig:
                 raise ConfigError(f"{path}: {n!r} is both measured and free: leave it out of "
                                   "free")
         cfg.measured = tuple(m)
+    if "adjuster_starts" in raw:
+        cfg.adjuster_starts = check_adjuster_starts(raw["adjuster_starts"],
+                                                    f"{path}: [adjuster_starts]")
     cfg.recording = check_recording_config(raw.get("recording", {}), f"{path}: [recording]")
     for name, table in raw.get("recordings", {}).items():
         if not isinstance(table, dict):
             raise ConfigError(f"{path}: [recordings.{name!r}] must be a table")
         cfg.recordings[name] = check_recording_config(table, f"{path}: [recordings.{name!r}]")
     return cfg
+
+
+def check_adjuster_starts(table, where: str) -> dict:
+    """`[adjuster_starts] c_hsc = 0.63 …`: start values of adjuster coefficients, named as
+    fit.json names them in `free` (c_<adjuster>, or c_<adjuster>_<parameter> for an adjuster
+    that moves several), so that a second fit starts where a first ended (docs/calibration.md
+    §18). Finite numbers; whether each name is a coefficient of the log's adjuster model is
+    checked once the log is read (`check_coef_start`)."""
+    if not isinstance(table, dict):
+        raise ConfigError(f"{where} must be a table c_<adjuster> = number")
+    out = {}
+    for name, v in table.items():
+        if not re.fullmatch(r"c_[A-Za-z0-9_]+", name):
+            raise ConfigError(f"{where} {name!r}: not an adjuster coefficient's name (fit.json "
+                              "names them c_<adjuster>, e.g. c_hsc)")
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+            raise ConfigError(f"{where} {name}={v!r}: must be a finite number")
+        out[name] = float(v)
+    return out
 
 
 def check_adjusters_table(table, where: str) -> dict:

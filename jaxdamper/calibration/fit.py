@@ -691,6 +691,25 @@ def check_free(free: Sequence[str], base: Params, bounds: dict,
             raise ValueError(f"bounds of {n!r} = [{lo}, {hi}] are invalid: need 0 < lo < hi")
 
 
+def check_coef_start(coef_start, adjusters) -> None:
+    """Start values of adjuster coefficients (`fit_model(coef_start=…)`, the config's
+    `[adjuster_starts]`): each name one of the adjuster model's `coef_names()`, each value
+    finite and inside its law's bounds. Raises ValueError (one line)."""
+    if not coef_start:
+        return
+    names = adjusters.coef_names() if adjusters is not None else ()
+    for n, v in coef_start.items():
+        if n not in names:
+            raise ValueError(f"{n!r}: not a coefficient of this fit" + (
+                f" (its coefficients: {', '.join(names)})" if names else
+                " (it fits no adjusters: they need a test log, --recordings LOG.toml)"))
+        v = float(v)
+        lo, hi = adjusters.coef_bounds()[names.index(n)]
+        if not (math.isfinite(v) and lo <= v <= hi):
+            raise ValueError(f"{n}={v!r}: must be a finite number in "
+                             f"[{lo:g}, {hi:g}]")
+
+
 _INSIDE = ("d", "d_reb", "d_b", "d_v", "reb_d_v")
 # where a free parameter whose value 0 switches its term off starts its log-scale fit (§16):
 # close to the smaller model, mu_p = 0.01 is a 0.7 % heavier seal at 100 psi
@@ -812,6 +831,10 @@ def fit_model(recordings, *, model: str = "quasi-static-valve", base: Optional[P
         i = int(np.argmax((theta0 < lo[:len(free)]) | (theta0 > hi[:len(free)])))
         raise ValueError(f"start value {free[i]}={math.exp(theta0[i])!r} is outside its bounds "
                          f"[{bounds[free[i]][0]}, {bounds[free[i]][1]}]")
+    try:
+        check_coef_start(coef_start, adjusters)
+    except ValueError as e:
+        raise ValueError(f"coef_start {e}") from None
     c0 = np.array([float((coef_start or {}).get(n, 0.0)) for n in coef_names])
     theta0 = np.concatenate([theta0, np.clip(c0, lo[len(free):], hi[len(free):])])
     is_log = np.array([True] * len(free) + [False] * n_adj)

@@ -127,10 +127,13 @@ def run(args) -> int:
             adjusters, positions, notes = adjuster_model_for_log(entries, cfg.adjusters)
         except ValueError as e:
             raise UsageError(str(e)) from None
+        _check_adjuster_starts(args.config, cfg, adjusters)
         for n in notes:
             _say(n)
         if sep is None and adjusters is not None:
             sep = any(t.startswith("reb_") for t in adjusters.targets) or None
+    if entries is None:
+        _check_adjuster_starts(args.config, cfg, None)
     if sep is None:
         sep = any(n.startswith("reb_") for n in free)
     check_free(free, base.with_rebound_valve() if sep else base,
@@ -151,6 +154,7 @@ def run(args) -> int:
                     starts=starts, refine=cfg.refine, seed=cfg.seed,
                     max_iter=cfg.max_iter, separate_valves=sep, rtol=cfg.rtol, atol=cfg.atol,
                     progress=not args.quiet, adjusters=adjusters, positions=positions,
+                    coef_start=cfg.adjuster_starts,
                     sample_every=every, max_cycles=max_cycles, friction=friction,
                     weighting=cfg.weighting or ("recordings" if entries else "samples"),
                     ftol=cfg.ftol or (1e-6 if entries else 1e-9),
@@ -200,6 +204,17 @@ def _plots(res, recs, positions, model, out_dir, log: bool, quiet: bool):
         report_figure(recs, forces, path, res)
         if not quiet:
             _say(f"report: {path}")
+
+
+def _check_adjuster_starts(config, cfg, adjusters) -> None:
+    """The config's `[adjuster_starts]` against the fit's adjuster model: exit 2, one line,
+    before any recording is read (docs/calibration.md §18)."""
+    from jaxdamper.calibration.fit import check_coef_start
+
+    try:
+        check_coef_start(cfg.adjuster_starts, adjusters)
+    except ValueError as e:
+        raise UsageError(f"{config}: [adjuster_starts] {e}") from None
 
 
 def default_free(model: str, friction: str) -> tuple:
