@@ -328,3 +328,56 @@ def test_adjuster_starts_are_where_the_fit_starts(log, tmp_path, capsys, monkeyp
     assert rc == 1 and "stop here" in err
     assert seen["theta0"][-1] == -0.0612  # theta = (log d, log A_rod, c_lsc)
     assert seen["theta0"][0] == pytest.approx(math.log(TRUTH.d * 1.15), rel=1e-12)
+
+
+# ---- two stages (docs/calibration.md §18) ---------------------------------------------------
+def test_a_log_fit_runs_two_stages_the_second_from_the_first(log, tmp_path, capsys, monkeypatch):
+    # stage 1 fits the first `stage_cycles` cycles from the config's starts; stage 2 every
+    # sample from stage 1's free values and adjuster coefficients, one start. The fits are
+    # stand-ins here (the stages' plumbing, not the LM, is under test)
+    import jaxdamper.calibration.fit as fit_mod
+    import jaxdamper.cli._fit as cli_fit
+
+    from types import SimpleNamespace
+
+    calls = []
+
+    def fake(recs, **kw):
+        calls.append(kw)
+        if len(calls) == 2:
+            raise RuntimeError("stage 2 reached")
+        b = kw["base"]
+        return SimpleNamespace(params=b.replace(d=0.9 * b.d, p_gas=1.0e6), separate_valves=False,
+                               free=("d", "A_rod", "c_lsc"), values=[0.9 * b.d, b.A_rod, -0.05],
+                               rms=1.0, converged=True, seconds=0.0, n_fitted=10)
+
+    monkeypatch.setattr(fit_mod, "fit_model", fake)
+    cfg = tmp_path / "c.toml"
+    cfg.write_text((log / "fit.toml").read_text().replace("starts = 1", "starts = 1\n"
+                                                          "stage_cycles = 0.5"))
+    rc = main(["fit", "--recordings", str(log / "log.toml"), "--config", str(cfg), "--free",
+               "d,A_rod", "--out", str(tmp_path / "o")])
+    err = capsys.readouterr().err
+    assert rc == 1 and "stage 2 reached" in err and "stage 1 of 2" in err
+    first, second = calls
+    assert first["max_cycles"] == 0.5 and second["max_cycles"] is None
+    assert second["starts"] == 1 and second["refine"] == 1
+    assert second["coef_start"] == {"c_lsc": -0.05}
+    # stage 2 starts at stage 1's end: its base carries stage 1's d, not the first run's own
+    # p_gas (each run's comes from the log)
+    assert second["base"].d == pytest.approx(0.9 * first["base"].d, rel=1e-15)
+    assert second["base"].p_gas == first["base"].p_gas
+    assert cli_fit.default_free("quasi-static-valve", "dahl", log=True)[-1] == "V_gas"
+
+
+def test_stage_cycles_config_key(tmp_path):
+    from jaxdamper.calibration.config import load_fit_config
+
+    p = tmp_path / "c.toml"
+    p.write_text("stage_cycles = 0\n")
+    assert load_fit_config(str(p)).stage_cycles == 0.0
+    assert load_fit_config(None).stage_cycles is None  # 3 for a log, one stage otherwise
+    for bad in ("-1", "true", '"3"'):
+        p.write_text(f"stage_cycles = {bad}\n")
+        with pytest.raises(ConfigError, match="stage_cycles"):
+            load_fit_config(str(p))

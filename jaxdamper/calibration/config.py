@@ -33,12 +33,12 @@ from jaxdamper.models.registry import COMPLIANCE_LAWS, FRICTION_LAWS
 from jaxdamper.params import Params
 from jaxdamper.toml_io import ConfigError, read_toml, reject_unknown
 
-__all__ = ["FitConfig", "load_fit_config", "DYNO_START", "recording_config_for", "PSI"]
+__all__ = ["FitConfig", "load_fit_config", "DYNO_START", "LOG_ROD", "recording_config_for", "PSI"]
 
 TOP_KEYS = ("model", "free", "separate_valves", "starts", "refine", "max_iter", "rtol", "atol",
             "seed", "params", "bounds", "recording", "recordings", "adjusters", "sample_every",
             "max_cycles", "friction", "weighting", "ftol", "compliance",
-            "valve", "measured", "adjuster_starts")
+            "valve", "measured", "adjuster_starts", "stage_cycles")
 LOG_KEYS_INFO = ("speed", "cycles", "note", "run", "date", "temperature")
 PSI = 6894.757293168  # Pa
 
@@ -46,6 +46,10 @@ PSI = 6894.757293168  # Pa
 # sized for ~20 kN): a 25 mm piston, 25 cm³ chambers, a ~1 mm bleed orifice, a soft valve whose
 # preload opens at a few hundred newtons, an 8 mm rod on a 20 cm³ gas reservoir, an oil column
 # made soft by entrained air and hose/rig compliance (β 30× the paper's). docs/calibration.md.
+# A test log's rod section when the config names neither `free` nor `measured` (docs §17–§18):
+# held, as geometry, at the section of a 7.2 mm rod, the shared log's damper (its full-data
+# `air` fit, §14); a damper with another rod gives its own, [params] A_rod = ...
+LOG_ROD = 4.08e-5
 DYNO_START = dict(A=4.9e-4, V=2.5e-5, d=0.9e-3, beta=5e-8, k=2.0e4, x_pre=2.0e-3, A_v=4.9e-5,
                   d_v=5e-3, gamma=4.0e3, m_v=2e-3, delta=5.0, V_gas=2.0e-5, n_gas=1.0,
                   A_rod=5.0e-5, f_c=10.0)
@@ -76,6 +80,7 @@ class FitConfig:
     valve: str = "static"  # "lag": delta/k (§14); "hysteresis", "progressive" (§15)
     measured: tuple = ()  # parameters held at their [params] value, never fitted (docs §14)
     adjuster_starts: dict = dataclasses.field(default_factory=dict)  # c_<adjuster> (docs §18)
+    stage_cycles: Optional[float] = None  # None: 3 for a test log, 0 (one stage) otherwise (§18)
     source: Optional[str] = None
 
     def as_dict(self) -> dict:
@@ -189,6 +194,11 @@ def load_fit_config(path: Optional[str]) -> FitConfig:
                 raise ConfigError(f"{path}: {n!r} is both measured and free: leave it out of "
                                   "free")
         cfg.measured = tuple(m)
+    if "stage_cycles" in raw:
+        v = raw["stage_cycles"]
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not 0 <= v < 1e6:
+            raise ConfigError(f"{path}: stage_cycles={v!r}: must be a number >= 0 (0: one stage)")
+        cfg.stage_cycles = float(v)
     if "adjuster_starts" in raw:
         cfg.adjuster_starts = check_adjuster_starts(raw["adjuster_starts"],
                                                     f"{path}: [adjuster_starts]")

@@ -45,6 +45,7 @@ def run(args) -> int:
     from jaxdamper._atomic import atomic_path
     from jaxdamper.calibration.adjusters import adjuster_model_for_log
     from jaxdamper.calibration.config import (
+        LOG_ROD,
         load_fit_config,
         load_test_log,
         recording_config_for,
@@ -79,20 +80,25 @@ def run(args) -> int:
     if cfg.compliance not in (None, "constant") and model != "quasi-static-valve":
         raise UsageError(f"compliance = {cfg.compliance!r} is available for the "
                          f"quasi-static-valve model only, not {model}")
-    # a test log fits seal friction with presliding by default (docs/calibration.md §10), the
-    # rod seal loaded by the pressure it holds and its level per direction (§16)
-    friction = cfg.friction or ("dahl_p" if args.log and model == "quasi-static-valve"
-                                else "tanh")
+    # a test log fits seal friction with presliding by default (docs/calibration.md §10; since
+    # round 7 Dahl's plain law with the rod held and the gas volume free, §18: the pressure-
+    # loaded seal of §16, "dahl_p", traded with a free rod and does not extrapolate, §17)
+    log_default = bool(args.log) and model == "quasi-static-valve"
+    friction = cfg.friction or ("dahl" if log_default else "tanh")
     # ... and an oil column with entrained air (β ∝ 1/p², docs/calibration.md §13)
     compliance = cfg.compliance or ("air" if args.log and model == "quasi-static-valve"
                                     else "constant")
     free = tuple(s.strip() for s in args.free.split(",") if s.strip()) if args.free else (
-        cfg.free or default_free(model, friction))
-    both = [n for n in free if n in cfg.measured]
+        cfg.free or default_free(model, friction, log=log_default))
+    # the log default holds the rod's section (geometry, §17) when the config names neither
+    # free nor measured parameters: at [params] A_rod / --set A_rod, else LOG_ROD
+    log_rod = (log_default and not args.free and cfg.free is None and not cfg.measured)
+    measured = ("A_rod",) if log_rod else cfg.measured
+    both = [n for n in free if n in measured]
     if both and args.free:
         raise UsageError(f"--free {both[0]}: the config gives {both[0]} as measured; leave it "
                          "out of --free")
-    free = tuple(n for n in free if n not in cfg.measured)  # measured: never fitted (§14)
+    free = tuple(n for n in free if n not in measured)  # measured: never fitted (§14)
     starts = args.starts if args.starts is not None else cfg.starts
     every = args.sample_every if args.sample_every is not None else cfg.sample_every
     max_cycles = args.max_cycles if args.max_cycles is not None else cfg.max_cycles
@@ -108,6 +114,8 @@ def run(args) -> int:
         raise UsageError(msg) from None
     set_pairs = parse_set_pairs(args.set)
     base = start_params(cfg, set_pairs)
+    if log_rod and "A_rod" not in cfg.params and "A_rod" not in set_pairs:
+        base = base.replace(A_rod=LOG_ROD)
     sep = cfg.separate_valves
     entries = None
     if args.log:
@@ -150,22 +158,46 @@ def run(args) -> int:
     for rec in recs:  # per-recording settings checked before any solve
         if rec.overrides:
             base.replace(**rec.overrides)
-    res = fit_model(recs, model=model, base=base, free=free, bounds=cfg.bounds,
-                    starts=starts, refine=cfg.refine, seed=cfg.seed,
-                    max_iter=cfg.max_iter, separate_valves=sep, rtol=cfg.rtol, atol=cfg.atol,
-                    progress=not args.quiet, adjusters=adjusters, positions=positions,
-                    coef_start=cfg.adjuster_starts,
-                    sample_every=every, max_cycles=max_cycles, friction=friction,
-                    weighting=cfg.weighting or ("recordings" if entries else "samples"),
-                    ftol=cfg.ftol or (1e-6 if entries else 1e-9),
-                    compliance=compliance, valve=cfg.valve)
+    common = dict(model=model, free=free, bounds=cfg.bounds, seed=cfg.seed,
+                  max_iter=cfg.max_iter, separate_valves=sep, rtol=cfg.rtol, atol=cfg.atol,
+                  progress=not args.quiet, adjusters=adjusters, positions=positions,
+                  sample_every=every, friction=friction,
+                  weighting=cfg.weighting or ("recordings" if entries else "samples"),
+                  ftol=cfg.ftol or (1e-6 if entries else 1e-9),
+                  compliance=compliance, valve=cfg.valve)
+    stage = cfg.stage_cycles if cfg.stage_cycles is not None else (3.0 if entries else 0.0)
+    stage_1 = None
+    if stage > 0 and (max_cycles is None or max_cycles > stage) and any(
+            rec.t[-1] - rec.t[0] > stage * rec.period for rec in recs):
+        # two stages (docs/calibration.md §18): the first `stage` cycles of every recording
+        # from the default starts, then every sample from that optimum (one start)
+        if not args.quiet:
+            _say(f"stage 1 of 2: the first {stage:g} cycles of each recording")
+        first = fit_model(recs, base=base, starts=starts, refine=cfg.refine, max_cycles=stage,
+                          coef_start=cfg.adjuster_starts, **common)
+        base, coef = stage_start(first, base, free, recs[0])
+        stage_1 = dict(max_cycles=stage, rms=first.rms, converged=first.converged,
+                       seconds=first.seconds, n_fitted=first.n_fitted,
+                       values={n: float(v) for n, v in zip(first.free, first.values)})
+        if not args.quiet:
+            _say(f"stage 2 of 2: every sample, from stage 1's optimum (rms {first.rms:.4g} N "
+                 "over all samples)")
+        res = fit_model(recs, base=base, starts=1, refine=1, max_cycles=max_cycles,
+                        coef_start=coef, **common)
+    else:
+        res = fit_model(recs, base=base, starts=starts, refine=cfg.refine,
+                        max_cycles=max_cycles, coef_start=cfg.adjuster_starts, **common)
     if args.quiet:  # warnings are not progress: always on stderr
         for w in res.warnings:
             _say("warning: " + w)
     config = dict(cfg.as_dict(), model=model, free=list(free), set=set_pairs,
+                  measured=list(measured), friction=friction, compliance=compliance,
+                  stage_cycles=stage,
                   recordings=[os.path.abspath(p) for p in paths],
                   log=os.path.abspath(args.log) if args.log else None)
     doc = res.as_json(provenance(config))
+    if stage_1 is not None:
+        doc["stage_1"] = stage_1
     os.makedirs(out_dir, exist_ok=True)
     with atomic_path(os.path.join(out_dir, "fit.json")) as tmp:
         with open(tmp, "w", encoding="utf-8") as fh:
@@ -217,14 +249,27 @@ def _check_adjuster_starts(config, cfg, adjusters) -> None:
         raise UsageError(f"{config}: [adjuster_starts] {e}") from None
 
 
-def default_free(model: str, friction: str) -> tuple:
-    """The parameters `fit` frees when neither `--free` nor the config's `free` names them,
-    for one recording and for a test log alike: the model's DEFAULT_FREE and the friction
-    law's own (Dahl's k_f; the pressure-loaded seal's mu_p, f_c_reb, §16). The reservoir's gas
-    volume V_gas is not among them: freed from the default starts, the full-data log fit ends
-    in a worse minimum (docs/calibration.md §17); name it in `free` for a fit started near an
-    optimum."""
+def stage_start(first, base, free, rec0):
+    """The start of a second stage: `base` with the first stage's free values (the damper at
+    the adjusters' reference positions, without the first recording's own settings such as
+    its p_gas) and its adjuster coefficients by name (`fit_model(coef_start=…)`)."""
+    from jaxdamper.calibration.fit import _value
+
+    p = first.params
+    own = {k: _value(base.with_rebound_valve() if first.separate_valves else base, k)
+           for k in rec0.overrides}
+    nf = len(free)  # first.free: the free parameters, then the adjuster coefficients
+    coef = {n: float(v) for n, v in zip(first.free[nf:], first.values[nf:])}
+    return (p.replace(**own) if own else p), coef
+
+
+def default_free(model: str, friction: str, log: bool = False) -> tuple:
+    """The parameters `fit` frees when neither `--free` nor the config's `free` names them:
+    the model's DEFAULT_FREE and the friction law's own (Dahl's k_f; the pressure-loaded
+    seal's mu_p, f_c_reb, §16); for a test log (`log`) also the reservoir's gas volume V_gas
+    (its three gas pressures fix the gas spring's slope, §17; the log default holds A_rod,
+    §18). One recording has one gas pressure: there V_gas stays at its start."""
     from jaxdamper.calibration.fit import DEFAULT_FREE
 
     return DEFAULT_FREE[model] + {"dahl": ("k_f",), "dahl_p": ("k_f", "mu_p", "f_c_reb")}.get(
-        friction, ())
+        friction, ()) + (("V_gas",) if log else ())
