@@ -343,7 +343,7 @@ def _log_fit(recs, entries, cfg, keep, start=None):
         coef_start = dict(zip(am.coef_names(), am.coefficients_from_json(start["adjusters"])))
     return fit_model([recs[i] for i in keep], model=cfg.model, base=base, coef_start=coef_start,
                      free=cfg.free, bounds=cfg.bounds,
-                     starts=cfg.starts, refine=cfg.refine, seed=cfg.seed,
+                     starts=cfg.starts, refine=cfg.refine or 2, seed=cfg.seed,
                      max_iter=cfg.max_iter, separate_valves=True, adjusters=am, positions=pos,
                      max_cycles=cfg.max_cycles, friction=cfg.friction,
                      weighting="recordings", ftol=1e-6, progress=False,

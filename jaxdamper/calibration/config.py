@@ -61,7 +61,7 @@ class FitConfig:
     free: Optional[tuple] = None
     separate_valves: Optional[bool] = None
     starts: int = 4
-    refine: int = 2
+    refine: Optional[int] = None  # None: 2, or 1 in a two-stage log fit's first stage (§18)
     max_iter: int = 40
     rtol: float = 1e-6
     atol: float = 1e-8

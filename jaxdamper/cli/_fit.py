@@ -173,7 +173,10 @@ def run(args) -> int:
         # from the default starts, then every sample from that optimum (one start)
         if not args.quiet:
             _say(f"stage 1 of 2: the first {stage:g} cycles of each recording")
-        first = fit_model(recs, base=base, starts=starts, refine=cfg.refine, max_cycles=stage,
+        # stage 1 iterates the best start only unless the config says `refine`: on the shared
+        # log the second best (weighted 7.7 against 1.0) took > 5 min to crawl downhill
+        first = fit_model(recs, base=base, starts=starts, refine=cfg.refine or 1,
+                          max_cycles=stage,
                           coef_start=cfg.adjuster_starts, **common)
         base, coef = stage_start(first, base, free, recs[0])
         stage_1 = dict(max_cycles=stage, rms=first.rms, converged=first.converged,
@@ -185,7 +188,7 @@ def run(args) -> int:
         res = fit_model(recs, base=base, starts=1, refine=1, max_cycles=max_cycles,
                         coef_start=coef, **common)
     else:
-        res = fit_model(recs, base=base, starts=starts, refine=cfg.refine,
+        res = fit_model(recs, base=base, starts=starts, refine=cfg.refine or 2,
                         max_cycles=max_cycles, coef_start=cfg.adjuster_starts, **common)
     if args.quiet:  # warnings are not progress: always on stderr
         for w in res.warnings:
