@@ -33,12 +33,12 @@ from jaxdamper.models.registry import COMPLIANCE_LAWS, FRICTION_LAWS
 from jaxdamper.params import Params
 from jaxdamper.toml_io import ConfigError, read_toml, reject_unknown
 
-__all__ = ["FitConfig", "load_fit_config", "DYNO_START", "recording_config_for", "PSI"]
+__all__ = ["FitConfig", "load_fit_config", "DYNO_START", "LOG_ROD", "recording_config_for", "PSI"]
 
 TOP_KEYS = ("model", "free", "separate_valves", "starts", "refine", "max_iter", "rtol", "atol",
             "seed", "params", "bounds", "recording", "recordings", "adjusters", "sample_every",
             "max_cycles", "friction", "weighting", "ftol", "compliance",
-            "valve", "measured")
+            "valve", "measured", "adjuster_starts", "stage_cycles")
 LOG_KEYS_INFO = ("speed", "cycles", "note", "run", "date", "temperature")
 PSI = 6894.757293168  # Pa
 
@@ -46,6 +46,10 @@ PSI = 6894.757293168  # Pa
 # sized for ~20 kN): a 25 mm piston, 25 cm³ chambers, a ~1 mm bleed orifice, a soft valve whose
 # preload opens at a few hundred newtons, an 8 mm rod on a 20 cm³ gas reservoir, an oil column
 # made soft by entrained air and hose/rig compliance (β 30× the paper's). docs/calibration.md.
+# A test log's rod section when the config names neither `free` nor `measured` (docs §17–§18):
+# held, as geometry, at the section of a 7.2 mm rod, the shared log's damper (its full-data
+# `air` fit, §14); a damper with another rod gives its own, [params] A_rod = ...
+LOG_ROD = 4.08e-5
 DYNO_START = dict(A=4.9e-4, V=2.5e-5, d=0.9e-3, beta=5e-8, k=2.0e4, x_pre=2.0e-3, A_v=4.9e-5,
                   d_v=5e-3, gamma=4.0e3, m_v=2e-3, delta=5.0, V_gas=2.0e-5, n_gas=1.0,
                   A_rod=5.0e-5, f_c=10.0)
@@ -57,7 +61,7 @@ class FitConfig:
     free: Optional[tuple] = None
     separate_valves: Optional[bool] = None
     starts: int = 4
-    refine: int = 2
+    refine: Optional[int] = None  # None: 2, or 1 in a two-stage log fit's first stage (§18)
     max_iter: int = 40
     rtol: float = 1e-6
     atol: float = 1e-8
@@ -75,6 +79,8 @@ class FitConfig:
     compliance: Optional[str] = None  # None: "constant"; "air": entrained air (docs §13)
     valve: str = "static"  # "lag": delta/k (§14); "hysteresis", "progressive" (§15)
     measured: tuple = ()  # parameters held at their [params] value, never fitted (docs §14)
+    adjuster_starts: dict = dataclasses.field(default_factory=dict)  # c_<adjuster> (docs §18)
+    stage_cycles: Optional[float] = None  # None: 3 for a test log, 0 (one stage) otherwise (§18)
     source: Optional[str] = None
 
     def as_dict(self) -> dict:
@@ -188,12 +194,39 @@ def load_fit_config(path: Optional[str]) -> FitConfig:
                 raise ConfigError(f"{path}: {n!r} is both measured and free: leave it out of "
                                   "free")
         cfg.measured = tuple(m)
+    if "stage_cycles" in raw:
+        v = raw["stage_cycles"]
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not 0 <= v < 1e6:
+            raise ConfigError(f"{path}: stage_cycles={v!r}: must be a number >= 0 (0: one stage)")
+        cfg.stage_cycles = float(v)
+    if "adjuster_starts" in raw:
+        cfg.adjuster_starts = check_adjuster_starts(raw["adjuster_starts"],
+                                                    f"{path}: [adjuster_starts]")
     cfg.recording = check_recording_config(raw.get("recording", {}), f"{path}: [recording]")
     for name, table in raw.get("recordings", {}).items():
         if not isinstance(table, dict):
             raise ConfigError(f"{path}: [recordings.{name!r}] must be a table")
         cfg.recordings[name] = check_recording_config(table, f"{path}: [recordings.{name!r}]")
     return cfg
+
+
+def check_adjuster_starts(table, where: str) -> dict:
+    """`[adjuster_starts] c_hsc = 0.63 …`: start values of adjuster coefficients, named as
+    fit.json names them in `free` (c_<adjuster>, or c_<adjuster>_<parameter> for an adjuster
+    that moves several), so that a second fit starts where a first ended (docs/calibration.md
+    §18). Finite numbers; whether each name is a coefficient of the log's adjuster model is
+    checked once the log is read (`check_coef_start`)."""
+    if not isinstance(table, dict):
+        raise ConfigError(f"{where} must be a table c_<adjuster> = number")
+    out = {}
+    for name, v in table.items():
+        if not re.fullmatch(r"c_[A-Za-z0-9_]+", name):
+            raise ConfigError(f"{where} {name!r}: not an adjuster coefficient's name (fit.json "
+                              "names them c_<adjuster>, e.g. c_hsc)")
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+            raise ConfigError(f"{where} {name}={v!r}: must be a finite number")
+        out[name] = float(v)
+    return out
 
 
 def check_adjusters_table(table, where: str) -> dict:
