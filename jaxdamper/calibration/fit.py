@@ -407,7 +407,12 @@ def levenberg_marquardt(problem: Problem, theta0, lo, hi, *, max_iter=40, ftol=1
     """Projected LM on 0.5‖r(θ)‖² within [lo, hi] (log-parameters). Never raises on solver
     failure: a failed trial is a rejected step; a failed start returns `converged=False`."""
     theta = np.clip(np.asarray(theta0, float), lo, hi)
-    r, J, ok = problem.residual_jac(theta)
+    # r: always the plain solve's residual (`problem.residual`), the one the fit reports and
+    # `predict` recomputes; the Jacobian's solve may step differently (`Tangents`: its step
+    # control also watches the tangents), so its own residual differs at the tolerance's level
+    _, J, ok = problem.residual_jac(theta)
+    r, ok_r = problem.residual(theta) if ok else (None, False)
+    ok = ok and ok_r
     if not ok:
         return LMResult(theta, math.inf, False, 0, "the solver failed at the starting point")
     cost = float(r @ r)
@@ -436,7 +441,7 @@ def levenberg_marquardt(problem: Problem, theta0, lo, hi, *, max_iter=40, ftol=1
             r_new, ok_new = problem.residual(new)
             cost_new = float(r_new @ r_new) if ok_new else math.inf
             if ok_new and cost_new < cost:
-                r_new, J_new, ok_new = problem.residual_jac(new)
+                _, J_new, ok_new = problem.residual_jac(new)  # r_new: the plain solve's
                 if not ok_new:  # pragma: no cover - the primal ran, its tangents did not
                     lam *= 4.0
                     continue
