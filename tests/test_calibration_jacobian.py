@@ -66,8 +66,8 @@ def _check(problem, theta):
         ref = np.linalg.norm(fd[:, k])
         assert ref > 0, name
         err = np.linalg.norm(J[:, k] - fd[:, k]) / ref
-        assert err < 1e-3, f"{name}: column off by {err:.2e} (norm {np.linalg.norm(J[:, k]):.3e}, " \
-                           f"central differences {ref:.3e})"
+        assert err < 1e-3, (f"{name}: column off by {err:.2e} (norm "
+                            f"{np.linalg.norm(J[:, k]):.3e}, central differences {ref:.3e})")
 
 
 def test_fit_jacobian_matches_central_differences_stiff_seal_fast(tmp_path):

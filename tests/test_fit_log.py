@@ -335,10 +335,10 @@ def test_a_log_fit_runs_two_stages_the_second_from_the_first(log, tmp_path, caps
     # stage 1 fits the first `stage_cycles` cycles from the config's starts; stage 2 every
     # sample from stage 1's free values and adjuster coefficients, one start. The fits are
     # stand-ins here (the stages' plumbing, not the LM, is under test)
+    from types import SimpleNamespace
+
     import jaxdamper.calibration.fit as fit_mod
     import jaxdamper.cli._fit as cli_fit
-
-    from types import SimpleNamespace
 
     calls = []
 
