@@ -265,6 +265,10 @@ class Result:
 
     def save(self) -> str:
         self.d["notes"] += [n for n in getattr(self, "_old_notes", []) if n not in self.d["notes"]]
+        if "sections" not in self.d:  # dated hand-written sections (render.py) outlive a rerun
+            kept = self.previous().get("sections")
+            if kept:
+                self.d["sections"] = kept
         self.d["load"].setdefault("end", load())
         os.makedirs(RESULTS, exist_ok=True)
         path = os.path.join(RESULTS, self.d["name"] + ".json")

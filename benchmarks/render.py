@@ -7,8 +7,10 @@ index `benchmarks/RESULTS.md`.
 A result file (written through `_common.Result`) holds: name, question, script, command,
 source (measured by the script, or the old page and date its numbers were taken from), date,
 machine, load {start, end}, values (headline numbers), headline (one line each), tables
-[{title, note, columns, rows}], notes, raw. Pages under results/ without a JSON (hand-written
-reports) are listed in the index as they are and never touched.
+[{title, note, columns, rows}], notes, raw, and optionally sections [{title, lines}]:
+dated hand-written sections (a round's side-by-side measurement), rendered after the notes
+as written and kept by `_common.Result.save` when the script reruns. Pages under results/
+without a JSON (hand-written reports) are listed in the index as they are and never touched.
 """
 
 from __future__ import annotations
@@ -89,6 +91,8 @@ def render(d: dict) -> str:
         L += md_table(t)
     if d.get("notes"):
         L += ["## Notes", ""] + [f"* {n}" for n in d["notes"]] + [""]
+    for s in d.get("sections", []):  # dated, hand-written sections: markdown lines as written
+        L += [f"## {s['title']}", ""] + list(s["lines"]) + [""]
     L.append(f"_Rendered by `benchmarks/render.py` from `results/{d['name']}.json` "
              "(raw samples there)._")
     return "\n".join(L) + "\n"
