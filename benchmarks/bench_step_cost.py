@@ -71,7 +71,7 @@ def main():
               "every width. CPU of this process, best of the repeats, compile excluded.")
     one = rows[0]
     by = {r[0]: r for r in rows}
-    if 128 in by:
+    if 128 in by and len(rows) > 1:  # the headline needs a narrower width than 128 first
         res.value("fixed_us_per_iteration", one[4])
         res.value("fixed_share_at_128", one[4] / by[128][4],
                   f"One loop iteration costs {one[4]:.1f} µs at {one[0]} lane(s) (the loop's "
