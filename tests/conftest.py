@@ -63,13 +63,15 @@ PROCESS_TESTS = (("test_sweep.py", "test_worker_processes_give_identical_values"
 # xdist hands a worker the next group when it is nearly out of tests); a module not listed
 # (under ~1 CPU-s) goes after these.
 COST_ORDER = (  # CPU-s per group of the default selection, issue 21 round 6's full run of
-    # its branch (benchmarks/results/tests.md)
+    # its branch (benchmarks/results/tests.md); round 7's two new modules (one kernel pair
+    # each, ~35-45 s a test under load 8) placed among the groups of their size, not last
     "test_calibration.py", "test_gradients.py", "procs", "test_figures.py", "test_physics.py",
     "test_vehicle_metrics.py", "test_hardening.py", "test_metrics_exact.py", "test_vehicle.py",
     "test_cli_core.py", "test_references.py", "test_tsit5_unrolled.py", "test_models.py",
     "test_seat_landing.py", "test_design.py", "test_sweep.py", "test_dyno.py",
     "test_hosts_engines.py", "test_hosts.py", "test_vehicle_cli.py", "test_vehicle_backlash.py",
-    "test_lean_loop.py", "test_self_heating_hosts.py", "test_calibration_friction.py",
+    "test_lean_loop.py", "test_calibration_jacobian.py", "test_inputs_shared.py",
+    "test_self_heating_hosts.py", "test_calibration_friction.py",
     "test_calibration_flow.py", "test_vehicle_sweep.py", "test_hardening_preflight.py",
     "test_vehicle_sobol.py", "test_vehicle_roads.py", "test_fit_log.py", "test_sobol.py",
     "test_calibration_seal.py", "test_hardening_stores.py", "test_hardening_property.py",
