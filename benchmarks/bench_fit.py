@@ -424,6 +424,99 @@ def log_variant(name, out_json):
         json.dump(out, fh, indent=1)
 
 
+def _sub_log(raw, folder, keep, path):
+    """A test log TOML of the entries `keep` of `raw` (the `[[recording]]` tables as read), each
+    `file` made absolute against `folder` (the original log's): the recordings stay where they
+    are."""
+    lines = []
+    for i in keep:
+        r = dict(raw[i], file=os.path.join(folder, raw[i]["file"]))
+        lines.append("[[recording]]")
+        lines += [f"{k} = {json.dumps(v)}" for k, v in r.items()]  # str/int/float/bool: TOML
+        lines.append("")
+    with open(path, "w") as fh:
+        fh.write("\n".join(lines))
+    return path
+
+
+def loso_default(out_json, work=None):
+    """Leave-one-setting-out of `jaxdamper fit --recordings` with its defaults (round 7: two
+    stages, the rod held, V_gas free; docs/calibration.md §18): per setting, the CLI on the log
+    without that setting's runs (its own process, wall and CPU), then `predict` of each left-out
+    run at its positions and gas pressure. `work`: the folder for the sub-logs and the fits'
+    fit.json (default: a new temporary folder). The JSON is rewritten after every setting; a
+    failed fit or prediction is recorded under "failed" and the next setting goes on."""
+    from jaxdamper.calibration.baseline import fit_baseline
+    from jaxdamper.calibration.config import (
+        load_fit_config,
+        load_test_log,
+        read_toml,
+        recording_config_for,
+    )
+    from jaxdamper.calibration.predict import predict
+    from jaxdamper.calibration.recording import read_recording
+
+    entries = load_test_log(LOG)
+    raw = read_toml(LOG)["recording"]
+    folder = os.path.dirname(os.path.abspath(LOG))
+    cfg = load_fit_config(None)  # the CLI's defaults (`fit --recordings` without --config)
+    settings = list(dict.fromkeys(tuple(e.positions[n] for n in SETTING) for e in entries))
+    only = os.environ.get("BENCH_SETTINGS")  # e.g. "0,2": only those settings (log order)
+    if only:
+        settings = [settings[int(i)] for i in only.split(",")]
+    work = work or tempfile.mkdtemp(prefix="loso_default_")
+    os.makedirs(work, exist_ok=True)
+    out = dict(loso=[], fits=[], failed=[], work=work, load_start=os.getloadavg())
+
+    def dump():
+        with open(out_json, "w") as fh:
+            json.dump(dict(out, load_now=os.getloadavg()), fh, indent=1)
+
+    for key in settings:
+        keep = [i for i, e in enumerate(entries) if tuple(e.positions[n] for n in SETTING) != key]
+        tag = "_".join(f"{v:g}" for v in key)
+        sub = _sub_log(raw, folder, keep, os.path.join(work, f"without_{tag}.toml"))
+        assert len(load_test_log(sub)) == len(keep)  # the sub-log reads back as a test log
+        fit_dir = os.path.join(work, f"fit_{tag}")
+        load0 = os.getloadavg()
+        try:
+            wall, cpu, cp = _timed([sys.executable, "-m", "jaxdamper", "fit", "--recordings",
+                                    sub, "--out", fit_dir, "--quiet"])
+        except RuntimeError as err:
+            out["failed"].append(f"left out {key}: the fit: {err}")
+            print(f"left out {key}: the fit failed: {err}", file=sys.stderr, flush=True)
+            dump()
+            continue
+        with open(os.path.join(fit_dir, "fit.json")) as fh:
+            fit = json.load(fh)
+        out["fits"].append(dict(
+            setting=list(key), wall=wall, cpu=cpu, load_start=load0, load_end=os.getloadavg(),
+            rms=fit["rms"], converged=fit["converged"], warnings=fit["warnings"],
+            stderr=cp.stderr[-4000:], stage_1=fit.get("stage_1"), seconds=fit.get("seconds"),
+            recordings=fit.get("recordings"), fit_json=os.path.join(fit_dir, "fit.json")))
+        for i, e in enumerate(entries):
+            if i in keep:
+                continue
+            rec = read_recording(e.file, dict(recording_config_for(cfg, e.file, False),
+                                              set={"p_gas": e.p_gas}))
+            try:
+                pr, _ = predict(fit, rec, dict(p_gas=e.p_gas, **e.positions))
+            except ValueError as err:  # a solver failure: said in the results, not fatal
+                out["failed"].append(f"left out {key}, {e.file}: {err}")
+                continue
+            out["loso"].append(dict(file=os.path.basename(e.file), setting=list(key),
+                                    rms=pr["rms"], rms_relative=pr["rms_relative"],
+                                    r2=pr["r2"], baseline_rms=fit_baseline(rec).rms,
+                                    warnings=pr["warnings"], fit_wall=wall, fit_cpu=cpu,
+                                    fit_rms=fit["rms"]))
+            print(f"left out {key}: {e.file}: {pr['rms']:.4g} N "
+                  f"({100 * pr['rms_relative']:.2f} %), fit {wall:.0f} s wall, {cpu:.0f} s CPU, "
+                  f"load {load0[0]:.2f}", file=sys.stderr, flush=True)
+        dump()
+    out["load_end"] = os.getloadavg()
+    dump()
+
+
 def _report_from_fit(fit_json):
     """The report page (calibration/report.py) of an existing log fit.json."""
     from jaxdamper.calibration.config import FitConfig, load_test_log, recording_config_for
@@ -939,6 +1032,9 @@ if __name__ == "__main__":
     if "--floor" in sys.argv:  # python bench_fit.py --floor [OUT.json]
         i = sys.argv.index("--floor")
         floor_table(sys.argv[i + 1] if len(sys.argv) > i + 1 else None)
+    elif "--loso-default" in sys.argv:  # python bench_fit.py --loso-default OUT.json [WORK]
+        i = sys.argv.index("--loso-default")
+        loso_default(sys.argv[i + 1], sys.argv[i + 2] if len(sys.argv) > i + 2 else None)
     elif "--log-variant" in sys.argv:  # python bench_fit.py --log-variant NAME OUT.json
         i = sys.argv.index("--log-variant")
         log_variant(sys.argv[i + 1], sys.argv[i + 2])
