@@ -439,13 +439,14 @@ def _sub_log(raw, folder, keep, path):
     return path
 
 
-def loso_default(out_json, work=None):
+def loso_default(out_json, work=None, config=None):
     """Leave-one-setting-out of `jaxdamper fit --recordings` with its defaults (round 7: two
-    stages, the rod held, V_gas free; docs/calibration.md §18): per setting, the CLI on the log
-    without that setting's runs (its own process, wall and CPU), then `predict` of each left-out
-    run at its positions and gas pressure. `work`: the folder for the sub-logs and the fits'
-    fit.json (default: a new temporary folder). The JSON is rewritten after every setting; a
-    failed fit or prediction is recorded under "failed" and the next setting goes on."""
+    stages, the rod held, V_gas free; docs/calibration.md §18) or with `--config config`: per
+    setting, the CLI on the log without that setting's runs (its own process, wall and CPU),
+    then `predict` of each left-out run at its positions and gas pressure. `work`: the folder
+    for the sub-logs and the fits' fit.json (default: a new temporary folder). The JSON is
+    rewritten after every setting; a failed fit or prediction is recorded under "failed" and
+    the next setting goes on."""
     from jaxdamper.calibration.baseline import fit_baseline
     from jaxdamper.calibration.config import (
         load_fit_config,
@@ -459,14 +460,15 @@ def loso_default(out_json, work=None):
     entries = load_test_log(LOG)
     raw = read_toml(LOG)["recording"]
     folder = os.path.dirname(os.path.abspath(LOG))
-    cfg = load_fit_config(None)  # the CLI's defaults (`fit --recordings` without --config)
+    cfg = load_fit_config(config)  # None: the CLI's defaults (`fit --recordings`, no --config)
     settings = list(dict.fromkeys(tuple(e.positions[n] for n in SETTING) for e in entries))
     only = os.environ.get("BENCH_SETTINGS")  # e.g. "0,2": only those settings (log order)
     if only:
         settings = [settings[int(i)] for i in only.split(",")]
     work = work or tempfile.mkdtemp(prefix="loso_default_")
     os.makedirs(work, exist_ok=True)
-    out = dict(loso=[], fits=[], failed=[], work=work, load_start=os.getloadavg())
+    out = dict(loso=[], fits=[], failed=[], work=work, config=config,
+               load_start=os.getloadavg())
 
     def dump():
         with open(out_json, "w") as fh:
@@ -481,7 +483,8 @@ def loso_default(out_json, work=None):
         load0 = os.getloadavg()
         try:
             wall, cpu, cp = _timed([sys.executable, "-m", "jaxdamper", "fit", "--recordings",
-                                    sub, "--out", fit_dir, "--quiet"])
+                                    sub, "--out", fit_dir, "--quiet",
+                                    *(("--config", config) if config else ())])
         except RuntimeError as err:
             out["failed"].append(f"left out {key}: the fit: {err}")
             print(f"left out {key}: the fit failed: {err}", file=sys.stderr, flush=True)
@@ -1032,9 +1035,13 @@ if __name__ == "__main__":
     if "--floor" in sys.argv:  # python bench_fit.py --floor [OUT.json]
         i = sys.argv.index("--floor")
         floor_table(sys.argv[i + 1] if len(sys.argv) > i + 1 else None)
-    elif "--loso-default" in sys.argv:  # python bench_fit.py --loso-default OUT.json [WORK]
+    elif "--loso-default" in sys.argv:
+        # python bench_fit.py --loso-default OUT.json [WORK] [--loso-config FIT.toml]
         i = sys.argv.index("--loso-default")
-        loso_default(sys.argv[i + 1], sys.argv[i + 2] if len(sys.argv) > i + 2 else None)
+        c = sys.argv.index("--loso-config") + 1 if "--loso-config" in sys.argv else None
+        w = sys.argv[i + 2] if len(sys.argv) > i + 2 and not sys.argv[i + 2].startswith("--") \
+            else None
+        loso_default(sys.argv[i + 1], w, sys.argv[c] if c else None)
     elif "--log-variant" in sys.argv:  # python bench_fit.py --log-variant NAME OUT.json
         i = sys.argv.index("--log-variant")
         log_variant(sys.argv[i + 1], sys.argv[i + 2])
