@@ -20,12 +20,12 @@ PSI = 6894.757293168
 def test_the_default_free_set_frees_the_gas_volume_for_a_log_only():
     # one recording has one gas pressure: V_gas stays at its start; a test log's three fix the
     # gas spring's slope, and since round 7 (a correct Jacobian, two stages, the rod held, §18)
-    # the log default frees it
+    # the log default frees it, and the rebound orifice's laminar length l_reb (§18)
     qs = DEFAULT_FREE["quasi-static-valve"]
     assert default_free("quasi-static-valve", "dahl_p") == qs + ("k_f", "mu_p", "f_c_reb")
     assert default_free("quasi-static-valve", "tanh") == qs
     assert default_free("quasi-static-valve", "dahl") == qs + ("k_f",)
-    assert default_free("quasi-static-valve", "dahl", log=True) == qs + ("k_f", "V_gas")
+    assert default_free("quasi-static-valve", "dahl", log=True) == qs + ("k_f", "V_gas", "l_reb")
     assert "V_gas" not in default_free("full", "tanh")
 
 

@@ -367,7 +367,7 @@ def test_a_log_fit_runs_two_stages_the_second_from_the_first(log, tmp_path, caps
     # p_gas (each run's comes from the log)
     assert second["base"].d == pytest.approx(0.9 * first["base"].d, rel=1e-15)
     assert second["base"].p_gas == first["base"].p_gas
-    assert cli_fit.default_free("quasi-static-valve", "dahl", log=True)[-1] == "V_gas"
+    assert "V_gas" in cli_fit.default_free("quasi-static-valve", "dahl", log=True)
 
 
 def test_stage_cycles_config_key(tmp_path):

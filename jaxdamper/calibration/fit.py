@@ -62,7 +62,11 @@ DEFAULT_FREE = {
     "valve-flow": ("d", "x_pre", "d_v", "A_rod", "f_c"),
 }
 
-# Physical boxes, wide enough for dampers from a bicycle to a truck (SI).
+# Physical boxes, wide enough for dampers from a bicycle to a truck (SI). Dahl's presliding
+# stiffness k_f >= 1e4 N/m: its presliding length f_c/k_f stays <= 1 mm at f_c = 10 N; below
+# it a fit can make the "seal" a linear spring over the whole stroke and trade it against the
+# gas spring (a log without its 150 psi runs did, k_f -> 1e2 with f_c -> 1e5 N:
+# docs/calibration.md §18)
 DEFAULT_BOUNDS = {
     "d": (5e-5, 1e-2), "d_reb": (5e-5, 1e-2), "l": (1e-4, 0.2), "l_reb": (1e-4, 0.2),
     "beta": (1e-11, 1e-5), "V": (1e-7, 1e-2), "eta": (1e-4, 10.0), "A": (1e-5, 1e-1),
@@ -73,7 +77,7 @@ DEFAULT_BOUNDS = {
     "reb_delta": (1e-3, 1e5), "A_rod": (1e-7, 1e-2), "p_gas": (1e3, 1e8),
     "V_gas": (1e-7, 1e-1), "n_gas": (1.0, 1.67), "f_c": (1e-2, 1e5), "v_f": (1e-5, 1.0),
     "m": (1e-4, 100.0), "E_eta": (100.0, 1e4), "d_b": (1e-5, 0.05), "l_b": (1e-4, 1.0),
-    "k_f": (1e2, 1e9), "T_ref": (200.0, 500.0), "p_hys": (1e4, 1e7), "p_knee": (1e3, 1e7),
+    "k_f": (1e4, 1e9), "T_ref": (200.0, 500.0), "p_hys": (1e4, 1e7), "p_knee": (1e3, 1e7),
     "mu_p": (1e-4, 1e2), "f_c_reb": (1e-2, 1e5), "m_air": (0.1, 8.0),
 }
 
