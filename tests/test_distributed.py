@@ -124,6 +124,24 @@ def test_killing_a_worker_midway_loses_nothing(client, cache_dir, tmp_path, monk
     pids = client.run(os.getpid)  # worker address -> pid of its worker process
     killed = []
 
+    def chunks_take_at_least(seconds):
+        # in each worker process: every chunk sleeps `seconds` first (0: as it was), so that
+        # chunks are still in progress when the first one is written. With the kernels in the
+        # compilation cache a chunk of 4 points takes tens of ms, and on an idle machine all 8
+        # could end before the client wrote the first (a CI run saw that: nothing to kill)
+        import time as _time
+
+        import jaxdamper.sweep.chunk as _chunk
+
+        real = getattr(_chunk, "_run_chunk_unslowed", _chunk.run_chunk)
+        _chunk._run_chunk_unslowed = real
+
+        def slowed(*a, **k):
+            _time.sleep(seconds)
+            return real(*a, **k)
+
+        _chunk.run_chunk = slowed if seconds else real
+
     def kill_a_busy_worker(index, info):
         if killed:
             return
@@ -138,8 +156,12 @@ def test_killing_a_worker_midway_loses_nothing(client, cache_dir, tmp_path, monk
         killed.append((pids[addr], processing[addr]))
 
     out = str(tmp_path / "dist.zarr")
-    s = run_sweep_distributed(config, out, client=client, progress=False, cache_dir=cache_dir,
-                              on_chunk_written=kill_a_busy_worker)
+    client.run(chunks_take_at_least, 0.5)
+    try:
+        s = run_sweep_distributed(config, out, client=client, progress=False,
+                                  cache_dir=cache_dir, on_chunk_written=kill_a_busy_worker)
+    finally:  # the worker that replaced the killed one is a fresh process, not slowed
+        client.run(chunks_take_at_least, 0)
     assert killed, "no worker had chunks in progress when a chunk was written"
     victim, in_progress = killed[0]
     assert in_progress  # it was killed with chunks assigned to it ...
