@@ -66,7 +66,7 @@ DEFAULT_FREE = {
 # stiffness k_f >= 1e4 N/m: its presliding length f_c/k_f stays <= 1 mm at f_c = 10 N; below
 # it a fit can make the "seal" a linear spring over the whole stroke and trade it against the
 # gas spring (a log without its 150 psi runs did, k_f -> 1e2 with f_c -> 1e5 N:
-# docs/calibration.md §18)
+# docs/calibration.md §19)
 DEFAULT_BOUNDS = {
     "d": (5e-5, 1e-2), "d_reb": (5e-5, 1e-2), "l": (1e-4, 0.2), "l_reb": (1e-4, 0.2),
     "beta": (1e-11, 1e-5), "V": (1e-7, 1e-2), "eta": (1e-4, 10.0), "A": (1e-5, 1e-1),
@@ -223,7 +223,9 @@ class Problem:
         return np.concatenate(rs), ok
 
     def residual_jac(self, theta):
-        """(r, J = ∂r/∂θ, ok) at θ, forward mode through the solve."""
+        """(r, J = ∂r/∂θ, ok) at θ: J from the tangents carried as states (`Tangents`) for a
+        model without valve seats, else forward mode through the solve (`_compiled`); r from
+        that same solve (the LM takes its residual from `residual`)."""
         self.n_jacs += 1
         rs, Js, ok = [], [], True
         for base, pos, n, (drive, ts, idx, meas, w) in zip(self.bases, self.positions,

@@ -81,8 +81,9 @@ def run(args) -> int:
         raise UsageError(f"compliance = {cfg.compliance!r} is available for the "
                          f"quasi-static-valve model only, not {model}")
     # a test log fits seal friction with presliding by default (docs/calibration.md §10; since
-    # round 7 Dahl's plain law with the rod held and the gas volume free, §18: the pressure-
-    # loaded seal of §16, "dahl_p", traded with a free rod and does not extrapolate, §17)
+    # round 7 Dahl's plain law with the rod held, the gas volume and l_reb free, §18-§19: the
+    # pressure-loaded seal of §16, "dahl_p", traded with a free rod and does not extrapolate,
+    # §17)
     log_default = bool(args.log) and model == "quasi-static-valve"
     friction = cfg.friction or ("dahl" if log_default else "tanh")
     # ... and an oil column with entrained air (β ∝ 1/p², docs/calibration.md §13)
@@ -272,7 +273,7 @@ def default_free(model: str, friction: str, log: bool = False) -> tuple:
     seal's mu_p, f_c_reb, §16); for a test log (`log`) also the reservoir's gas volume V_gas
     (its three gas pressures fix the gas spring's slope, §17; the log default holds A_rod,
     §18) and the rebound orifice's laminar length l_reb (§15: its laminar share; with it the
-    joint fit meets every run's target and 5 of 6 runs hold out within 5 %, §18). One
+    joint fit meets every run's target and 5 of 6 runs hold out within 5 %, §19). One
     recording has one gas pressure: there V_gas stays at its start."""
     from jaxdamper.calibration.fit import DEFAULT_FREE
 
