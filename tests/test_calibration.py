@@ -19,6 +19,8 @@ from jaxdamper.calibration.fit import (
     fit_model,
     integrated_autocorrelation,
     model_by_name,
+    padded_length,
+    simulate_recording,
 )
 from jaxdamper.calibration.predict import predict
 from jaxdamper.calibration.recording import read_recording, recording_from_arrays
@@ -190,10 +192,12 @@ def test_noise_free_recovery_to_1e4(clean):
 
 
 def test_noisy_jittered_recovery_within_3_standard_errors(tmp_path):
+    # 3 cycles and a logged temperature, as the noise-free test's: its kernels (the padded
+    # length, `padded_length`, and the drive's pytree are theirs)
     t, y, F, Fm, ym, T = synthetic_samples(QS, TRUTH, cycles=3, jitter=2e-4, noise_force=2.0,
-                                           noise_disp=0.0, seed=3)
+                                           noise_disp=0.0, seed=3, temperature_c=27.0)
     path = str(tmp_path / "noisy.csv")
-    write_rig_csv(path, t, ym, Fm, None, iso=False)
+    write_rig_csv(path, t, ym, Fm, T, iso=False)
     r = read_recording(path, {"smoothing": "none"})
     r.overrides = {"p_gas": 689e3}
     free = ("d", "beta", "x_pre", "A_rod")
@@ -210,14 +214,58 @@ def test_noisy_jittered_recovery_within_3_standard_errors(tmp_path):
     np.testing.assert_allclose(np.diag(corr), 1.0, atol=1e-12)
 
 
+def test_padded_lengths_keep_every_sample_and_share_one_kernel(clean, tmp_path):
+    """Recordings are padded to `padded_length` (issue 21) so that fits and predictions of
+    similar lengths share a compiled kernel; the padding changes no sample's force."""
+    from scipy.interpolate import CubicSpline
+
+    from jaxdamper.calibration.fit import Problem, _sim_jit
+    from jaxdamper.solve import as_traced
+
+    for n in range(1, 70_000, 7):
+        m = padded_length(n)
+        assert n <= m <= max(256, 2 * n) and (n <= 4096 or m <= 1.125 * n), n
+        assert padded_length(n + 7) >= m
+    # the padded drive is the spline at every knot, the last one included (it is evaluated
+    # on the first added piece there), to the bit; SciPy's spline as the reference
+    r = read_recording(clean["path"], {"smoothing": "none"})
+    d, dp = r.drive(), r.drive().padded(padded_length(r.t.size))
+    assert dp.t.shape[0] == 1024 and dp.period == 1.0
+    for k, (a, b) in enumerate(zip(d(jnp.asarray(r.t)), dp(jnp.asarray(r.t)))):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+        ref = CubicSpline(r.t, r.y_smooth, bc_type="not-a-knot")(r.t[-1], k)
+        assert float(b[-1]) == pytest.approx(ref, rel=1e-9, abs=1e-12 * (k + 1)), k
+    # a prediction over the padded grid: every sample's force as the unpadded solve's
+    p = TRUTH.replace(p_gas=689e3)
+    out, code = simulate_recording(QS, p, r, rtol=1e-9, atol=1e-11)
+    f0, _, res0 = _sim_jit(QS, as_traced(p), d, jnp.asarray(r.t), 1e-9, 1e-11, FIT_MAX_STEPS)
+    assert code == 0 and int(res0) == 0 and out["force"].shape == r.t.shape
+    np.testing.assert_allclose(out["force"], np.asarray(f0), rtol=0, atol=1e-9)
+    # a 601- and a 901-sample recording: one residual kernel for both
+    t, y, F, Fm, ym, T = synthetic_samples(QS, TRUTH, cycles=3, temperature_c=27.0)
+    path = str(tmp_path / "three.csv")
+    write_rig_csv(path, t, y, Fm, T)
+    r3 = read_recording(path, {"smoothing": "none"})
+    free = ("d", "beta", "x_pre", "A_rod")
+    res_fn = _compiled(QS, free, FIT_MAX_STEPS)[0]
+    sizes = []
+    for rec in (r, r3):
+        prob = Problem(QS, [p], free, [rec], rtol=1e-9, atol=1e-11)
+        theta = np.log([float(getattr(p, n)) for n in free])
+        rr, ok = prob.residual(theta)
+        assert ok and rr.size == rec.n_samples and np.max(np.abs(rr)) < 1e-4 * np.ptp(rec.force)
+        sizes.append(res_fn._cache_size())
+    assert sizes[1] == sizes[0]
+
+
 def test_recovery_with_displacement_noise_through_the_smoothing_spline(tmp_path):
     """10 µm of displacement noise as well: the reader's smoothing spline (GCV) rebuilds the
     velocity; the estimates stay within 3 standard errors (τ-corrected: the velocity error
     makes the residuals correlated)."""
     t, y, F, Fm, ym, T = synthetic_samples(QS, TRUTH, cycles=3, jitter=2e-4, noise_force=2.0,
-                                           noise_disp=1e-5, seed=3)
+                                           noise_disp=1e-5, seed=3, temperature_c=27.0)
     path = str(tmp_path / "noisy_disp.csv")
-    write_rig_csv(path, t, ym, Fm, None, iso=False)
+    write_rig_csv(path, t, ym, Fm, T, iso=False)
     r = read_recording(path)
     assert r.info["displacement_noise_m"] == pytest.approx(1e-5, rel=0.3)
     r.overrides = {"p_gas": 689e3}
@@ -232,7 +280,8 @@ def test_recovery_with_displacement_noise_through_the_smoothing_spline(tmp_path)
 
 def test_prediction_on_synthetic_with_other_gas_pressure(clean, tmp_path):
     p150 = TRUTH.replace(p_gas=1034e3)
-    t, y, F, Fm, ym, T = synthetic_samples(QS, p150, cycles=2, freq=1.25, temperature_c=27.0)
+    # 2 cycles at 1 Hz as the `clean` recording: the kernels of its synthesis and prediction
+    t, y, F, Fm, ym, T = synthetic_samples(QS, p150, cycles=2, temperature_c=27.0)
     path = str(tmp_path / "syn_150psi.csv")
     write_rig_csv(path, t, y, Fm, T, force_sign=1.0)
     rec = read_recording(path, {"smoothing": "none"})
@@ -269,14 +318,15 @@ def test_integrated_autocorrelation_of_ar1():
 
 def test_cli_fit_and_predict_contract(clean, tmp_path, capsys):
     out = tmp_path / "fit"
-    rc = main(["fit", clean["path"], "--out", str(out), "--free", "d,beta", "--json",
+    # free d and A_rod: the kernels of the two-gas-pressure CLI fit below (one compile pair)
+    rc = main(["fit", clean["path"], "--out", str(out), "--free", "d,A_rod", "--json",
                "--quiet", "--starts", "1", "--set", "d=1e-3"])
     doc = json.loads(capsys.readouterr().out)
     assert rc == 0
     for k in ("model", "params", "free", "stderr", "correlation", "rms", "rms_relative", "r2",
               "baseline_rms", "n_samples", "converged", "recordings", "provenance"):
         assert k in doc
-    assert doc["free"] == ["d", "beta"] and set(doc["stderr"]) == {"d", "beta"}
+    assert doc["free"] == ["d", "A_rod"] and set(doc["stderr"]) == {"d", "A_rod"}
     assert doc["params"]["p_gas"] == pytest.approx(100 * 6894.757, rel=1e-6)  # from "100psi"
     assert json.load(open(out / "fit.json"))["rms"] == doc["rms"]
     rc = main(["predict", clean["path"], "--fit", str(out / "fit.json"), "--json"])

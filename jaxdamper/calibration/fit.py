@@ -47,7 +47,7 @@ from jaxdamper.params import (
 )
 
 __all__ = ["FIT_MODELS", "DEFAULT_FREE", "DEFAULT_BOUNDS", "fit_model", "FitResult",
-           "simulate_recording", "model_by_name", "fit_statistics", "Problem"]
+           "simulate_recording", "model_by_name", "fit_statistics", "Problem", "padded_length"]
 
 FIT_MODELS = ("quasi-static-valve", "full", "compressible", "valve-flow")
 
@@ -130,8 +130,14 @@ def simulate_recording(model, p: Params, rec, rtol=DEFAULT_RTOL, atol=DEFAULT_AT
     from jaxdamper.solve import as_traced
 
     p = as_traced(p)
-    f, out, res = _sim_jit(model, p, rec.drive(), jnp.asarray(rec.t), rtol, atol, max_steps)
-    return {k: np.asarray(v) for k, v in out.items()}, int(res)
+    n = len(rec.t)
+    m = padded_length(n)  # recordings of a similar length share the kernel
+    drive = rec.drive()
+    if hasattr(drive, "padded"):
+        drive = drive.padded(m)
+    f, out, res = _sim_jit(model, p, drive, jnp.asarray(_padded_times(rec.t, m)), rtol, atol,
+                           max_steps)
+    return {k: np.asarray(v)[:n] for k, v in out.items()}, int(res)
 
 
 @eqx.filter_jit
@@ -183,18 +189,19 @@ class Problem:
             self.subsampled |= idx.size < rec.n_samples
             sel = np.union1d([0], idx)  # the solve starts at the first sample, from rest
             raw.append((rec, idx, sel))
-        # One shape for every recording (knots, save points, residuals padded to the longest),
-        # so the residual and Jacobian compile once, not once per recording: the padding
+        # One shape for every recording (knots, save points, residuals padded to the longest,
+        # rounded up by `padded_length`), so the residual and Jacobian compile once, not once
+        # per recording, and fits of recordings of similar length share them: the padding
         # repeats the last save instant (the solve ends there) and has weight 0.
-        nk = max(r.t.size for r, _, _ in raw)
-        nt = max(sel.size for _, _, sel in raw)
-        nr = max(idx.size for _, idx, _ in raw)
+        nk = padded_length(max(r.t.size for r, _, _ in raw))
+        nt = padded_length(max(sel.size for _, _, sel in raw))
+        nr = padded_length(max(idx.size for _, idx, _ in raw))
         self.n_valid = []
         self.weights = [1.0] * len(raw) if weights is None else [float(c) for c in weights]
         self.weighted = weights is not None
         for (rec, idx, sel), c in zip(raw, self.weights):
             loc = np.searchsorted(sel, idx)
-            ts = np.concatenate([rec.t[sel], np.full(nt - sel.size, rec.t[sel[-1]])])
+            ts = _padded_times(rec.t[sel], nt)
             loc = np.concatenate([loc, np.full(nr - idx.size, loc[-1])])
             meas = np.concatenate([rec.force[idx], np.zeros(nr - idx.size)])
             w = np.concatenate([np.full(idx.size, c), np.zeros(nr - idx.size)])
@@ -251,22 +258,31 @@ class Problem:
 
 
 def _padded_drive(rec, n_knots: int):
-    """The recording's drive with its knots extended to `n_knots` (1 s apart after the last,
-    zero cubic pieces; never reached: the solve ends at the last sample) and a common period
-    (the solve does not read it), so every recording's drive has one shape."""
+    """The recording's drive with its knots extended to `n_knots` and a common period
+    (`RecordingDrive.padded`), so every recording's drive has one shape."""
     from jaxdamper.calibration.recording import make_drive
 
-    d = make_drive(rec.t, rec.y_smooth, 1.0, rec.temperature)
-    extra = n_knots - rec.t.size
-    if extra <= 0:
-        return d
-    t = jnp.concatenate([d.t, d.t[-1] + jnp.arange(1, extra + 1, dtype=jnp.float64)])
-    coef = jnp.concatenate([d.coef, jnp.zeros((4, extra))], axis=1)
-    d = eqx.tree_at(lambda x: (x.t, x.coef), d, (t, coef))
-    if rec.temperature is not None:
-        T = jnp.concatenate([d.T_knots, jnp.full(extra, d.T_knots[-1])])
-        d = eqx.tree_at(lambda x: x.T_knots, d, T)
-    return d
+    return make_drive(rec.t, rec.y_smooth, 1.0, rec.temperature).padded(n_knots)
+
+
+def padded_length(n: int) -> int:
+    """The length a recording's knots, save instants and residuals are padded to (with the
+    last instant repeated, weight 0): the next power of two from 256 to 4,096, above it the
+    next multiple of an eighth of the power of two below (at most 12.5 % more points). So a
+    fit or prediction of a recording of a similar length reuses a compiled kernel — in the
+    process and from the persistent compilation cache — instead of compiling its own
+    (issue 21: 3–7 s each). The padded save instants cost an interpolation each in the last
+    step; the solve itself ends at the last sample, as before."""
+    n = int(n)
+    if n <= 4096:
+        return max(256, 1 << (n - 1).bit_length())
+    step = 1 << (n.bit_length() - 4)
+    return -(-n // step) * step
+
+
+def _padded_times(t, n: int):
+    t = np.asarray(t, float)
+    return np.concatenate([t, np.full(n - t.size, t[-1])])
 
 
 def _concrete(p: Params) -> Params:

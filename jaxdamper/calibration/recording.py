@@ -72,6 +72,32 @@ class RecordingDrive(eqx.Module):
     def __call__(self, t):
         return piecewise_cubic(self.t, self.coef, t)
 
+    def padded(self, n_knots: int) -> "RecordingDrive":
+        """The same drive with its knots extended to `n_knots` (1 s apart after the last) and
+        `period` 1 (the models do not read it): drives of recordings of one padded length
+        share one compiled kernel (`jaxdamper.calibration.fit.padded_length`).
+
+        The added pieces continue the last piece (its Taylor coefficients at the last knot),
+        since `piecewise_cubic` evaluates a time equal to the last knot on the piece that
+        starts there: y, ẏ and ÿ at the last sample are the unpadded drive's to the bit (zero
+        pieces, as before issue 21's seventh round, gave y = ẏ = 0 there). Beyond the last
+        sample the pieces are never reached: a solve over the recording ends there."""
+        extra = n_knots - self.t.shape[0]
+        kw = dict(t=self.t, coef=self.coef, period=1.0)
+        if extra > 0:
+            kw["t"] = jnp.concatenate([self.t, self.t[-1] + jnp.arange(1, extra + 1,
+                                                                       dtype=jnp.float64)])
+            c3, c2, c1, c0 = self.coef[:, -1]
+            h = self.t[-1] - self.t[-2]
+            end = jnp.stack([c3, 3.0 * c3 * h + c2, (3.0 * c3 * h + 2.0 * c2) * h + c1,
+                             ((c3 * h + c2) * h + c1) * h + c0])
+            kw["coef"] = jnp.concatenate([self.coef, jnp.tile(end[:, None], (1, extra))],
+                                         axis=1)
+        if isinstance(self, ThermalRecordingDrive):
+            kw["T_knots"] = (self.T_knots if extra <= 0 else
+                             jnp.concatenate([self.T_knots, jnp.full(extra, self.T_knots[-1])]))
+        return type(self)(**kw)
+
 
 class ThermalRecordingDrive(RecordingDrive):
     """A `RecordingDrive` that also logs the oil temperature [K] (linear between samples);

@@ -82,6 +82,18 @@ class _HarmonicThermal(eqx.Module):
     def temperature(self, t):
         return jnp.interp(t, self.T_t, self.T_knots)
 
+    def padded(self, n: int):
+        """The logged temperature extended to `n` samples (1 s apart after the last, the last
+        value held) and `period` 1, as `RecordingDrive.padded`."""
+        extra = n - self.T_t.shape[0]
+        if extra <= 0:
+            return _HarmonicThermal(self.drive, self.T_t, self.T_knots, 1.0)
+        t = jnp.concatenate([self.T_t, self.T_t[-1] + jnp.arange(1, extra + 1,
+                                                                 dtype=jnp.float64)])
+        return _HarmonicThermal(self.drive, t,
+                                jnp.concatenate([self.T_knots, jnp.full(extra, self.T_knots[-1])]),
+                                1.0)
+
 
 def write_rig_csv(path, t, y, force, temperature_k=None, *, offset=0.0314, force_sign=-1.0,
                   iso=True, start="2025-11-14 20:09:00.563811") -> None:
