@@ -144,6 +144,28 @@ class Trajectory:
                     json.dump(meta, fh, indent=1, default=str)
 
 
+def padded_length(n: int) -> int:
+    """The length a recording's knots, save instants and residuals are padded to in a fit or
+    prediction (`jaxdamper.calibration.fit`), with the last instant repeated: the next power
+    of two from 256 to 4,096, above it the next multiple of an eighth of the power of two
+    below (at most 12.5 % more points). Recordings of similar length then share a compiled
+    kernel — in the process and from the persistent compilation cache — instead of compiling
+    their own (issue 21: 3–7 s each). The solve ends at the last sample as before; each added
+    instant costs an interpolation. (`simulate` does not pad: across the test suite's
+    simulate grids, measured, it saved 1 compile of 45.)"""
+    n = int(n)
+    if n <= 4096:
+        return max(256, 1 << (n - 1).bit_length())
+    step = 1 << (n.bit_length() - 4)
+    return -(-n // step) * step
+
+
+def padded_times(ts, n: int):
+    """`ts` (a concrete 1-D array) extended to `n` instants by repeating its last."""
+    ts = np.asarray(ts, float)
+    return np.concatenate([ts, np.full(n - ts.size, ts[-1])])
+
+
 def save_times(t_end: float, n_save: int, t0: float = 0.0) -> jax.Array:
     """`n_save` times evenly spaced from t0 to t_end inclusive."""
     if not (np.isfinite(t_end) and t_end > t0):

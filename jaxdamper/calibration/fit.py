@@ -45,6 +45,7 @@ from jaxdamper.params import (
     Params,
     params_as_dict,
 )
+from jaxdamper.solve import padded_length, padded_times
 
 __all__ = ["FIT_MODELS", "DEFAULT_FREE", "DEFAULT_BOUNDS", "fit_model", "FitResult",
            "simulate_recording", "model_by_name", "fit_statistics", "Problem", "padded_length"]
@@ -135,7 +136,7 @@ def simulate_recording(model, p: Params, rec, rtol=DEFAULT_RTOL, atol=DEFAULT_AT
     drive = rec.drive()
     if hasattr(drive, "padded"):
         drive = drive.padded(m)
-    f, out, res = _sim_jit(model, p, drive, jnp.asarray(_padded_times(rec.t, m)), rtol, atol,
+    f, out, res = _sim_jit(model, p, drive, jnp.asarray(padded_times(rec.t, m)), rtol, atol,
                            max_steps)
     return {k: np.asarray(v)[:n] for k, v in out.items()}, int(res)
 
@@ -201,7 +202,7 @@ class Problem:
         self.weighted = weights is not None
         for (rec, idx, sel), c in zip(raw, self.weights):
             loc = np.searchsorted(sel, idx)
-            ts = _padded_times(rec.t[sel], nt)
+            ts = padded_times(rec.t[sel], nt)
             loc = np.concatenate([loc, np.full(nr - idx.size, loc[-1])])
             meas = np.concatenate([rec.force[idx], np.zeros(nr - idx.size)])
             w = np.concatenate([np.full(idx.size, c), np.zeros(nr - idx.size)])
@@ -263,26 +264,6 @@ def _padded_drive(rec, n_knots: int):
     from jaxdamper.calibration.recording import make_drive
 
     return make_drive(rec.t, rec.y_smooth, 1.0, rec.temperature).padded(n_knots)
-
-
-def padded_length(n: int) -> int:
-    """The length a recording's knots, save instants and residuals are padded to (with the
-    last instant repeated, weight 0): the next power of two from 256 to 4,096, above it the
-    next multiple of an eighth of the power of two below (at most 12.5 % more points). So a
-    fit or prediction of a recording of a similar length reuses a compiled kernel — in the
-    process and from the persistent compilation cache — instead of compiling its own
-    (issue 21: 3–7 s each). The padded save instants cost an interpolation each in the last
-    step; the solve itself ends at the last sample, as before."""
-    n = int(n)
-    if n <= 4096:
-        return max(256, 1 << (n - 1).bit_length())
-    step = 1 << (n.bit_length() - 4)
-    return -(-n // step) * step
-
-
-def _padded_times(t, n: int):
-    t = np.asarray(t, float)
-    return np.concatenate([t, np.full(n - t.size, t[-1])])
 
 
 def _concrete(p: Params) -> Params:
