@@ -59,6 +59,7 @@ _RULES = {
     "k_f": "pos",
     "p_hys": "pos",
     "mu_p": "nonneg",
+    "r_f": "nonneg",
     "f_c_reb": "nonneg",
     "m_air": "nonneg",
     "p_knee": "pos",
@@ -134,6 +135,7 @@ PHYSICAL_RANGES = {
     "T_ref": (1.0, 1e4, "K"), "E_eta": (0.0, 1e6, "K"), "k_f": (1e-3, 1e12, "N/m"),
     "p_hys": (1e-3, 1e9, "Pa"), "p_knee": (1e-3, 1e9, "Pa"),
     "mu_p": (0.0, 1e3, ""), "f_c_reb": (0.0, 1e12, "N"), "m_air": (0.0, 20.0, ""),
+    "r_f": (0.0, 1e9, "1/s"),
     # §8, quarter-car
     "m_s": (1e-6, 1e9, "kg"), "m_u": (1e-6, 1e9, "kg"), "k_s": (1e-6, 1e15, "N/m"),
     "k_t": (1e-6, 1e15, "N/m"), "c_t": (0.0, 1e12, "N s/m"), "r_m": (1e-3, 1e3, ""),
@@ -331,6 +333,9 @@ class Params(eqx.Module):
     mu_p: Any = 0.0
     f_c_reb: Optional[Any] = None
     m_air: Any = 2.0
+    # issue 18, §20: the rate [1/s] at which the Dahl seal's presliding deflection relaxes (a
+    # viscoelastic lip; friction = "dahl_r" reads it, 0 = Dahl's law)
+    r_f: Any = 0.0
     # docs/models.md §10: the terms the paper leaves for later, every one off by default (None,
     # or e_seat = 0): valve-seat restitution, casing compliance, cavitation, self-heating.
     e_seat: Optional[Any] = None

@@ -31,7 +31,7 @@ AT = np.log([1.4e-3, 10.0, 2.5e6, 2.6e-6])  # a stiff seal: where the tangent bl
 RTOL, ATOL, H = 1e-9, 1e-11, 1e-3
 
 
-def _problem(folder, free, cycles):
+def _problem(folder, free, cycles, friction="dahl", truth=TRUTH):
     # the stroke of the slow run; the measured force does not enter the Jacobian (r = F − F_m),
     # so the file carries a viscous stand-in and no solve is spent on making it
     period, amp, rate = 4.75, 0.0188, 150.0
@@ -41,8 +41,8 @@ def _problem(folder, free, cycles):
     path = str(folder / "t1_1_1_18_18_s1_n3_150psi.csv")
     write_rig_csv(path, t, y, force, np.full(t.size, 299.15))
     rec = read_recording(path, {"smoothing": "none"})
-    mdl = model_by_name("quasi-static-valve", friction="dahl", compliance="air")
-    return Problem(mdl, [TRUTH], free, [rec], rtol=RTOL, atol=ATOL)
+    mdl = model_by_name("quasi-static-valve", friction=friction, compliance="air")
+    return Problem(mdl, [truth], free, [rec], rtol=RTOL, atol=ATOL)
 
 
 def _central(problem, theta):
@@ -79,3 +79,10 @@ def test_fit_jacobian_matches_central_differences_stiff_seal_fast(tmp_path):
 @pytest.mark.slow  # ~15-20 s on the shared cores: compiles a 4-column tangent solve
 def test_fit_jacobian_matches_central_differences_with_stiff_dahl_friction(tmp_path):
     _check(_problem(tmp_path, FREE, 2.0), AT)
+
+
+def test_fit_jacobian_matches_central_differences_relaxing_seal(tmp_path):
+    # friction = "dahl_r" (docs/calibration.md §20): the same stiff seal relaxing at r_f =
+    # 20 /s (v* = r_f·f_c/k_f = 0.08 mm/s); the seal's stiffness and relaxation columns
+    p = _problem(tmp_path, ("k_f", "r_f"), 1.0, "dahl_r", TRUTH.replace(r_f=20.0))
+    _check(p, np.log([2.5e6, 20.0]))

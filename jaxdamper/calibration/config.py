@@ -142,7 +142,7 @@ def load_fit_config(path: Optional[str]) -> FitConfig:
         if raw["friction"] not in FRICTION_LAWS:
             raise ConfigError(f"{path}: friction={raw['friction']!r}: allowed are \"tanh\" "
                               "(smoothed sign), \"dahl\" (presliding), \"dahl_p\" (presliding, "
-                              "pressure-loaded seal)")
+                              "pressure-loaded seal), \"dahl_r\" (presliding, relaxing lip)")
         cfg.friction = raw["friction"]
     if "compliance" in raw:
         if raw["compliance"] not in COMPLIANCE_LAWS:

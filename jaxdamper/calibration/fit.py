@@ -78,7 +78,7 @@ DEFAULT_BOUNDS = {
     "V_gas": (1e-7, 1e-1), "n_gas": (1.0, 1.67), "f_c": (1e-2, 1e5), "v_f": (1e-5, 1.0),
     "m": (1e-4, 100.0), "E_eta": (100.0, 1e4), "d_b": (1e-5, 0.05), "l_b": (1e-4, 1.0),
     "k_f": (1e4, 1e9), "T_ref": (200.0, 500.0), "p_hys": (1e4, 1e7), "p_knee": (1e3, 1e7),
-    "mu_p": (1e-4, 1e2), "f_c_reb": (1e-2, 1e5), "m_air": (0.1, 8.0),
+    "mu_p": (1e-4, 1e2), "f_c_reb": (1e-2, 1e5), "m_air": (0.1, 8.0), "r_f": (1e-2, 1e4),
 }
 
 DEFAULT_RTOL = 1e-6
@@ -91,7 +91,7 @@ def model_by_name(name: str, separate_valves: bool = False, friction: str = "tan
     """The ODE model a fit uses (`FIT_MODELS`), from the one registry
     (`jaxdamper.models.registry`): the quasi-static-valve model (calibration default; seal
     friction `"tanh"`, Dahl's presliding `"dahl"` or `"dahl_p"`, Dahl with a pressure-loaded
-    rod seal, §16; `compliance` `"constant"`, `"air"`, entrained air, or `"air_m"`, its
+    rod seal, §16, or `"dahl_r"`, Dahl with a relaxing lip, §20; `compliance` `"constant"`, `"air"`, entrained air, or `"air_m"`, its
     exponent free, §16) or one of the paper's M5–M7 (`full`, `compressible`, `valve-flow`: tanh
     friction, constant compliance). `valve`: `"static"`, `"lag"` (the quasi-static valve's
     lift lagging its static value by τ = δ/k, docs/calibration.md §14) or `"hysteresis"`
@@ -683,12 +683,15 @@ def check_free(free: Sequence[str], base: Params, bounds: dict,
         if model is not None and n == "p_knee" and valve != "progressive":
             raise ValueError("free parameter 'p_knee': p_knee does not affect this model (its "
                              "valve cracks sharply; valve = \"progressive\" reads it)")
-        if model is not None and n == "k_f" and friction not in ("dahl", "dahl_p"):
+        if model is not None and n == "k_f" and friction not in ("dahl", "dahl_p", "dahl_r"):
             raise ValueError("free parameter 'k_f': k_f does not affect this model (its seal "
                              "friction is tanh; friction = \"dahl\" reads it)")
         if model is not None and n in ("mu_p", "f_c_reb") and friction != "dahl_p":
             raise ValueError(f"free parameter {n!r}: {n} does not affect this model (its seal "
                              "level is fixed; friction = \"dahl_p\" reads it)")
+        if model is not None and n == "r_f" and friction != "dahl_r":
+            raise ValueError("free parameter 'r_f': r_f does not affect this model (its seal "
+                             "does not relax; friction = \"dahl_r\" reads it)")
         if model is not None and n == "m_air" and compliance not in (None, "air_m"):
             raise ValueError("free parameter 'm_air': m_air does not affect this model (its "
                              "compressibility law has no free exponent; compliance = "
@@ -724,7 +727,7 @@ def check_coef_start(coef_start, adjusters) -> None:
 _INSIDE = ("d", "d_reb", "d_b", "d_v", "reb_d_v")
 # where a free parameter whose value 0 switches its term off starts its log-scale fit (§16):
 # close to the smaller model, mu_p = 0.01 is a 0.7 % heavier seal at 100 psi
-_ZERO_START = {"mu_p": 0.01}
+_ZERO_START = {"mu_p": 0.01, "r_f": 1.0}
 
 
 def inside_piston_bounds(bounds: dict, base: Params, free) -> dict:

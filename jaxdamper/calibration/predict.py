@@ -22,8 +22,10 @@ from jaxdamper.params import PARAM_FIELDS, VALVE_FIELDS, Params, params_from_map
 __all__ = ["load_fit", "predict", "force_metrics", "fitted_params", "required_params"]
 
 # k_f: read only with friction = "dahl"; p_hys only with valve = "hysteresis"
-# mu_p, f_c_reb only with friction = "dahl_p"; m_air only with compliance = "air_m" (§16)
-_OPTIONAL = ("d_reb", "l_reb", "f_crit", "k_f", "p_hys", "p_knee", "mu_p", "f_c_reb", "m_air")
+# mu_p, f_c_reb only with friction = "dahl_p"; m_air only with compliance = "air_m" (§16);
+# r_f only with friction = "dahl_r" (§20)
+_OPTIONAL = ("d_reb", "l_reb", "f_crit", "k_f", "p_hys", "p_knee", "mu_p", "f_c_reb", "m_air",
+             "r_f")
 # Terms that are off unless given (docs/models.md §10: default None): a fit.json from before
 # they existed, or from a fit that left them off, need not name them.
 _OFF_BY_DEFAULT = tuple(f.name for f in dataclasses.fields(Params)
@@ -34,8 +36,10 @@ def required_params(fit: dict) -> list:
     """Names a fit.json's `"params"` must hold (all, SI: fit writes every one) for `predict`
     to run the damper that was fitted rather than fall back to the paper's reference set."""
     names = [n for n in PARAM_FIELDS if n not in _OPTIONAL + _OFF_BY_DEFAULT]
-    if fit.get("friction") in ("dahl", "dahl_p"):
+    if fit.get("friction") in ("dahl", "dahl_p", "dahl_r"):
         names.append("k_f")
+    if fit.get("friction") == "dahl_r":
+        names.append("r_f")
     if fit.get("friction") == "dahl_p":
         names.append("mu_p")
     if fit.get("compliance") == "air_m":

@@ -23,8 +23,9 @@ from jaxdamper.models.terms import add_rig_force, at_oil_temperature, orifice_fl
 from jaxdamper.params import Params
 
 COMPLIANCE_LAWS = ("constant", "air", "air_m")
-# the seal friction: tanh (smoothed sign), Dahl presliding, Dahl with a pressure-loaded lip
-QS_FRICTION_LAWS = ("tanh", "dahl", "dahl_p")
+# the seal friction: tanh (smoothed sign), Dahl presliding, Dahl with a pressure-loaded lip,
+# Dahl whose presliding deflection relaxes (a viscoelastic lip, docs/calibration.md §20)
+QS_FRICTION_LAWS = ("tanh", "dahl", "dahl_p", "dahl_r")
 # the valve at its static lift, lagging it by tau = delta/k, or with opening/closing hysteresis
 VALVE_LAWS = ("static", "lag", "hysteresis", "progressive")
 _X_SCALE = 1.0e-3  # m: the lagged lifts are states in mm
@@ -120,6 +121,14 @@ class QuasiStaticValveModel(AbstractPrescribedDamper):
     force F_f = L(S)·(1 + mu_p·p_seal/P_REF)·S, L = f_c in compression (S ≥ 0),
     f_c_reb in rebound (None: f_c), p_seal = p_gas − z the rod-side chamber's gauge pressure
     (`seal_pressure`): mu_p = 0 and f_c_reb = f_c are friction="dahl".
+
+    `friction="dahl_r"` (issue 18, docs/calibration.md §20): Dahl's law whose presliding
+    deflection relaxes at the rate r_f [1/s] (an elastomer lip is viscoelastic: held still,
+    its stored deflection creeps out), dF_f/dt = k_f·(ẏ − |ẏ|·F_f/f_c) − r_f·F_f. At a
+    constant speed v the seal's force settles at f_c·k_f|v|/(k_f|v| + r_f·f_c)·sign(v): f_c
+    well above v* = r_f·f_c/k_f, falling towards 0 below it, so the force turns with the
+    speed before the stroke reverses (Dahl's state cannot move while ẏ keeps its sign).
+    r_f = 0 is friction="dahl" exactly (the same state, the same force).
 
     `compliance="air_m"` (§16): the entrained-air law with its exponent free,
     β(z) = β·(P_REF/(p_atm + p_gas + |z|))^m_air (m_air = 2: "air"; 1 + 1/n for a polytropic
@@ -221,6 +230,8 @@ class QuasiStaticValveModel(AbstractPrescribedDamper):
         if self.friction != "tanh":  # Dahl: dF_f/dt = k_f (ẏ − |ẏ| F_f / f_c), F_f = f·S
             ff = args.f_scale * sd[1]
             dff = p.k_f * (kin[1] - jnp.abs(kin[1]) * ff / p.f_c)
+            if self.friction == "dahl_r":  # the lip's deflection relaxes (§20)
+                dff = dff - p.r_f * ff
             out.append(dff / args.f_scale)
         if self.valve == "lag":
             out.extend(self._lift_rates(sd, z, p))
@@ -234,7 +245,7 @@ class QuasiStaticValveModel(AbstractPrescribedDamper):
         f_c·tanh(ẏ/v_f) with `friction="dahl"`)."""
         p = args.p
         f = p.A * (args.xi * sd[0]) + p.m * kin[2]
-        if self.friction == "dahl":
+        if self.friction in ("dahl", "dahl_r"):
             gas = p.rig_force(kin[0], kin[1]) - p.f_c * jnp.tanh(kin[1] / p.v_f)
             return f + gas + args.f_scale * sd[1]
         if self.friction == "dahl_p":  # F_f = L(S)·(1 + mu_p·p_seal/P_REF)·S, S = F_dahl/f_c
