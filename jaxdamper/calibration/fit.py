@@ -92,12 +92,12 @@ def model_by_name(name: str, separate_valves: bool = False, friction: str = "tan
     """The ODE model a fit uses (`FIT_MODELS`), from the one registry
     (`jaxdamper.models.registry`): the quasi-static-valve model (calibration default; seal
     friction `"tanh"`, Dahl's presliding `"dahl"` or `"dahl_p"`, Dahl with a pressure-loaded
-    rod seal, §16, or `"dahl_r"`, Dahl with a relaxing lip, §20; `compliance` `"constant"`, `"air"`, entrained air, or `"air_m"`, its
-    exponent free, §16) or one of the paper's M5–M7 (`full`, `compressible`, `valve-flow`: tanh
-    friction, constant compliance). `valve`: `"static"`, `"lag"` (the quasi-static valve's
-    lift lagging its static value by τ = δ/k, docs/calibration.md §14) or `"hysteresis"`
-    (opening/closing crack pressures ±p_hys apart, §15) or `"progressive"` (a knee of width
-    2·p_knee, §15)."""
+    rod seal, §16, or `"dahl_r"`, Dahl with a relaxing lip, §20; `compliance` `"constant"`,
+    `"air"`, entrained air, or `"air_m"`, its exponent free, §16) or one of the paper's
+    M5–M7 (`full`, `compressible`, `valve-flow`: tanh friction, constant compliance).
+    `valve`: `"static"`, `"lag"` (the quasi-static valve's lift lagging its static value by
+    τ = δ/k, docs/calibration.md §14) or `"hysteresis"` (opening/closing crack pressures
+    ±p_hys apart, §15) or `"progressive"` (a knee of width 2·p_knee, §15)."""
     import dataclasses as _dc
 
     from jaxdamper.models.qs_valve import VALVE_LAWS

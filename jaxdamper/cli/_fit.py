@@ -270,11 +270,12 @@ def stage_start(first, base, free, rec0):
 def default_free(model: str, friction: str, log: bool = False) -> tuple:
     """The parameters `fit` frees when neither `--free` nor the config's `free` names them:
     the model's DEFAULT_FREE and the friction law's own (Dahl's k_f; the pressure-loaded
-    seal's mu_p, f_c_reb, §16; the relaxing lip's r_f, §20); for a test log (`log`) also the reservoir's gas volume V_gas
-    (its three gas pressures fix the gas spring's slope, §17; the log default holds A_rod,
-    §18) and the rebound orifice's laminar length l_reb (§15: its laminar share; with it the
-    joint fit meets every run's target and 5 of 6 runs hold out within 5 %, §19). One
-    recording has one gas pressure: there V_gas stays at its start."""
+    seal's mu_p, f_c_reb, §16; the relaxing lip's r_f, §20); for a test log (`log`) also the
+    reservoir's gas volume V_gas (its three gas pressures fix the gas spring's slope, §17;
+    the log default holds A_rod, §18) and the rebound orifice's laminar length l_reb (§15:
+    its laminar share; with it the joint fit meets every run's target and 5 of 6 runs hold
+    out within 5 %, §19). One recording has one gas pressure: there V_gas stays at its
+    start."""
     from jaxdamper.calibration.fit import DEFAULT_FREE
 
     return DEFAULT_FREE[model] + {"dahl": ("k_f",), "dahl_p": ("k_f", "mu_p", "f_c_reb"),

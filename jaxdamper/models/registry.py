@@ -44,8 +44,8 @@ def damper_model(name: str, separate_valves: bool = False, friction: str = "tanh
                  compliance: str = "constant"):
     """The damper model object for `name` (`DAMPER_MODELS`); `separate_valves` for the
     models in `SEPARATE_VALVE_MODELS`, `friction` (`FRICTION_LAWS`: `tanh`, `dahl`,
-    `dahl_p`, `dahl_r`) and `compliance` (`COMPLIANCE_LAWS`: `constant`, `air`, `air_m`: entrained air,
-    issue 18) for the quasi-static valve.
+    `dahl_p`, `dahl_r`) and `compliance` (`COMPLIANCE_LAWS`: `constant`, `air`, `air_m`:
+    entrained air, issue 18) for the quasi-static valve.
     Raises `ValueError` naming the allowed values."""
     if name not in _FACTORIES:
         raise ValueError(f"damper model {name!r} is invalid: allowed are "
