@@ -12,16 +12,10 @@ import jaxdamper as jd
 from jaxdamper.calibration.config import FitConfig, start_params
 from jaxdamper.calibration.fit import DEFAULT_BOUNDS, check_free, model_by_name
 from tests.scipy_reference import QS_START, qs_valve_flow
+from tests.test_calibration_seal import _solve  # the states and outputs of one solve
 
 P = start_params(FitConfig()).replace(p_gas=0.0, A_rod=0.0, f_c=30.0, k_f=5e4, r_f=20.0)
 RELAX = model_by_name("quasi-static-valve", friction="dahl_r")
-
-
-def _solve(mdl, p, drive, ts, rtol=1e-10, atol=1e-12):
-    st, out, stats = jd.solve_ode(mdl, mdl.make_args(p, drive), jnp.asarray(ts),
-                                  jd.solve.default_solver(), rtol, atol)
-    assert int(stats["result"]) == 0
-    return np.asarray(st), {k: np.asarray(v) for k, v in out.items()}
 
 
 def test_relaxing_seal_against_scipy():
