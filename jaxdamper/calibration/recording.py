@@ -75,12 +75,12 @@ class RecordingDrive(eqx.Module):
     def padded(self, n_knots: int) -> "RecordingDrive":
         """The same drive with its knots extended to `n_knots` (1 s apart after the last) and
         `period` 1 (the models do not read it): drives of recordings of one padded length
-        share one compiled kernel (`jaxdamper.calibration.fit.padded_length`).
+        share one compiled kernel (`jaxdamper.solve.padded_length`).
 
         The added pieces continue the last piece (its Taylor coefficients at the last knot),
         since `piecewise_cubic` evaluates a time equal to the last knot on the piece that
-        starts there: y, ẏ and ÿ at the last sample are the unpadded drive's to the bit (zero
-        pieces, as before issue 21's seventh round, gave y = ẏ = 0 there). Beyond the last
+        starts there: y, ẏ and ÿ at the last sample are the unpadded drive's to the bit (the
+        zero pieces used until issue 21's eighth round gave y = ẏ = 0 there). Beyond the last
         sample the pieces are never reached: a solve over the recording ends there."""
         extra = n_knots - self.t.shape[0]
         kw = dict(t=self.t, coef=self.coef, period=1.0)
