@@ -19,7 +19,6 @@ from jaxdamper.calibration.fit import (
     fit_model,
     integrated_autocorrelation,
     model_by_name,
-    padded_length,
     simulate_recording,
 )
 from jaxdamper.calibration.predict import predict
@@ -27,6 +26,7 @@ from jaxdamper.calibration.recording import read_recording, recording_from_array
 from jaxdamper.calibration.synthetic import synthetic_samples, write_rig_csv
 from jaxdamper.cli import main
 from jaxdamper.params import P_ATM
+from jaxdamper.solve import padded_length
 
 TRUTH = start_params(FitConfig()).replace(p_gas=689e3)
 QS = model_by_name("quasi-static-valve")

@@ -38,6 +38,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from jaxdamper.models.qs_valve import DAHL_LAWS
 from jaxdamper.params import (
     ALL_NAMES,
     REBOUND_FIELDS,
@@ -48,7 +49,7 @@ from jaxdamper.params import (
 from jaxdamper.solve import padded_length, padded_times
 
 __all__ = ["FIT_MODELS", "DEFAULT_FREE", "DEFAULT_BOUNDS", "fit_model", "FitResult",
-           "simulate_recording", "model_by_name", "fit_statistics", "Problem", "padded_length"]
+           "simulate_recording", "model_by_name", "fit_statistics", "Problem"]
 
 FIT_MODELS = ("quasi-static-valve", "full", "compressible", "valve-flow")
 
@@ -680,7 +681,7 @@ def check_free(free: Sequence[str], base: Params, bounds: dict,
         if model is not None and n == "p_knee" and valve != "progressive":
             raise ValueError("free parameter 'p_knee': p_knee does not affect this model (its "
                              "valve cracks sharply; valve = \"progressive\" reads it)")
-        if model is not None and n == "k_f" and friction not in ("dahl", "dahl_p", "dahl_r"):
+        if model is not None and n == "k_f" and friction not in DAHL_LAWS:
             raise ValueError("free parameter 'k_f': k_f does not affect this model (its seal "
                              "friction is tanh; friction = \"dahl\" reads it)")
         if model is not None and n in ("mu_p", "f_c_reb") and friction != "dahl_p":

@@ -16,7 +16,7 @@ from jaxdamper.calibration.adjusters import (
     extrapolation_warnings,
 )
 from jaxdamper.calibration.fit import FIT_MODELS, model_by_name, simulate_recording
-from jaxdamper.models.qs_valve import COMPLIANCE_LAWS, QS_FRICTION_LAWS, VALVE_LAWS
+from jaxdamper.models.qs_valve import COMPLIANCE_LAWS, DAHL_LAWS, QS_FRICTION_LAWS, VALVE_LAWS
 from jaxdamper.params import PARAM_FIELDS, VALVE_FIELDS, Params, params_from_mapping
 
 __all__ = ["load_fit", "predict", "force_metrics", "fitted_params", "required_params"]
@@ -36,7 +36,7 @@ def required_params(fit: dict) -> list:
     """Names a fit.json's `"params"` must hold (all, SI: fit writes every one) for `predict`
     to run the damper that was fitted rather than fall back to the paper's reference set."""
     names = [n for n in PARAM_FIELDS if n not in _OPTIONAL + _OFF_BY_DEFAULT]
-    if fit.get("friction") in ("dahl", "dahl_p", "dahl_r"):
+    if fit.get("friction") in DAHL_LAWS:
         names.append("k_f")
     if fit.get("friction") == "dahl_r":
         names.append("r_f")

@@ -61,6 +61,17 @@ _DEFAULT_UNIT = {"time": "s", "displacement": "m", "force": "n", "temperature": 
 
 
 # ---- the input the solver sees ---------------------------------------------------------------
+def extended_knots(t, extra: int):
+    """Knot times `t` with `extra` more, 1 s apart after the last (the padding of a
+    recording's drive: never reached, a solve over the recording ends at its last sample)."""
+    return jnp.concatenate([t, t[-1] + jnp.arange(1, extra + 1, dtype=jnp.float64)])
+
+
+def held_last(x, extra: int):
+    """`x` with its last value repeated `extra` more times (a logged signal past its end)."""
+    return jnp.concatenate([x, jnp.full(extra, x[-1])])
+
+
 class RecordingDrive(eqx.Module):
     """The recording's (smoothed) displacement as a C² cubic spline over its own timestamps:
     `drive(t) -> (y, ẏ, ÿ)` [m, m/s, m/s²]; `period` is the cycle period [s] (static)."""
@@ -85,8 +96,7 @@ class RecordingDrive(eqx.Module):
         extra = n_knots - self.t.shape[0]
         kw = dict(t=self.t, coef=self.coef, period=1.0)
         if extra > 0:
-            kw["t"] = jnp.concatenate([self.t, self.t[-1] + jnp.arange(1, extra + 1,
-                                                                       dtype=jnp.float64)])
+            kw["t"] = extended_knots(self.t, extra)
             c3, c2, c1, c0 = self.coef[:, -1]
             h = self.t[-1] - self.t[-2]
             end = jnp.stack([c3, 3.0 * c3 * h + c2, (3.0 * c3 * h + 2.0 * c2) * h + c1,
@@ -94,8 +104,7 @@ class RecordingDrive(eqx.Module):
             kw["coef"] = jnp.concatenate([self.coef, jnp.tile(end[:, None], (1, extra))],
                                          axis=1)
         if isinstance(self, ThermalRecordingDrive):
-            kw["T_knots"] = (self.T_knots if extra <= 0 else
-                             jnp.concatenate([self.T_knots, jnp.full(extra, self.T_knots[-1])]))
+            kw["T_knots"] = self.T_knots if extra <= 0 else held_last(self.T_knots, extra)
         return type(self)(**kw)
 
 

@@ -85,14 +85,13 @@ class _HarmonicThermal(eqx.Module):
     def padded(self, n: int):
         """The logged temperature extended to `n` samples (1 s apart after the last, the last
         value held) and `period` 1, as `RecordingDrive.padded`."""
+        from jaxdamper.calibration.recording import extended_knots, held_last
+
         extra = n - self.T_t.shape[0]
         if extra <= 0:
             return _HarmonicThermal(self.drive, self.T_t, self.T_knots, 1.0)
-        t = jnp.concatenate([self.T_t, self.T_t[-1] + jnp.arange(1, extra + 1,
-                                                                 dtype=jnp.float64)])
-        return _HarmonicThermal(self.drive, t,
-                                jnp.concatenate([self.T_knots, jnp.full(extra, self.T_knots[-1])]),
-                                1.0)
+        return _HarmonicThermal(self.drive, extended_knots(self.T_t, extra),
+                                held_last(self.T_knots, extra), 1.0)
 
 
 def write_rig_csv(path, t, y, force, temperature_k=None, *, offset=0.0314, force_sign=-1.0,

@@ -26,6 +26,7 @@ COMPLIANCE_LAWS = ("constant", "air", "air_m")
 # the seal friction: tanh (smoothed sign), Dahl presliding, Dahl with a pressure-loaded lip,
 # Dahl whose presliding deflection relaxes (a viscoelastic lip, docs/calibration.md §20)
 QS_FRICTION_LAWS = ("tanh", "dahl", "dahl_p", "dahl_r")
+DAHL_LAWS = QS_FRICTION_LAWS[1:]  # the laws with Dahl's presliding state: they read k_f
 # the valve at its static lift, lagging it by tau = delta/k, or with opening/closing hysteresis
 VALVE_LAWS = ("static", "lag", "hysteresis", "progressive")
 _X_SCALE = 1.0e-3  # m: the lagged lifts are states in mm
