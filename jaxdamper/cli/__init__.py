@@ -262,11 +262,15 @@ def main(argv=None) -> int:
     143 SIGTERM, 141 the reader of stdout left. Set JAXDAMPER_DEBUG=1 to see the traceback of an
     unexpected error.
 
-    Called as the program (`argv` None: the `jaxdamper` script, `python -m jaxdamper`), a run
-    ended by a signal leaves the process at once with 130/143 (`_exit_now`)."""
+    Called as the program (`argv` None: the `jaxdamper` script, `python -m jaxdamper`), every
+    run leaves the process at once with its exit status (`_exit_now`): when `_main` returns,
+    every output is complete (written atomically, workers joined, a Dask cluster closed), and
+    the interpreter's own shutdown only collects the objects of JAX, XLA, xarray and
+    matplotlib — 1.0–1.6 s of every command (perf of the README's sweep: Python's garbage
+    collector and module teardown, no Python frame), and after a signal it segfaulted."""
     as_program = argv is None
     code = _main(argv, as_program)
-    if as_program and code in (130, 143, PIPE_CLOSED):
+    if as_program:
         _exit_now(code)
     return code
 

@@ -100,6 +100,7 @@ def _run_locked(args, config) -> int:
                                   scheduler=args.scheduler)
     else:
         sweep = functools.partial(run_sweep, jobs=args.jobs)
+    _import_ahead(bool(args.plot))
     try:
         # the store was verified above under this command's store lock: not read twice
         summary = sweep(config, args.out, resume=args.resume, progress=progress, verified=meta)
@@ -124,6 +125,28 @@ def _run_locked(args, config) -> int:
 
             print("\n".join(worker_lines(summary)))
     return 0
+
+
+def _import_ahead(plot: bool) -> None:
+    """Import what the sweep's last steps need (xarray for the labelled dataset, matplotlib for
+    `--plot`) in a thread while the chunks are computed: this process mostly waits for them
+    then, and after the last chunk every second is the user's (the imports were 0.8 s of
+    BD-10k's end). A daemon thread: it never holds the command up, and a failed import is
+    left for the step that needs it to report."""
+    import threading
+
+    def load():
+        try:
+            import xarray  # noqa: F401
+
+            if plot:
+                from jaxdamper._mpl import pyplot
+
+                pyplot()
+        except Exception:  # pragma: no cover - reported where the module is needed
+            pass
+
+    threading.Thread(target=load, name="jaxdamper-import-ahead", daemon=True).start()
 
 
 def _kept(out, config) -> str:

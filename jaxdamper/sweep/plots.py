@@ -13,45 +13,68 @@ from jaxdamper.sweep.config import SweepConfig
 def heatmaps(ds, out_dir: str, config: Optional[SweepConfig] = None) -> list:
     """One PNG per data variable in `out_dir`: a heatmap over the first two grid dimensions
     (log axes for geometric grids; other dimensions at their first value), or a line plot for
-    a one-dimensional grid. Failed points (NaN) are left blank. **Returns:** the paths."""
+    a one-dimensional grid. Failed points (NaN) are left blank. **Returns:** the paths.
+
+    The heatmaps share one figure: its axes, ticks and colorbar are built once, and each
+    variable only replaces the mesh's values, the colour limits, the colorbar's label and the
+    title. Building a figure is most of matplotlib's cost here (the log axes' ticks and their
+    labels: 2.3 → 0.9 CPU-s for BD-10k's eight heatmaps); the PNGs are the same, pixel for
+    pixel, as one new figure per variable (tests/test_sweep_plots.py)."""
     from jaxdamper._mpl import pyplot
 
     plt = pyplot()
 
     os.makedirs(out_dir, exist_ok=True)
     dims = list(ds.sizes) if config is None else list(config.dims)
+    extra = {d: 0 for d in dims[2:]}
+    at = "" if not extra else " at " + ", ".join(
+        f"{d}={float(ds[d].values[0]):.3g}" for d in extra)
     paths = []
-    for var in ds.data_vars:
-        da = ds[var]
-        extra = {d: 0 for d in dims[2:]}
-        da = da.isel(extra) if extra else da
-        fig, ax = plt.subplots(figsize=(6.4, 4.8))
-        units = da.attrs.get("units", "")
-        if len(dims) == 1:
-            x = ds[dims[0]].values
-            ax.plot(x, da.values, ".-")
-            ax.set(xlabel=f"{dims[0]} [{ds[dims[0]].attrs.get('units', '')}]",
-                   ylabel=f"{var} [{units}]")
-            _maybe_log(ax, "x", x)
-        else:
-            y, x = ds[dims[0]].values, ds[dims[1]].values
-            mesh = ax.pcolormesh(x, y, np.asarray(da.transpose(dims[0], dims[1]).values,
-                                                  dtype=float), shading="nearest")
-            fig.colorbar(mesh, ax=ax, label=f"{var} [{units}]")
-            ax.set(xlabel=f"{dims[1]} [{ds[dims[1]].attrs.get('units', '')}]",
-                   ylabel=f"{dims[0]} [{ds[dims[0]].attrs.get('units', '')}]")
-            _maybe_log(ax, "x", x)
-            _maybe_log(ax, "y", y)
-        title = var + ("" if not extra else " at " + ", ".join(
-            f"{d}={float(ds[d].values[0]):.3g}" for d in extra))
-        ax.set_title(title)
-        # fixed margins, not `tight_layout`: that draws every figure once more only to measure
-        # it (4.9 -> 2.5 CPU-s for BD-10k's eight heatmaps)
-        fig.subplots_adjust(**_MARGINS)
-        path = os.path.join(out_dir, f"{var}.png")
-        fig.savefig(path, dpi=110)
-        plt.close(fig)
-        paths.append(path)
+    fig = mesh = cbar = None
+    try:
+        for var in ds.data_vars:
+            da = ds[var].isel(extra) if extra else ds[var]
+            units = da.attrs.get("units", "")
+            if len(dims) == 1:
+                fig, ax = plt.subplots(figsize=(6.4, 4.8))
+                x = ds[dims[0]].values
+                ax.plot(x, da.values, ".-")
+                ax.set(xlabel=f"{dims[0]} [{ds[dims[0]].attrs.get('units', '')}]",
+                       ylabel=f"{var} [{units}]")
+                _maybe_log(ax, "x", x)
+            else:
+                data = np.ma.masked_invalid(np.asarray(da.transpose(dims[0], dims[1]).values,
+                                                       dtype=float))
+                if mesh is None or data.mask.all():  # (all blank: no limits to autoscale to)
+                    if fig is not None:
+                        plt.close(fig)
+                    fig, ax = plt.subplots(figsize=(6.4, 4.8))
+                    y, x = ds[dims[0]].values, ds[dims[1]].values
+                    mesh = ax.pcolormesh(x, y, data, shading="nearest")
+                    cbar = fig.colorbar(mesh, ax=ax)
+                    ax.set(xlabel=f"{dims[1]} [{ds[dims[1]].attrs.get('units', '')}]",
+                           ylabel=f"{dims[0]} [{ds[dims[0]].attrs.get('units', '')}]")
+                    _maybe_log(ax, "x", x)
+                    _maybe_log(ax, "y", y)
+                    if data.mask.all():
+                        mesh = None  # the next variable builds its own figure
+                else:
+                    mesh.set_array(data)
+                    mesh.set_clim(data.min(), data.max())  # as pcolormesh autoscales a new mesh
+                cbar.set_label(f"{var} [{units}]")
+            ax.set_title(var + at)
+            # fixed margins, not `tight_layout`: that draws every figure once more only to
+            # measure it (4.9 -> 2.5 CPU-s for BD-10k's eight heatmaps)
+            fig.subplots_adjust(**_MARGINS)
+            path = os.path.join(out_dir, f"{var}.png")
+            fig.savefig(path, dpi=110)
+            paths.append(path)
+            if len(dims) == 1:
+                plt.close(fig)
+                fig = None
+    finally:
+        if fig is not None:
+            plt.close(fig)
     return paths
 
 

@@ -71,6 +71,25 @@ def _worker_init(parent_pid: Optional[int] = None):
     # JAX's persistent compilation cache, as on the Dask workers: a worker that finds the
     # kernel there skips its compile (2-9 s; benchmarks/results/sweep.md).
     _chunk.enable_compile_cache(_chunk.default_cache_dir())
+    if multiprocessing.parent_process() is not None:  # a pool's worker, never a caller
+        import atexit
+
+        atexit.register(_leave_without_teardown)  # registered last: runs first at the exit
+
+
+def _leave_without_teardown() -> None:
+    """A worker's last act: leave without the interpreter's shutdown. By the time a worker
+    exits, every result it computed was sent (the pool's result queue writes synchronously)
+    and the sweep is joining it: tearing down JAX and XLA's objects would only keep the
+    sweep's end waiting (0.8 s of BD-10k's pool shutdown). Exit status 0: the pool reads
+    no worker's status (a worker that dies mid-task is seen by its sentinel, and that
+    path never reaches the exit handlers)."""
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError, AttributeError):
+            pass
+    os._exit(0)
 
 
 class _SigintIgnored:

@@ -72,6 +72,7 @@ def create_store(path: str, config, resume: bool, verified: Optional[dict] = Non
         return
     from jaxdamper.provenance import provenance
 
+    _WRITING.clear()  # a new store at this path: no array opened before is its own
     parent = os.path.dirname(os.path.abspath(path))
     os.makedirs(parent, exist_ok=True)
     tmp = os.path.join(parent, f".{os.path.basename(path)}.creating-{os.getpid()}")
@@ -383,15 +384,34 @@ def read_meta(path: str) -> dict:
     return meta
 
 
+# The arrays of the store written last, opened once for all its chunks: (absolute path, config
+# digest) -> {name: zarr.Array}. Opening the group and its arrays read their metadata from disk
+# each time: 0.7 of the 3.0 CPU-s that BD-10k's 79 chunk writes took, on the process that the
+# workers' cores are shared with. A store is only ever re-created with a new digest or through
+# `create_store`, which forgets them.
+_WRITING: dict = {}
+
+
+def _arrays_for_writing(path: str, config) -> dict:
+    key = (os.path.abspath(path), config.digest)
+    arrays = _WRITING.get(key)
+    if arrays is None or not os.path.isdir(os.path.join(path, "_chunks")):
+        g = _zarr().open_group(path, mode="r+")["_chunks"]
+        names = (*config.variables, "done") + (("checksum",) if "checksum" in g else ())
+        arrays = {name: g[name] for name in names}
+        _WRITING.clear()
+        _WRITING[key] = arrays
+    return arrays
+
+
 def write_chunk(path: str, config, chunk_index: int, values: dict) -> None:
     """Write one chunk's values (as `run_chunk` returns them), then its done marker."""
-    zarr = _zarr()
     pts = config.chunk_points(chunk_index)
     n = len(pts)
     missing = [v for v in config.variables if v not in values]
     if missing:
         raise ValueError(f"chunk {chunk_index} values lack variable {missing[0]!r}")
-    g = zarr.open_group(path, mode="r+")["_chunks"]
+    g = _arrays_for_writing(path, config)
     start = chunk_index * config.chunk_size
     arrays = {}
     for var in config.variables:
