@@ -251,10 +251,14 @@ def run_sweep(config: SweepConfig, out: str, resume: bool = False, progress: boo
     jobs = min(jobs, max(1, len(todo)))
     bar = progress_bar(config, len(todo), progress)
     n_pts = 0
+    # every chunk computed here and the values small: kept for the finalize (storage.KEEP_BYTES)
+    kept = {} if not done and _storage.keeps_values(config) else None
     chunks = _compute(config, todo, jobs)
     try:
         for i, values in chunks:
             _storage.write_chunk(out, config, i, values)
+            if kept is not None:
+                kept[i] = values
             n = len(values["status"])
             n_pts += n
             if bar is not None:
@@ -267,7 +271,7 @@ def run_sweep(config: SweepConfig, out: str, resume: bool = False, progress: boo
     failures = None
     if complete:
         # a store finalised earlier is left exactly as it is (resume of a finished sweep)
-        failures = _storage.finalize(out, config)
+        failures = _storage.finalize(out, config, kept=kept)
     dt = time.perf_counter() - t0
     return SweepSummary(points=config.n_points, chunks=config.n_chunks,
                         chunks_computed=len(todo), chunks_skipped=len(done),

@@ -447,10 +447,27 @@ def done_chunks(path: str) -> set:
     return set(int(i) for i in np.flatnonzero(done))
 
 
-def finalize(path: str, config) -> int:
+# A sweep whose values (every variable of every point) take at most this many bytes keeps
+# them in its process as the chunks arrive, and `finalize` writes the labelled dataset from
+# them instead of reading back every chunk it has just written (0.55 of the 0.93 CPU-s of
+# BD-10k's finalize: 790 small files); a larger one is read back one variable at a time, so
+# memory stays flat at any size.
+KEEP_BYTES = 1 << 26
+
+
+def keeps_values(config) -> bool:
+    """Whether a sweep of `config` keeps its values for `finalize` (`KEEP_BYTES`)."""
+    return config.n_points * len(config.variables) * 8 <= KEEP_BYTES
+
+
+def finalize(path: str, config, kept: Optional[dict] = None) -> int:
     """Write the labelled dataset (one dimension per grid parameter) at the store's root.
 
     Reads one variable at a time (memory: a few arrays of the grid's size, 8 bytes a point).
+    `kept`: {chunk index: the values given to `write_chunk`} for every chunk of the sweep,
+    kept in memory by a sweep that computed them all (`keeps_values`): the dataset is then
+    written from them, the same values as read back (`write_chunk` stores them in the same
+    types), without reading the chunks again.
     **Returns:** the number of failed points (status != 0).
     """
     import xarray as xr
@@ -477,9 +494,14 @@ def finalize(path: str, config) -> int:
                                    attrs=dict(units=param_units.get(name, "1")))
     failures = 0
     first = True
+    from_memory = kept is not None and len(kept) == config.n_chunks
     for var in config.variables:
         flat = np.empty(config.n_points, dtype=_dtype(var))
-        flat[order] = g[var][:]
+        if from_memory:  # the chunks in store order, in the types write_chunk stores
+            flat[order] = np.concatenate([np.asarray(kept[i][var]).astype(_dtype(var))
+                                          for i in range(config.n_chunks)])
+        else:
+            flat[order] = g[var][:]
         data = flat.reshape(config.shape)
         if var == "status":
             failures = int(np.count_nonzero(data))

@@ -1,5 +1,7 @@
-"""`jaxdamper sweep --plot`: the heatmaps share one figure, and each PNG is, pixel for pixel, the
-one a new figure per variable draws (the plain way, written out below)."""
+"""The end of a sweep, after its last chunk: the labelled dataset written from the values kept in
+memory is the one read back from the chunks, and `--plot`'s heatmaps, which share one figure,
+are pixel for pixel the ones a new figure per variable draws (the plain way, written out
+below). No solve: the chunks' values are made up."""
 
 import os
 
@@ -10,6 +12,53 @@ import xarray as xr
 from jaxdamper.sweep.plots import _MARGINS, _maybe_log, heatmaps
 
 PIL = pytest.importorskip("PIL.Image")
+
+SWEEP_TOML = """
+model = "full"
+input = "sine:0.005:30"
+chunk_size = 7
+[grid]
+d = {{ linspace = [1e-3, 3e-3, {n}] }}
+beta = {{ logspace = [1e-10, 1e-8, 4] }}
+"""
+
+
+def test_dataset_from_kept_values_equals_the_one_read_back(tmp_path):
+    import shutil
+
+    from jaxdamper.sweep import storage as st
+    from jaxdamper.sweep.config import load_config
+
+    (tmp_path / "s.toml").write_text(SWEEP_TOML.format(n=6))  # 24 points, chunks 7 7 7 3
+    config = load_config(str(tmp_path / "s.toml"))
+    assert config.n_chunks == 4 and len(config.chunk_points(3)) == 3
+    rng = np.random.default_rng(1)
+    a, b = str(tmp_path / "a.zarr"), str(tmp_path / "b.zarr")
+    st.create_store(a, config, resume=False)
+    kept = {}
+    for i in (2, 0, 3, 1):  # in the order they finish, not their own
+        n = len(config.chunk_points(i))
+        values = {v: (rng.integers(0, 3, n) if v in ("status", "n_steps")
+                      else rng.normal(size=n).astype(np.float32))  # stored as float64
+                  for v in config.variables}
+        values["energy"][0] = np.nan  # a failed point
+        st.write_chunk(a, config, i, values)
+        kept[i] = values
+    shutil.copytree(a, b)
+    fa = st.finalize(a, config, kept=kept)
+    fb = st.finalize(b, config)
+    assert fa == fb == int(sum(np.count_nonzero(k["status"]) for k in kept.values()))
+    da, db = st.open_dataset(a).load(), st.open_dataset(b).load()
+    assert da.identical(db)
+    for v in config.variables:
+        assert da[v].dtype == db[v].dtype and da[v].values.tobytes() == db[v].values.tobytes()
+    # and the values are where the grid says: point p of chunk i at its grid position
+    flat = {v: np.concatenate([np.asarray(kept[i][v], dtype=da[v].dtype) for i in range(4)])
+            for v in config.variables}
+    order = np.asarray(config.order_index)
+    for v in config.variables:
+        np.testing.assert_array_equal(da[v].values.reshape(-1)[order], flat[v])
+    assert st.keeps_values(config)
 
 
 def one_figure_each(ds, out_dir, dims):
