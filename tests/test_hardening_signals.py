@@ -21,7 +21,8 @@ import pytest
 pytestmark = pytest.mark.skipif(not sys.platform.startswith("linux"),
                                 reason="reads /proc to find the sweep's processes")
 
-# 12 points, one per chunk, two workers: it runs for tens of seconds, long past the kill.
+# 12 points, one per chunk, two worker processes beside the sweep's own: with a fresh
+# compilation cache it runs for tens of seconds, long past the kill.
 CONFIG = textwrap.dedent("""\
     model = "full"
     periods = 3
@@ -78,7 +79,8 @@ def _cmdline(pid: int) -> str:
         return ""
 
 
-def start_sweep(tmp_path, jobs=2):
+def start_sweep(tmp_path, jobs=3):
+    """The long sweep as a program; 3 jobs: the sweep's own process and 2 worker processes."""
     cfg = tmp_path / "long.toml"
     cfg.write_text(CONFIG)
     out = tmp_path / "long.zarr"

@@ -207,8 +207,10 @@ def test_resume_gives_identical_values(tmp_path, full_store):
 
 
 def test_worker_processes_give_identical_values(tmp_path):
-    """Two spawn-started worker processes compute the same values as the in-process run. The
-    module's 3 x 3 config (3 chunks for the 2 workers) at a loose tolerance: the kernel that
+    """Two jobs — this process's thread and a spawn-started worker process — compute the same
+    values as the in-process run (with 2 jobs the worker is handed 2 of the 3 chunks at the
+    start, `pool._compute`, this process the first). The module's 3 x 3 config at a loose
+    tolerance: the kernel that
     `full_store` compiled in this process (tolerances are traced), and the kernel of
     test_distributed.py's Dask workers (the persistent cache shares it)."""
     c = cfg(rtol=1e-5, atol=1e-7)

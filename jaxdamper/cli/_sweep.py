@@ -23,7 +23,8 @@ def add_parser(sub):
     p.add_argument("--plot", metavar="DIR", help="write one heatmap PNG per variable to DIR")
     p.add_argument("--netcdf", metavar="PATH.nc", help="also export the dataset to NetCDF")
     p.add_argument("--jobs", type=int, metavar="N",
-                   help="local worker processes (default: one per CPU core)")
+                   help="local jobs: this process and N-1 worker processes (default: one per "
+                        "CPU core; 1: compute in this process only)")
     p.add_argument("--chunk-size", type=int, metavar="N",
                    help="points per vmapped chunk (overrides the file's chunk_size)")
     p.add_argument("--workers", type=int, metavar="N",

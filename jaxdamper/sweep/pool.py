@@ -1,5 +1,6 @@
-"""The local process pool: `run_sweep` runs a sweep's chunks in worker processes on this
-machine (one per CPU core) and streams every finished chunk into the zarr store.
+"""The local process pool: `run_sweep` runs a sweep's chunks on this machine, one job per CPU
+core — a thread of this process and worker processes — and streams every finished chunk into
+the zarr store.
 
 Each chunk is `jaxdamper.sweep.chunk.run_chunk(config, i)` (looked up on that module at call
 time), written by this process alone with `jaxdamper.sweep.storage.write_chunk`; the store is
@@ -233,7 +234,8 @@ def run_sweep(config: SweepConfig, out: str, resume: bool = False, progress: boo
     - `progress`: tqdm progress bar with ETA on stderr (only when stderr is a terminal).
     - `stop_after_chunks`: stop (without finalising) after this many chunks were written in
       this call (deterministic interruption, for tests).
-    - `jobs`: worker processes (default: one per core; 1 = compute in this process).
+    - `jobs`: jobs computing chunks: this process (a thread) and `jobs − 1` worker processes
+      (default: one per core; 1 = compute in this process only).
     - `verified`: `storage.verify_store`'s metadata of `out`, when the caller has just checked
       it under the store lock (it is not read again).
 
@@ -295,12 +297,25 @@ class _env_default:
             os.environ.pop(self.name, None)
 
 
+def _here_run(config: SweepConfig, chunk_index: int):
+    t = time.perf_counter()
+    values = _chunk.run_chunk(config, chunk_index)
+    return chunk_index, values, time.perf_counter() - t
+
+
 def _compute(config: SweepConfig, todo: Sequence[int], jobs: int):
-    """Yield (chunk_index, values) as chunks finish; at most 2·jobs chunks in flight.
+    """Yield (chunk_index, values) as chunks finish; at most 2 chunks in flight per job.
+
+    With `jobs` ≥ 2 this process is one of the jobs: a thread here computes chunks beside
+    `jobs − 1` worker processes. This process has JAX imported and its persistent caches on
+    already, so its first chunk starts while the workers are still importing JAX (3 s each),
+    and one import fewer shares the cores; XLA releases the GIL while a chunk runs, so the
+    main thread keeps writing the finished chunks.
 
     The workers die with this process (see `_die_with_parent`); on an exception here
     (Ctrl-C, SIGTERM turned into `KeyboardInterrupt` by the command line, a failed write) they
-    are terminated at once instead of finishing their chunks."""
+    are terminated at once instead of finishing their chunks (the chunk this process is
+    computing ends with it: the command line leaves at once, `cli._exit_now`)."""
     if jobs == 1 or len(todo) <= 1:
         for i in todo:
             yield i, _chunk.run_chunk(config, i)
@@ -308,24 +323,39 @@ def _compute(config: SweepConfig, todo: Sequence[int], jobs: int):
     ctx = multiprocessing.get_context("spawn")
     cdict = config.to_dict()
     guard = _PoolGuard()
-    pool = cf.ProcessPoolExecutor(max_workers=jobs, mp_context=ctx, initializer=_worker_init,
-                                  initargs=(os.getpid(),))
+    pool = cf.ProcessPoolExecutor(max_workers=jobs - 1, mp_context=ctx,
+                                  initializer=_worker_init, initargs=(os.getpid(),))
+    here = cf.ThreadPoolExecutor(max_workers=1, thread_name_prefix="jaxdamper-chunks")
     finished_ok = False
-    pending = {}
+    pending = {}  # future -> (chunk index, its executor)
+    it = iter(todo)
+
+    def submit(executor) -> bool:
+        i = next(it, None)
+        if i is None:
+            return False
+        if executor is here:
+            fut = here.submit(_here_run, config, i)
+        else:
+            fut = pool.submit(_worker_run, cdict, i)
+            guard.register(pool)
+        pending[fut] = (i, executor)
+        return True
+
     try:
-        it = iter(todo)
-        # the first `jobs` submissions spawn the workers; they inherit EQX_ON_ERROR=nan (unless
-        # set), which makes the kernel cacheable on disk (`jaxdamper.sweep.distributed`)
+        # the first submissions spawn the workers; they inherit EQX_ON_ERROR=nan (unless set),
+        # which makes the kernel cacheable on disk (`jaxdamper.sweep.distributed`). The
+        # costliest chunks come first (the cost order): this process, ready first, takes the
+        # first of them.
         with _SigintIgnored(), _env_default("EQX_ON_ERROR", "nan"):
-            for i in it:
-                pending[pool.submit(_worker_run, cdict, i)] = i
-                guard.register(pool)
-                if len(pending) >= 2 * jobs:
-                    break
+            submit(here)
+            for _ in range(2 * (jobs - 1)):
+                submit(pool)
+            submit(here)
         while pending:
             finished, _ = cf.wait(pending, return_when=cf.FIRST_COMPLETED)
-            for fut in sorted(finished, key=lambda f: pending[f]):
-                pending.pop(fut)
+            for fut in sorted(finished, key=lambda f: pending[f][0]):
+                _, executor = pending.pop(fut)
                 try:
                     i, values, _ = fut.result()
                 except cf.process.BrokenProcessPool:
@@ -336,12 +366,11 @@ def _compute(config: SweepConfig, todo: Sequence[int], jobs: int):
                                        "out of memory): the chunks written so far are kept; "
                                        "run again with --resume") from None
                 yield i, values
-                nxt = next(it, None)
-                if nxt is not None:
-                    pending[pool.submit(_worker_run, cdict, nxt)] = nxt
+                submit(executor)  # the next chunk to the job that has just finished one
         finished_ok = True
     finally:
         try:
+            here.shutdown(wait=finished_ok, cancel_futures=True)
             if finished_ok:
                 pool.shutdown(wait=True)
             else:
