@@ -5,7 +5,8 @@ and warm, and how does its cost per point compare with a SciPy LSODA loop at mat
 
 (`--n`: an n × n grid of the same ranges instead of 100 × 100, for a quick check.)
 
-1. End to end: fresh `jaxdamper sweep` processes (2 spawned workers, compile included), cold =
+1. End to end: fresh `jaxdamper sweep` processes (2 jobs: the sweep's own process and a
+   spawned worker; compile included), cold =
    an empty persistent compilation cache, warm = the cache a previous run wrote; rounds
    alternate warm and cold. Wall, CPU of all processes, peak RSS of the process tree, failures.
 2. A SciPy loop: `--n-sample` points drawn at random from the grid, each solved by
@@ -78,7 +79,7 @@ def main():
         res.value(f"{kind}_wall_s", w)
         res.value(f"{kind}_cpu_s", rows[-1][4])
     res.table(f"End to end: `jaxdamper sweep sweeps/beta_d.toml` ({n_points:,} points, 2 "
-              "workers)",
+              "jobs)",
               ["cache", "runs", "median wall [s]", "walls [s]", "median CPU, all processes [s]",
                "points/s", "peak RSS [MB]", "accepted steps (sum)", "failures",
                "load at each start"], rows,
@@ -101,7 +102,7 @@ def main():
     print(f"DOP853 reference: {time.perf_counter() - t0:.0f} s", flush=True)
     err_sweep = np.abs(energy[flat] / ref - 1)
     sweep_s = cold / c.n_points
-    rows = [["sweep (vmapped chunks, 2 workers; cold wall / points)", sweep_s * 1e3, 1.0,
+    rows = [["sweep (vmapped chunks, 2 jobs; cold wall / points)", sweep_s * 1e3, 1.0,
              float(np.median(err_sweep)), float(err_sweep.max())]]
     # a Python loop of single solves, as a user would write it (jitted once; compile apart)
     import jax
