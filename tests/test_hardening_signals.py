@@ -156,6 +156,44 @@ def test_sigterm_ends_cleanly_resumable_and_leaves_nothing(tmp_path):
     verify_store(str(out), load_config(str(tmp_path / "long.toml")))  # resumable as it is
 
 
+def test_a_finished_sweep_leaves_no_process_behind(tmp_path):
+    """When a sweep's command has ended, so have its worker, the pool's guard and
+    multiprocessing's resource tracker: checked the moment the command's exit is seen, not
+    after a grace period. (Before `cli._stop_resource_tracker` the tracker outlived the
+    command by the moment it took to notice the closed pipe — seen by a parent that checks
+    the process group right after its wait returns — which this check, a few milliseconds
+    later, does not reliably catch.) Three points of the module's sweep (its kernel: the
+    grid's values are traced), two jobs: this process and one worker."""
+    cfg = tmp_path / "short.toml"
+    cfg.write_text(CONFIG.replace("[1e-11, 1e-8, 12]", "[1e-10, 1e-8, 3]"))
+    proc = subprocess.Popen([sys.executable, "-m", "jaxdamper", "sweep", str(cfg), "--out",
+                             str(tmp_path / "short.zarr"), "--jobs", "2", "--no-progress"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True)
+    import threading
+
+    seen = {}  # pid -> its command line, while the sweep runs
+
+    def watch():
+        while proc.poll() is None:
+            for p in descendants(proc.pid) - set(seen):
+                seen[p] = _cmdline(p)
+            time.sleep(0.05)
+
+    watcher = threading.Thread(target=watch, daemon=True)
+    watcher.start()
+    proc.wait(timeout=300)  # returns the moment the command has ended
+    left = alive(list(seen))
+    watcher.join()
+    out, err = proc.communicate()
+    assert proc.returncode == 0, err
+    assert "3 computed" in out
+    # the processes were seen: the worker and the resource tracker
+    assert any("spawn_main" in c for c in seen.values()), seen
+    assert any("resource_tracker" in c for c in seen.values()), seen
+    assert not left, [(p, _cmdline(p)) for p in left]
+
+
 def test_ctrl_c_while_workers_start_prints_no_worker_traceback(tmp_path):
     """Row 8: Ctrl-C goes to the whole foreground process group, workers included."""
     proc, out = start_sweep(tmp_path)

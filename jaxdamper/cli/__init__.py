@@ -187,7 +187,20 @@ def _exit_now(code: int) -> None:
         except (OSError, ValueError):
             pass
     _release_named_semaphores()
+    _stop_resource_tracker()
     os._exit(code)
+
+
+def _stop_resource_tracker() -> None:
+    """End multiprocessing's resource tracker (a process a local sweep starts) before this one
+    ends, as the interpreter's exit would wait for it: left to notice the closed pipe on its
+    own, it outlived the command by a moment."""
+    tracker = sys.modules.get("multiprocessing.resource_tracker")
+    try:
+        if tracker is not None:
+            tracker._resource_tracker._stop()
+    except Exception:  # pragma: no cover - never let the cleanup stop the exit
+        pass
 
 
 def _release_named_semaphores() -> None:
