@@ -18,8 +18,8 @@ def heatmaps(ds, out_dir: str, config: Optional[SweepConfig] = None) -> list:
     The heatmaps share one figure: its axes, ticks and colorbar are built once, and each
     variable only replaces the mesh's values, the colour limits, the colorbar's label and the
     title. Building a figure is most of matplotlib's cost here (the log axes' ticks and their
-    labels: 2.3 → 0.9 CPU-s for BD-10k's eight heatmaps); the PNGs are the same, pixel for
-    pixel, as one new figure per variable (tests/test_sweep_plots.py)."""
+    labels: 2.98 → 1.23 CPU-s for BD-10k's eight heatmaps); the PNGs are the same, pixel for
+    pixel, as one new figure per variable (tests/test_sweep_end.py)."""
     from jaxdamper._mpl import pyplot
 
     plt = pyplot()
