@@ -23,6 +23,7 @@ def heatmaps(ds, out_dir: str, config: Optional[SweepConfig] = None) -> list:
     from jaxdamper._mpl import pyplot
 
     plt = pyplot()
+    from matplotlib.colors import Normalize
 
     os.makedirs(out_dir, exist_ok=True)
     dims = list(ds.sizes) if config is None else list(config.dims)
@@ -59,8 +60,11 @@ def heatmaps(ds, out_dir: str, config: Optional[SweepConfig] = None) -> list:
                     if data.mask.all():
                         mesh = None  # the next variable builds its own figure
                 else:
+                    # a new norm, autoscaled as pcolormesh autoscales a new mesh: on matplotlib
+                    # 3.8 a norm whose limits are set again colours the mesh differently
                     mesh.set_array(data)
-                    mesh.set_clim(data.min(), data.max())  # as pcolormesh autoscales a new mesh
+                    mesh.set_norm(Normalize())
+                    mesh.autoscale_None()
                 cbar.set_label(f"{var} [{units}]")
             ax.set_title(var + at)
             # fixed margins, not `tight_layout`: that draws every figure once more only to
