@@ -128,10 +128,15 @@ def _sigint_default():  # as from a terminal, even when this test runs in a back
 
 
 @pytest.mark.parametrize("delay", [0.3, 1.0])
-def test_ctrl_c_early_in_the_program_is_one_line(delay):
+def test_ctrl_c_early_in_the_program_is_one_line(delay, tmp_path):
     """Ctrl-C while `python -m jaxdamper` imports JAX (0.3 s) or just after: exit 130 and one
-    line either way, never a KeyboardInterrupt traceback (the default before this fix)."""
-    proc = subprocess.Popen([sys.executable, "-m", "jaxdamper", "groups"],
+    line either way, never a KeyboardInterrupt traceback (the default before this fix). A
+    command that runs on for minutes after its import (a long `simulate`): `groups`, used
+    before, now ends about when the later signal is sent, since the program leaves without
+    the interpreter's shutdown, and the test skipped."""
+    proc = subprocess.Popen([sys.executable, "-m", "jaxdamper", "simulate", "--periods", "3000",
+                             "--max-steps", "100000000", "--n-save", "3000",
+                             "--out", str(tmp_path / "sim.csv")],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             start_new_session=True, env={**os.environ, "PYTHONUNBUFFERED": "1"},
                             preexec_fn=_sigint_default)
