@@ -217,7 +217,8 @@ def test_worker_processes_give_identical_values(tmp_path):
     one, two = str(tmp_path / "one.zarr"), str(tmp_path / "two.zarr")
     assert run_sweep(c, one, progress=False, jobs=1)["complete"]
     assert run_sweep(c, two, progress=False, jobs=2)["complete"]
-    a, b = xr.open_zarr(one).load(), xr.open_zarr(two).load()
+    # read without dask (chunks=None): the comparison needs no scheduler of this process
+    a, b = xr.open_zarr(one, chunks=None).load(), xr.open_zarr(two, chunks=None).load()
     for v in c.variables:
         assert np.array_equal(a[v].values, b[v].values, equal_nan=True), v
 

@@ -101,7 +101,10 @@ def _run_locked(args, config) -> int:
                                   scheduler=args.scheduler)
     else:
         sweep = functools.partial(run_sweep, jobs=args.jobs)
-    _import_ahead(bool(args.plot))
+    from jaxdamper._startup_signals import is_program
+
+    if is_program():  # the program's own process only: a caller's imports are its own
+        _import_ahead(bool(args.plot))
     try:
         # the store was verified above under this command's store lock: not read twice
         summary = sweep(config, args.out, resume=args.resume, progress=progress, verified=meta)
