@@ -26,6 +26,17 @@ def is_program() -> bool:
     return any(a == "-m" and b.split(".")[0] == "jaxdamper" for a, b in zip(orig, orig[1:]))
 
 
+def flush_std_streams() -> None:
+    """Flush stdout and stderr before an `os._exit`, which skips the interpreter's own flush; a
+    closed or missing stream is passed over."""
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            if stream is not None:
+                stream.flush()
+        except (OSError, ValueError):
+            pass
+
+
 def _leave(signum, frame):  # pragma: no cover - runs in a child process (tests spawn one)
     code, what = ((143, "terminated (SIGTERM)") if signum == signal.SIGTERM else
                   (130, "interrupted"))

@@ -12,7 +12,7 @@ import importlib
 import re
 import sys
 
-from jaxdamper._startup_signals import is_startup_handler
+from jaxdamper._startup_signals import flush_std_streams, is_startup_handler
 
 from ._common import UsageError
 
@@ -180,12 +180,7 @@ def _exit_now(code: int) -> None:
     Every output was written atomically, so it is complete or absent; flush and go."""
     import os
 
-    for stream in (sys.stdout, sys.stderr):
-        try:
-            if stream is not None:
-                stream.flush()
-        except (OSError, ValueError):
-            pass
+    flush_std_streams()
     _release_named_semaphores()
     _stop_resource_tracker()
     os._exit(code)

@@ -22,6 +22,7 @@ import time
 from typing import Any, Optional, Sequence
 
 import jaxdamper.sweep.chunk as _chunk
+from jaxdamper._startup_signals import flush_std_streams
 from jaxdamper.results import MappingResult
 from jaxdamper.sweep.config import SweepConfig, config_from_json
 
@@ -85,11 +86,7 @@ def _leave_without_teardown() -> None:
     sweep's end waiting (0.8 s of BD-10k's pool shutdown). Exit status 0: the pool reads
     no worker's status (a worker that dies mid-task is seen by its sentinel, and that
     path never reaches the exit handlers)."""
-    for stream in (sys.stdout, sys.stderr):
-        try:
-            stream.flush()
-        except (OSError, ValueError, AttributeError):
-            pass
+    flush_std_streams()
     os._exit(0)
 
 
@@ -207,11 +204,15 @@ def _stop_pool(pool) -> None:
             pass
 
 
-def _worker_run(config_dict: dict, chunk_index: int):
-    config = config_from_json(json.dumps(config_dict, sort_keys=True))
+def _timed_chunk(config: SweepConfig, chunk_index: int):
+    """(chunk_index, values, seconds) of one chunk: what every job hands back."""
     t = time.perf_counter()
     values = _chunk.run_chunk(config, chunk_index)
     return chunk_index, values, time.perf_counter() - t
+
+
+def _worker_run(config_dict: dict, chunk_index: int):
+    return _timed_chunk(config_from_json(json.dumps(config_dict, sort_keys=True)), chunk_index)
 
 
 def default_jobs() -> int:
@@ -297,12 +298,6 @@ class _env_default:
             os.environ.pop(self.name, None)
 
 
-def _here_run(config: SweepConfig, chunk_index: int):
-    t = time.perf_counter()
-    values = _chunk.run_chunk(config, chunk_index)
-    return chunk_index, values, time.perf_counter() - t
-
-
 def _compute(config: SweepConfig, todo: Sequence[int], jobs: int):
     """Yield (chunk_index, values) as chunks finish; at most 2 chunks in flight per job.
 
@@ -330,17 +325,16 @@ def _compute(config: SweepConfig, todo: Sequence[int], jobs: int):
     pending = {}  # future -> (chunk index, its executor)
     it = iter(todo)
 
-    def submit(executor) -> bool:
+    def submit(executor) -> None:  # the next chunk, if any, to `executor`
         i = next(it, None)
         if i is None:
-            return False
+            return
         if executor is here:
-            fut = here.submit(_here_run, config, i)
+            fut = here.submit(_timed_chunk, config, i)
         else:
             fut = pool.submit(_worker_run, cdict, i)
             guard.register(pool)
         pending[fut] = (i, executor)
-        return True
 
     try:
         # the first submissions spawn the workers; they inherit EQX_ON_ERROR=nan (unless set),

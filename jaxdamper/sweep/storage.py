@@ -497,8 +497,8 @@ def finalize(path: str, config, kept: Optional[dict] = None) -> int:
     from_memory = kept is not None and len(kept) == config.n_chunks
     for var in config.variables:
         flat = np.empty(config.n_points, dtype=_dtype(var))
-        if from_memory:  # the chunks in store order, in the types write_chunk stores
-            flat[order] = np.concatenate([np.asarray(kept[i][var]).astype(_dtype(var))
+        if from_memory:  # the chunks in store order, cast to the stored type by `flat`
+            flat[order] = np.concatenate([np.asarray(kept[i][var])
                                           for i in range(config.n_chunks)])
         else:
             flat[order] = g[var][:]
