@@ -320,10 +320,12 @@ def test_a_signal_swallowed_by_a_gc_callback_is_delivered_again(monkeypatch):
 
     import jaxdamper.cli as cli
 
-    if signal.getsignal(signal.SIGINT) is not signal.default_int_handler:
-        pytest.skip("SIGINT is not Python's default handler here")
     if threading.current_thread() is not threading.main_thread():
         pytest.skip("the redelivery interrupts the main thread, where the CLI runs")
+    # A process started in the background by a non-interactive shell (CI) inherits SIGINT
+    # ignored, and Python then leaves it so: the test installs Python's own handler, as an
+    # interactive start has it, and puts back what it found.
+    found = signal.signal(signal.SIGINT, signal.default_int_handler)
     monkeypatch.setattr(sys, "unraisablehook", sys.unraisablehook)
     cli._redeliver_swallowed_signals()
 
@@ -333,11 +335,14 @@ def test_a_signal_swallowed_by_a_gc_callback_is_delivered_again(monkeypatch):
 
     import time
 
-    with pytest.raises(KeyboardInterrupt):
-        obj = Finaliser()
-        del obj  # the exception is unraisable here, as in a gc callback
-        for _ in range(400):  # delivered again within 20 ms; Python code between short calls
-            time.sleep(0.005)  # (one long sleep would hold the simulated signal to its end)
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            obj = Finaliser()
+            del obj  # the exception is unraisable here, as in a gc callback
+            for _ in range(400):  # delivered again within 20 ms; Python code between short
+                time.sleep(0.005)  # calls (one long sleep would hold the signal to its end)
+    finally:
+        signal.signal(signal.SIGINT, found)
 
 
 def test_vehicle_optimize_bounds_and_output_are_checked_first(tmp_path, read_only_dir,
