@@ -2,6 +2,7 @@
 single-process sweep computed here, also when a worker process is killed part-way and when the
 client is killed and the sweep resumed."""
 
+import gc
 import json
 import os
 import signal
@@ -253,10 +254,22 @@ def test_without_dask_workers_says_how_to_install(config, tmp_path, monkeypatch,
 
 
 def test_bad_worker_count_and_scheduler_address(config, tmp_path):
+    import dask
+    from distributed.client import _get_global_client
+
     with pytest.raises(ValueError, match="--workers 0 is invalid"):
         start_local_cluster(0)
-    with pytest.raises(ValueError, match="nonsense"):
-        run_sweep_distributed(config, str(tmp_path / "x.zarr"), scheduler="nonsense://nowhere")
+    gc.disable()  # the half-made client of a failed connection must not wait for a collection
+    try:
+        with pytest.raises(ValueError, match="nonsense"):
+            run_sweep_distributed(config, str(tmp_path / "x.zarr"),
+                                  scheduler="nonsense://nowhere")
+        # nothing of it is left as the process's default: a later dask compute (xarray's
+        # .load()) would go to that client and wait for ever (seen in a README test run)
+        assert _get_global_client() is None
+        assert dask.config.get("scheduler", None) is None
+    finally:
+        gc.enable()
     with pytest.raises(ValueError, match="not several"):
         run_sweep_distributed(config, str(tmp_path / "x.zarr"), workers=2,
                               scheduler="tcp://127.0.0.1:8786")

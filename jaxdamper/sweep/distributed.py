@@ -148,16 +148,22 @@ class _SignalsDeferred:
 
 
 def _connect(scheduler: Optional[str], workers: Optional[int]):
-    """(client, cluster or None) for a scheduler address, else a local cluster (default 1)."""
+    """(client, cluster or None) for a scheduler address, else a local cluster (default 1).
+
+    The client is not made the process's default (`set_as_default=False`): the sweep hands it
+    to every call that needs it. A default client would outlive a failed connection — Dask
+    registers it, and sets `scheduler = "dask.distributed"`, before it connects, and undoes
+    both only when the half-made client is garbage-collected — and every later dask compute of
+    the caller's (`xarray`'s `.load()`) would wait for ever on it."""
     distributed = _import_distributed()
     if scheduler:
         try:
-            client = distributed.Client(scheduler, timeout="20s")
+            client = distributed.Client(scheduler, timeout="20s", set_as_default=False)
         except (OSError, TimeoutError) as e:
             raise ValueError(f"--scheduler {scheduler!r}: cannot connect ({e})") from None
         return client, None
     cluster = start_local_cluster(1 if workers is None else workers)
-    return distributed.Client(cluster), cluster
+    return distributed.Client(cluster, set_as_default=False), cluster
 
 
 def _worker_table(infos: list, wall: float) -> dict:
@@ -251,8 +257,8 @@ def run_sweep_distributed(config, out: str, *, resume: bool = False,
             futures[fut.key] = (i, fut)
         # nothing to do (a finished store resumed): no cluster was started, and as_completed
         # would look for one ("No clients found", issue 23)
-        for fut in (distributed.as_completed([f for _, f in futures.values()]) if futures
-                    else ()):
+        for fut in (distributed.as_completed([f for _, f in futures.values()],
+                                             loop=client.loop) if futures else ()):
             index, _ = futures.pop(fut.key)
             t0 = time.perf_counter()
             try:
