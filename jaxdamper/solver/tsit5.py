@@ -94,11 +94,17 @@ class Tsit5Unrolled(diffrax.Tsit5):
             stage_args = dict(zip(stage_c, shared[0]))
             at_times = shared[1]
         # first step, after a jump or after a seat projection (`SeatedSolver`): the stored
-        # derivative is stale. Evaluated for the whole batch when any point needs it, as
-        # diffrax does (`unvmap_any` keeps the branch a real branch under vmap); the input at
-        # t0 inside the branch, only when it is taken.
-        fresh = eqxi.unvmap_any(first_step | made_jump)
-        f0 = jax.lax.cond(fresh, lambda: terms.vf(t0, y0, args), lambda: f0)
+        # derivative is stale. Evaluated for the whole batch when any point needs it
+        # (`unvmap_any` keeps the branch a real branch under vmap); the input at t0 inside
+        # the branch, only when it is taken. Only the points that need it take the new value:
+        # diffrax hands it to every point of the batch, and the stored derivative (the last
+        # stage, at t0 + 1·h of the step before) differs from f(t0, y0) by rounding, so a
+        # point's solve depended on the points vmapped beside it (a sweep's values on its
+        # chunk size: benchmarks/results/sweep.md, round 10).
+        stale = first_step | made_jump
+        fresh = eqxi.unvmap_any(stale)
+        f0 = jax.lax.cond(fresh, lambda: jnp.where(stale, terms.vf(t0, y0, args), f0),
+                          lambda: f0)
         if not by_component:
             return self._step_arrays(terms, t0, h, control, y0, args, first_step, f0), None
         # component by component (module docstring: the stage sums as [lanes] arrays, not
