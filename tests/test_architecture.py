@@ -16,8 +16,8 @@ ROOT = pathlib.Path(jaxdamper.__file__).parent
 # package and any earlier layer. Level-0 modules are utilities with no physics (files,
 # config, versions).
 LAYERS = [
-    {"_atomic", "_kernel_store", "_limits", "_startup_signals", "_mpl", "provenance", "results",
-     "toml_io"},
+    {"_atomic", "_kernel_store", "_limits", "_startup_signals", "_mpl", "_xla_pool", "provenance",
+     "results", "toml_io"},
     {"config"},  # the deprecated name of toml_io, which it re-exports
     {"params"},
     {"groups"},

@@ -57,8 +57,15 @@ def _check_outputs(args) -> None:
 
 
 def run(args) -> int:
+    from jaxdamper._startup_signals import is_program
     from jaxdamper.sweep.config import SweepConfig, load_config
 
+    if is_program() and args.workers is None and args.scheduler is None:
+        # this process computes chunks: XLA's pool of one thread (jaxdamper/_xla_pool.py),
+        # made before the config's first array creates the backend
+        from jaxdamper._xla_pool import one_thread_backend
+
+        one_thread_backend()
     config = load_config(args.config)
     if args.chunk_size is not None:
         if args.chunk_size < 1:

@@ -66,10 +66,13 @@ def _worker_init(parent_pid: Optional[int] = None):
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     if parent_pid is not None:
         _die_with_parent(parent_pid)
-    # One worker process per core. OMP_NUM_THREADS only caps OpenMP/BLAS threads; restricting
-    # XLA's own CPU thread pool as well was measured not to matter (10⁴-point sweep 76.9 s vs
-    # 78.3 s), so it is left at its default.
+    # One worker process per core: OMP_NUM_THREADS caps OpenMP/BLAS threads, and XLA's own
+    # CPU pool gets one thread (jaxdamper/_xla_pool.py; BD-10k warm, pair ratio 0.80), before
+    # anything computes.
     os.environ.setdefault("OMP_NUM_THREADS", "1")
+    from jaxdamper._xla_pool import one_thread_backend
+
+    one_thread_backend()
     # JAX's persistent compilation cache, as on the Dask workers: a worker that finds the
     # kernel there skips its compile (2-9 s; benchmarks/results/sweep.md).
     _chunk.enable_compile_cache(_chunk.default_cache_dir())
