@@ -56,11 +56,8 @@ def one_thread_backend() -> bool:
     os.sched_setaffinity(0, {min(mask)})  # this thread only (Linux: 0 is the caller)
     try:
         import jax
-        import jax.numpy as jnp
 
-        jax.devices()  # creates the backend: its pool sized from one core
-        # and one tiny computation, in case the runtime makes its threads on first use
-        jnp.zeros(1).block_until_ready()
+        jax.devices()  # creates the backend, and its pool sized from one core
     finally:
         for tid in (_threads() - before) | {threading.get_native_id()}:
             try:
