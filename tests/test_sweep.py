@@ -352,7 +352,6 @@ def test_shipped_sweep_files_load():
     np.testing.assert_allclose([c.coords[1][0], c.coords[1][-1]], [1e-4, 2.5e-3])
 
 
-
 def test_a_point_does_not_depend_on_the_points_in_its_chunk():
     """A chunk's first 8 points computed beside their 8 chunk-mates and beside 8 copies of
     the grid's cheapest point: the same values, bit for bit. The stored first-same-as-last
@@ -363,21 +362,11 @@ def test_a_point_does_not_depend_on_the_points_in_its_chunk():
     10,000 points, and the other metrics at the solver's tolerance; benchmarks/results/sweep.md
     round 10). Two chunks of BD-10k's grid (the median cost and the costliest), one 16-lane
     kernel."""
-    import jax.numpy as jnp
-
-    from jaxdamper.batch import stored
-    from jaxdamper.sweep import chunk as _chunk
+    from jaxdamper.sweep.chunk import solve_rows
 
     c = load_config("sweeps/beta_d.toml")
     c = SweepConfig.from_dict({**c.to_dict(), "chunk_size": 16})
-    fn = _chunk._kernel(c.model, False, c.input, c.metrics, c.sensitivities,
-                        c.chunk_solver(0), c.periods, c.max_steps, _chunk._frozen(c.base_params()))
-
-    def run(points):
-        cols = {k: jnp.asarray(v, dtype=jnp.float64)
-                for k, v in c.flat_columns(np.asarray(points)).items()}
-        out = fn(None, cols, jnp.asarray(c.rtol), jnp.asarray(c.atol))
-        return stored(out, len(points), c.variables)
+    run = lambda points: solve_rows(c, points, c.chunk_solver(0))  # noqa: E731
 
     cheapest = np.asarray(c.chunk_points(0))[:1]
     for k in (c.n_chunks // 2, c.n_chunks - 2):

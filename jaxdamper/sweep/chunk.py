@@ -126,22 +126,28 @@ def run_chunk(config: SweepConfig, chunk_index: int) -> dict:
     **Returns:** {variable: np.ndarray of the chunk's point count}, variables as
     `config.variables` (metrics float64 with NaN at failed points, `n_steps`/`status` int).
     """
-    import jax.numpy as jnp
-
     if config.model in HOST_MODELS:
         return HOST_MODELS[config.model][1](config, chunk_index)
     flat = config.chunk_points(chunk_index)
-    n = len(flat)
-    padded = pad_rows(flat, config.chunk_size)
-    cols = {k: jnp.asarray(v, dtype=jnp.float64) for k, v in config.flat_columns(padded).items()}
+    return solve_rows(config, pad_rows(flat, config.chunk_size),
+                      config.chunk_solver(chunk_index), n=len(flat))
+
+
+def solve_rows(config: SweepConfig, rows, solver: str, n: Optional[int] = None) -> dict:
+    """Solve the grid points `rows` (rows of `config.chunk_points`' kind) in one call of the
+    chunk kernel for their count and `solver`. **Returns:** the first `n` rows' values (default
+    all), as `run_chunk`."""
+    import jax.numpy as jnp
+
+    rows = np.asarray(rows)
+    cols = {k: jnp.asarray(v, dtype=jnp.float64) for k, v in config.flat_columns(rows).items()}
     base = config.base_params()
     separate = base.rebound is not None or any(d.startswith("reb_") for d in config.dims)
     if separate:
         # a rebound valve swept from the grid starts from the compression valve's values
         base = base.with_rebound_valve()
     fn = _kernel(config.model, separate, config.input, config.metrics, config.sensitivities,
-                 config.chunk_solver(chunk_index), config.periods, config.max_steps,
-                 _frozen(base))
+                 solver, config.periods, config.max_steps, _frozen(base))
     out = fn(None, cols, jnp.asarray(config.rtol), jnp.asarray(config.atol))
-    return stored(out, n, config.variables)
+    return stored(out, len(rows) if n is None else n, config.variables)
 
