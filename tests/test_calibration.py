@@ -191,6 +191,41 @@ def test_noise_free_recovery_to_1e4(clean):
     assert res.baseline_rms > 10 * res.rms
 
 
+def test_load_cell_zeros_are_fitted_per_recording_and_the_damper_through_them(clean, tmp_path):
+    # Two runs of one damper at 100 and 150 psi, each read by a load cell with its own zero
+    # (+15 N and -8 N added to the true force): with `zeros` the fit recovers the damper as
+    # the noise-free test does and each run's zero to 1e-3 N (docs/calibration.md §21). The
+    # runs have the noise-free test's length, free set and model, so its kernels.
+    zero = (15.0, -8.0)
+    recs = []
+    for i, (psi_pa, name) in enumerate(((689e3, "syn_100psi.csv"), (1034e3, "syn_150psi.csv"))):
+        truth = TRUTH.replace(p_gas=psi_pa)
+        t, y, F, Fm, ym, T = synthetic_samples(QS, truth, cycles=2, temperature_c=27.0)
+        path = str(tmp_path / name)
+        write_rig_csv(path, t, y, Fm + zero[i], T)
+        r = read_recording(path, {"smoothing": "none", "set": {"p_gas": psi_pa}})
+        r.overrides = {"p_gas": psi_pa}
+        recs.append(r)
+    free = ("d", "beta", "x_pre", "A_rod")
+    start = TRUTH.replace(d=TRUTH.d * 1.25, beta=TRUTH.beta * 0.6, x_pre=TRUTH.x_pre * 1.3,
+                          A_rod=TRUTH.A_rod * 0.8)
+    res = fit_model(recs, base=start, free=free, starts=1, refine=1, rtol=1e-10, atol=1e-12,
+                    progress=False, zeros=True)
+    for n, v in zip(res.free, res.values):
+        assert v == pytest.approx(float(getattr(TRUTH, n)), rel=1e-4), n
+    for e, z in zip(res.per_recording, zero):
+        assert e["zero"] == pytest.approx(z, abs=1e-3)
+        assert e["rms"] < 0.05  # the residual with the zero: the truth's
+    doc = res.as_json()
+    assert doc["load_cell_zero"] == "fitted"
+    assert [e["zero"] for e in doc["per_recording"]] == [e["zero"] for e in res.per_recording]
+    # the same data without zeros cannot be fitted: the two zeros differ and the gas force
+    # of the two pressures cannot absorb both
+    plain = fit_model(recs, base=start, free=free, starts=1, refine=1, rtol=1e-10, atol=1e-12,
+                      progress=False)
+    assert plain.rms > 100 * res.rms and "zero" not in plain.per_recording[0]
+
+
 def test_noisy_jittered_recovery_within_3_standard_errors(tmp_path):
     # 3 cycles and a logged temperature, as the noise-free test's: its kernels (the padded
     # length, `padded_length`, and the drive's pytree are theirs)

@@ -381,3 +381,20 @@ def test_stage_cycles_config_key(tmp_path):
         p.write_text(f"stage_cycles = {bad}\n")
         with pytest.raises(ConfigError, match="stage_cycles"):
             load_fit_config(str(p))
+
+
+def test_load_cell_zero_config_key(tmp_path, capsys):
+    from jaxdamper.calibration.config import load_fit_config
+
+    p = tmp_path / "c.toml"
+    p.write_text('load_cell_zero = "fitted"\n')
+    assert load_fit_config(str(p)).load_cell_zero == "fitted"
+    assert load_fit_config(None).load_cell_zero is None  # "none": the force as recorded
+    for bad in ('"yes"', "true", "1"):
+        p.write_text(f"load_cell_zero = {bad}\n")
+        with pytest.raises(ConfigError, match='load_cell_zero.*allowed are "none"'):
+            load_fit_config(str(p))
+    # through the CLI: exit 2, one line, before any recording is read
+    p.write_text('load_cell_zero = "per-run"\n')
+    _exit2(["fit", "nothing.csv", "--config", str(p), "--out", str(tmp_path / "o")], capsys,
+           "load_cell_zero")

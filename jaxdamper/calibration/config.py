@@ -38,7 +38,7 @@ __all__ = ["FitConfig", "load_fit_config", "DYNO_START", "LOG_ROD", "recording_c
 TOP_KEYS = ("model", "free", "separate_valves", "starts", "refine", "max_iter", "rtol", "atol",
             "seed", "params", "bounds", "recording", "recordings", "adjusters", "sample_every",
             "max_cycles", "friction", "weighting", "ftol", "compliance",
-            "valve", "measured", "adjuster_starts", "stage_cycles")
+            "valve", "measured", "adjuster_starts", "stage_cycles", "load_cell_zero")
 LOG_KEYS_INFO = ("speed", "cycles", "note", "run", "date", "temperature")
 PSI = 6894.757293168  # Pa
 
@@ -81,6 +81,7 @@ class FitConfig:
     measured: tuple = ()  # parameters held at their [params] value, never fitted (docs §14)
     adjuster_starts: dict = dataclasses.field(default_factory=dict)  # c_<adjuster> (docs §18)
     stage_cycles: Optional[float] = None  # None: 3 for a test log, 0 (one stage) otherwise (§18)
+    load_cell_zero: Optional[str] = None  # "fitted": one per recording (docs §21), or "none"
     source: Optional[str] = None
 
     def as_dict(self) -> dict:
@@ -162,6 +163,12 @@ def load_fit_config(path: Optional[str]) -> FitConfig:
             raise ConfigError(f"{path}: weighting={raw['weighting']!r}: allowed are \"samples\", "
                               "\"recordings\"")
         cfg.weighting = raw["weighting"]
+    if "load_cell_zero" in raw:
+        if raw["load_cell_zero"] not in ("none", "fitted"):
+            raise ConfigError(f"{path}: load_cell_zero={raw['load_cell_zero']!r}: allowed are "
+                              "\"none\" (the recorded force as it is), \"fitted\" (one zero per "
+                              "recording)")
+        cfg.load_cell_zero = raw["load_cell_zero"]
     if "ftol" in raw:
         cfg.ftol = _tol(path, "ftol", raw["ftol"])
     if "adjusters" in raw:

@@ -164,12 +164,14 @@ class Problem:
     def __init__(self, model, bases: Sequence[Params], free: Sequence[str], recordings,
                  rtol=DEFAULT_RTOL, atol=DEFAULT_ATOL, max_steps=FIT_MAX_STEPS,
                  adjusters=None, positions=None, sample_every: int = 1,
-                 max_cycles: Optional[float] = None, weights: Optional[Sequence[float]] = None):
+                 max_cycles: Optional[float] = None, weights: Optional[Sequence[float]] = None,
+                 zeros: bool = False):
         from jaxdamper.solve import as_traced
 
         self.model = model
         self.free = tuple(free)
         self.adjusters = adjusters
+        self.zeros = bool(zeros)
         self.recordings = list(recordings)
         self.bases = [as_traced(b) for b in bases]
         self.tol = (jnp.asarray(rtol), jnp.asarray(atol))
@@ -219,6 +221,23 @@ class Problem:
     def n_samples(self) -> int:
         return int(sum(self.n_valid))
 
+    def zeros_at(self, theta) -> list:
+        """Each recording's load-cell zero at θ [N]: the mean of measured − model over its
+        fitted samples, the value that minimises its residual (`zeros`); 0 for each without
+        `zeros`."""
+        if not self.zeros:
+            return [0.0] * len(self.items)
+        was, self.zeros = self.zeros, False
+        try:
+            r, _ = self.residual(theta)
+        finally:
+            self.zeros = was
+        out, a = [], 0
+        for n, c in zip(self.n_valid, self.weights):
+            out.append(-float(np.mean(r[a:a + n])) / c)
+            a += n
+        return out
+
     def residual(self, theta):
         """(r concatenated over recordings, ok) at log-parameters θ."""
         self.n_evals += 1
@@ -228,7 +247,7 @@ class Problem:
             r, res = self._res(jnp.asarray(theta), base, pos, drive, ts, idx, meas, w, *self.tol)
             r = np.asarray(r)[:n]
             ok = ok and int(res) == 0 and bool(np.all(np.isfinite(r)))
-            rs.append(r)
+            rs.append(r - r.mean() if self.zeros else r)
         return np.concatenate(rs), ok
 
     def residual_jac(self, theta):
@@ -243,6 +262,8 @@ class Problem:
                                  *self.tol)
             r, J = np.asarray(r)[:n], np.asarray(J)[:n]
             ok = ok and int(res) == 0 and bool(np.all(np.isfinite(r)) and np.all(np.isfinite(J)))
+            if self.zeros:  # the zero profiled out: P r and P J, P = I - 1 1ᵀ/n (exact)
+                r, J = r - r.mean(), J - J.mean(axis=0)
             rs.append(r)
             Js.append(J)
         return np.concatenate(rs), np.concatenate(Js), ok
@@ -562,6 +583,7 @@ class FitResult:
     weighting: str = "samples"
     compliance: str = "constant"
     valve: str = "static"
+    zeros: bool = False
 
     def params_for_recording(self, i: int, rec, positions: Optional[dict] = None) -> Params:
         """The fitted damper as it ran recording `rec` (its overrides, e.g. p_gas, and its
@@ -615,6 +637,11 @@ class FitResult:
         out["compliance"] = self.compliance
         if self.valve != "static":
             out["valve"] = self.valve
+        if self.zeros:
+            out["load_cell_zero"] = "fitted"
+            for rec, e in zip(out.get("recordings", []), self.per_recording):
+                if isinstance(rec, dict):
+                    rec["zero"] = e["zero"]
         if self.n_fitted is not None and self.n_fitted != self.n_samples:
             out["n_fitted"] = self.n_fitted
         if provenance is not None:
@@ -765,7 +792,7 @@ def fit_model(recordings, *, model: str = "quasi-static-valve", base: Optional[P
               sample_every: int = 1, max_cycles: Optional[float] = None,
               friction: str = "tanh", weighting: str = "samples",
               ftol: float = 1e-9, compliance: str = "constant",
-              valve: str = "static") -> FitResult:
+              valve: str = "static", zeros: bool = False) -> FitResult:
     """Fit `free` parameters of `model` to `recordings` (list of `Recording`).
 
     `base` holds the fixed parameters and the starting values of the free ones; each
@@ -784,6 +811,10 @@ def fit_model(recordings, *, model: str = "quasi-static-valve", base: Optional[P
     (recording i's residuals divided by b_i·sqrt(n_i/n̄), b_i its own algebraic baseline RMS,
     n_i its fitted samples: each recording's (RMS/baseline)² counts once, so a soft 100 N run
     is not drowned by a stiff 1 kN one, nor a 10-cycle run by a 100-cycle one).
+    `zeros`: each recording's load-cell zero is fitted too (a constant force added to the
+    model's on that recording, profiled out of the least squares: docs/calibration.md §21);
+    the damper's parameters are then fitted to the force's changes only, and each recording's
+    zero is reported (`per_recording[i]["zero"]`, N). A prediction of another run has no zero.
     """
     from jaxdamper.calibration.baseline import fit_baseline
 
@@ -830,7 +861,7 @@ def fit_model(recordings, *, model: str = "quasi-static-valve", base: Optional[P
                    for b, rec in zip(baselines, recordings)]
     prob = Problem(mdl, bases, free, recordings, rtol, atol, adjusters=adjusters,
                    positions=pos_arrays, sample_every=sample_every, max_cycles=max_cycles,
-                   weights=weights)
+                   weights=weights, zeros=zeros)
     if log and prob.subsampled:
         log(f"fitting {prob.n_samples} of {sum(r.n_samples for r in recordings)} samples "
             f"(every {sample_every}th" + (f", first {max_cycles:g} cycles" if max_cycles else "")
@@ -899,7 +930,11 @@ def fit_model(recordings, *, model: str = "quasi-static-valve", base: Optional[P
     if best is None:
         raise ValueError("every start failed during the iterations")
     values = np.where(is_log, np.exp(best.theta), best.theta)
-    st = fit_statistics(best.r, best.J, values, len(names_all), _segments(prob), is_log)
+    # the zeros are parameters too (len(recordings) more for the degrees of freedom)
+    st = fit_statistics(best.r, best.J, values,
+                        len(names_all) + (len(recordings) if zeros else 0), _segments(prob),
+                        is_log)
+    zero = prob.zeros_at(best.theta)
     warnings = []
     wild = jacobian_outliers(best.J, names_all)
     if wild:
@@ -924,7 +959,8 @@ def fit_model(recordings, *, model: str = "quasi-static-valve", base: Optional[P
         if prob.subsampled:  # every fitted sample, from a solve over the whole recording
             p_i = prob.params_at(best.theta, i, at_positions=True)
             out, code = simulate_recording(mdl, p_i, rec, rtol, atol)
-            rr = out["force"][rec.mask] - meas if code == 0 else np.full(meas.size, np.nan)
+            rr = (out["force"][rec.mask] + zero[i] - meas if code == 0
+                  else np.full(meas.size, np.nan))
         else:
             n = prob.n_valid[i]
             rr = best.r[off:off + n] / prob.weights[i]
@@ -939,6 +975,8 @@ def fit_model(recordings, *, model: str = "quasi-static-valve", base: Optional[P
                      info={k: v for k, v in rec.info.items() if k != "source"})
         if adjusters is not None:
             entry["positions"] = {n: float(positions[i][n]) for n in adjusters.adjusters}
+        if zeros:
+            entry["zero"] = zero[i]
         per.append(entry)
     meas_all = np.concatenate(meas_all)
     r_all = np.concatenate(r_all)
@@ -972,7 +1010,7 @@ def fit_model(recordings, *, model: str = "quasi-static-valve", base: Optional[P
                      warnings=warnings, separate_valves=bool(separate_valves), rtol=rtol,
                      atol=atol, adjusters=adj_json, at_bound=at_bound,
                      n_fitted=prob.n_samples, friction=friction, weighting=weighting,
-                     compliance=compliance, valve=valve)
+                     compliance=compliance, valve=valve, zeros=bool(zeros))
 
 
 def _segments(prob: Problem):

@@ -165,7 +165,8 @@ def run(args) -> int:
                   sample_every=every, friction=friction,
                   weighting=cfg.weighting or ("recordings" if entries else "samples"),
                   ftol=cfg.ftol or (1e-6 if entries else 1e-9),
-                  compliance=compliance, valve=cfg.valve)
+                  compliance=compliance, valve=cfg.valve,
+                  zeros=(cfg.load_cell_zero or "none") == "fitted")
     stage = cfg.stage_cycles if cfg.stage_cycles is not None else (3.0 if entries else 0.0)
     stage_1 = None
     if stage > 0 and (max_cycles is None or max_cycles > stage) and any(
@@ -228,6 +229,7 @@ def _plots(res, recs, positions, model, out_dir, log: bool, quiet: bool):
     for i, rec in enumerate(recs):
         p = res.params_for_recording(i, rec, positions[i] if positions else None)
         o, _ = simulate_recording(mdl, p, rec, res.rtol, res.atol)
+        o["force"] = o["force"] + res.per_recording[i].get("zero", 0.0)  # its load-cell zero
         forces.append(o["force"])
         stem = os.path.splitext(rec.name)[0]
         fit_figure(rec, o["force"], os.path.join(out_dir, f"fit_{stem}.png"),
