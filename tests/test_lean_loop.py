@@ -210,11 +210,23 @@ def test_other_models_and_terms(case):
         np.testing.assert_allclose(lean["force_min"], ref["force_min"], rtol=1e-6)
         np.testing.assert_allclose(lean["n_steps"], ref["n_steps"], rtol=0.02)
         return
+    if case == "restitution":
+        # the bouncing valve at the chatter point: each bounce train's length follows the last
+        # bits of the state (measured: 5,113 against 5,117 steps), so there the paths agree
+        # to the solver's tolerance (as "valve-flow"); the reference point is exact
+        _assert_same({k: v[:1] for k, v in lean.items()}, {k: v[:1] for k, v in ref.items()},
+                     ("reference",))
+        assert (lean["status"] == 0).all() and (ref["status"] == 0).all()
+        np.testing.assert_allclose(lean["energy"], ref["energy"], rtol=1e-6)
+        # the peak force, parabola-refined over each path's own steps (measured 1.6e-5 apart)
+        for k in ("force_max", "force_min"):
+            np.testing.assert_allclose(lean[k], ref[k], rtol=1e-4, err_msg=k)
+        np.testing.assert_allclose(lean["n_steps"], ref["n_steps"], rtol=0.02)
+        assert ref["valve_impacts"].max() > 0
+        return
     _assert_same(lean, ref, ("reference", "chatter"))
     if case == "heating":
         assert "temperature_max" in lean
-    if case == "restitution":
-        assert ref["valve_impacts"].max() > 0
 
 
 @pytest.mark.slow
