@@ -456,6 +456,7 @@ def levenberg_marquardt(problem: Problem, theta0, lo, hi, *, max_iter=40, ftol=1
             converged, msg = True, "gradient below gtol"
             break
         accepted = False
+        trials = 0
         while lam < 1e12:
             try:
                 step = np.linalg.solve(H + lam * np.diag(dg), -g)
@@ -463,6 +464,19 @@ def levenberg_marquardt(problem: Problem, theta0, lo, hi, *, max_iter=40, ftol=1
                 lam *= 10.0
                 continue
             new = np.clip(theta + step, lo, hi)
+            s = new - theta
+            # after a rejected trial: the step and the linear model's reduction of it fall as
+            # lambda grows, and once the step is below xtol or its reduction below ftol of the
+            # cost, no larger lambda gives a step that counts (an accepted one would end the
+            # loop on `dtheta < xtol` or `rel < ftol`), so stop instead of solving the ~25
+            # trials of the climb to 1e12 (each a solve of every recording). The first trial
+            # of an iteration always runs: near the optimum the tangents' solve and the
+            # residual's differ at the tolerance's level, and the model's prediction can
+            # undersell a step that the residual takes.
+            if trials and (float(np.max(np.abs(s))) < xtol
+                           or -(2 * g @ s + s @ H @ s) <= ftol * cost):
+                break
+            trials += 1
             r_new, ok_new = problem.residual(new)
             cost_new = float(r_new @ r_new) if ok_new else math.inf
             if ok_new and cost_new < cost:
@@ -470,7 +484,7 @@ def levenberg_marquardt(problem: Problem, theta0, lo, hi, *, max_iter=40, ftol=1
                 if not ok_new:  # pragma: no cover - the primal ran, its tangents did not
                     lam *= 4.0
                     continue
-                pred = -(2 * g @ (new - theta) + (new - theta) @ H @ (new - theta))
+                pred = -(2 * g @ s + s @ H @ s)
                 rho = (cost - cost_new) / pred if pred > 0 else 1.0
                 lam = lam * max(1.0 / 3.0, 1.0 - (2.0 * rho - 1.0) ** 3) if rho > 0 else lam * 2
                 dtheta = float(np.max(np.abs(new - theta)))
@@ -485,7 +499,8 @@ def levenberg_marquardt(problem: Problem, theta0, lo, hi, *, max_iter=40, ftol=1
                 f"lambda {lam:.2g}" + ("" if accepted else " (no downhill step)")
                 + (f" ({time.time() - clock:.0f} s)" if clock is not None else ""))
         if not accepted:
-            converged, msg = True, "no downhill step (at a minimum to solver accuracy)"
+            converged, msg = True, ("no downhill step (at a minimum to solver accuracy)"
+                                    if lam >= 1e12 else "no step left above xtol or ftol")
             break
         if rel < ftol:
             converged, msg = True, "relative cost change below ftol"
