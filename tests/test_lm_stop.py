@@ -81,3 +81,27 @@ def test_every_iteration_tries_a_step_and_the_fit_ends_at_the_optimum(noise):
     assert res.converged
     np.testing.assert_allclose(res.theta, TRUTH, atol=max(1e-9, 100 * noise))
     assert all(c >= 1 for c in counts)  # every logged iteration tried at least one step
+
+
+def test_a_bound_that_cuts_the_step_does_not_end_the_fit_early():
+    # c held below its true value by its upper bound, the start on that bound: the step,
+    # clipped to the box, can be uphill in the linear model while a larger lambda still goes
+    # down. A first version of the stop judged the clipped step and ended at the start (the
+    # slow test_calibration_flow fit stayed at its start values); and while the step was
+    # solved for every direction and then clipped, this fit crawled along the bound (40
+    # iterations, the limit: cost 1.4 % above the optimum). Reference: SciPy's bounded
+    # trust-region least squares on the same residual, noise-free
+    from scipy.optimize import least_squares
+
+    prob = Decay(0.0)
+    lo = np.full(3, -10.0)
+    hi = np.array([10.0, 10.0, np.log(0.3)])  # c <= 0.3 < 0.4
+    start = np.array([TRUTH[0] - 0.5, TRUTH[1] + 0.4, np.log(0.3)])
+    res = levenberg_marquardt(prob, start, lo, hi)
+    ref = least_squares(lambda th: prob.residual_jac(th)[0], start,
+                        jac=lambda th: prob.residual_jac(th)[1], bounds=(lo, hi),
+                        xtol=1e-15, ftol=1e-15, gtol=1e-15)
+    assert res.converged
+    assert res.theta[2] == pytest.approx(np.log(0.3), abs=1e-12)  # on its bound
+    np.testing.assert_allclose(res.theta, ref.x, atol=1e-7)
+    assert res.cost == pytest.approx(2 * ref.cost, rel=1e-9)  # SciPy's cost is ½‖r‖²

@@ -459,22 +459,30 @@ def levenberg_marquardt(problem: Problem, theta0, lo, hi, *, max_iter=40, ftol=1
         trials = 0
         while lam < 1e12:
             try:
-                step = np.linalg.solve(H + lam * np.diag(dg), -g)
+                # the step of the free directions only: a parameter on its bound whose
+                # gradient pushes outwards is held (its clipped share would otherwise bend
+                # the others' step, and the fit crawl along the bound)
+                step = np.zeros_like(g)
+                k = np.flatnonzero(free_dir)
+                step[k] = np.linalg.solve((H + lam * np.diag(dg))[np.ix_(k, k)], -g[k])
             except np.linalg.LinAlgError:
                 lam *= 10.0
                 continue
             new = np.clip(theta + step, lo, hi)
             s = new - theta
-            # after a rejected trial: the step and the linear model's reduction of it fall as
-            # lambda grows, and once the step is below xtol or its reduction below ftol of the
-            # cost, no larger lambda gives a step that counts (an accepted one would end the
-            # loop on `dtheta < xtol` or `rel < ftol`), so stop instead of solving the ~25
-            # trials of the climb to 1e12 (each a solve of every recording). The first trial
-            # of an iteration always runs: near the optimum the tangents' solve and the
-            # residual's differ at the tolerance's level, and the model's prediction can
-            # undersell a step that the residual takes.
-            if trials and (float(np.max(np.abs(s))) < xtol
-                           or -(2 * g @ s + s @ H @ s) <= ftol * cost):
+            # after a rejected trial: the LM step and the linear model's reduction of it fall
+            # as lambda grows, and once the step is below xtol or its reduction below ftol of
+            # the cost, no larger lambda gives a step that counts (an accepted one would end
+            # the loop on `dtheta < xtol` or `rel < ftol`), so stop instead of solving the ~25
+            # trials of the climb to 1e12 (each a solve of every recording). Both are taken
+            # of the step before it is clipped to the box: clipping only shortens it, and the
+            # LM step is the linear model's best within its own length, so they bound the
+            # clipped step's too (the clipped step's own reduction can be negative at a bound
+            # while a larger lambda still goes downhill). The first trial of an iteration
+            # always runs: near the optimum the tangents' solve and the residual's differ at
+            # the tolerance's level, and the model can undersell a step the residual takes.
+            if trials and (float(np.max(np.abs(step))) < xtol
+                           or -(2 * g @ step + step @ H @ step) <= ftol * cost):
                 break
             trials += 1
             r_new, ok_new = problem.residual(new)
