@@ -227,19 +227,16 @@ class Problem:
         `zeros`."""
         if not self.zeros:
             return [0.0] * len(self.items)
-        was, self.zeros = self.zeros, False
-        try:
-            r, _ = self.residual(theta)
-        finally:
-            self.zeros = was
+        r, _ = self.residual(theta, profiled=False)
         out, a = [], 0
         for n, c in zip(self.n_valid, self.weights):
             out.append(-float(np.mean(r[a:a + n])) / c)
             a += n
         return out
 
-    def residual(self, theta):
-        """(r concatenated over recordings, ok) at log-parameters θ."""
+    def residual(self, theta, profiled: bool = True):
+        """(r concatenated over recordings, ok) at log-parameters θ; with `zeros`, each
+        recording's mean taken out unless `profiled` is false (`zeros_at`)."""
         self.n_evals += 1
         rs, ok = [], True
         for base, pos, n, (drive, ts, idx, meas, w) in zip(self.bases, self.positions,
@@ -247,7 +244,7 @@ class Problem:
             r, res = self._res(jnp.asarray(theta), base, pos, drive, ts, idx, meas, w, *self.tol)
             r = np.asarray(r)[:n]
             ok = ok and int(res) == 0 and bool(np.all(np.isfinite(r)))
-            rs.append(r - r.mean() if self.zeros else r)
+            rs.append(r - r.mean() if self.zeros and profiled else r)
         return np.concatenate(rs), ok
 
     def residual_jac(self, theta):
@@ -457,14 +454,19 @@ def levenberg_marquardt(problem: Problem, theta0, lo, hi, *, max_iter=40, ftol=1
             break
         accepted = False
         trials = 0
+        # the step of the free directions only: a parameter on its bound whose gradient
+        # pushes outwards is held (its clipped share would otherwise bend the others' step,
+        # and the fit crawl along the bound)
+        k = np.flatnonzero(free_dir)
+        Hk, gk, dk = H[np.ix_(k, k)], g[k], np.diag(dg[k])
+
+        def reduction(v):  # the linear model's cost reduction of a step v
+            return -(2 * g @ v + v @ H @ v)
+
         while lam < 1e12:
             try:
-                # the step of the free directions only: a parameter on its bound whose
-                # gradient pushes outwards is held (its clipped share would otherwise bend
-                # the others' step, and the fit crawl along the bound)
                 step = np.zeros_like(g)
-                k = np.flatnonzero(free_dir)
-                step[k] = np.linalg.solve((H + lam * np.diag(dg))[np.ix_(k, k)], -g[k])
+                step[k] = np.linalg.solve(Hk + lam * dk, -gk)
             except np.linalg.LinAlgError:
                 lam *= 10.0
                 continue
@@ -482,7 +484,7 @@ def levenberg_marquardt(problem: Problem, theta0, lo, hi, *, max_iter=40, ftol=1
             # always runs: near the optimum the tangents' solve and the residual's differ at
             # the tolerance's level, and the model can undersell a step the residual takes.
             if trials and (float(np.max(np.abs(step))) < xtol
-                           or -(2 * g @ step + step @ H @ step) <= ftol * cost):
+                           or reduction(step) <= ftol * cost):
                 break
             trials += 1
             r_new, ok_new = problem.residual(new)
@@ -492,10 +494,10 @@ def levenberg_marquardt(problem: Problem, theta0, lo, hi, *, max_iter=40, ftol=1
                 if not ok_new:  # pragma: no cover - the primal ran, its tangents did not
                     lam *= 4.0
                     continue
-                pred = -(2 * g @ s + s @ H @ s)
+                pred = reduction(s)
                 rho = (cost - cost_new) / pred if pred > 0 else 1.0
                 lam = lam * max(1.0 / 3.0, 1.0 - (2.0 * rho - 1.0) ** 3) if rho > 0 else lam * 2
-                dtheta = float(np.max(np.abs(new - theta)))
+                dtheta = float(np.max(np.abs(s)))
                 rel = (cost - cost_new) / cost
                 theta, r, J, cost = new, r_new, J_new, cost_new
                 accepted = True
@@ -652,7 +654,8 @@ class FitResult:
             out["recordings"] = [dict(file=e["name"], rms=e["rms"],
                                       rms_relative=e["rms_relative"], r2=e["r2"],
                                       baseline_rms=e["baseline_rms"], n_samples=e["n_samples"],
-                                      set=dict(e["overrides"], **e.get("positions", {})))
+                                      set=dict(e["overrides"], **e.get("positions", {})),
+                                      **({"zero": e["zero"]} if self.zeros else {}))
                                  for e in self.per_recording]
         out["at_bound"] = list(self.at_bound)
         out["friction"] = self.friction
@@ -662,9 +665,6 @@ class FitResult:
             out["valve"] = self.valve
         if self.zeros:
             out["load_cell_zero"] = "fitted"
-            for rec, e in zip(out.get("recordings", []), self.per_recording):
-                if isinstance(rec, dict):
-                    rec["zero"] = e["zero"]
         if self.n_fitted is not None and self.n_fitted != self.n_samples:
             out["n_fitted"] = self.n_fitted
         if provenance is not None:
